@@ -1,0 +1,160 @@
+"""What the controller shows the outside: modes, state snapshots, events and its errors.
+
+Everything here is SI (metres, radians, seconds). Conversion to millimetres and degrees happens once, in
+`service.views`, for REST, Zenoh and the CLI alike. Snapshots are frozen so a reader on another thread (the HTTP
+server, the Zenoh publisher) can hold one while the control loop builds the next.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from kinematics import Pose
+
+__all__ = [
+    "ControllerError",
+    "Event",
+    "EventKind",
+    "FaultInfo",
+    "FaultLatched",
+    "GoalAccepted",
+    "GoalInfo",
+    "LinkStats",
+    "LoopStats",
+    "Mode",
+    "NotConnected",
+    "NotEnabled",
+    "PoseReading",
+    "StateSnapshot",
+]
+
+
+class Mode(enum.StrEnum):
+    """The controller's mode. `moving` is `enabled` with a goal in progress."""
+
+    DISCONNECTED = "disconnected"
+    DISABLED = "disabled"
+    ENABLED = "enabled"
+    MOVING = "moving"
+    FAULT = "fault"
+
+
+@dataclass(frozen=True, slots=True)
+class PoseReading:
+    """A platform pose together with the six drive angles that go with it (rad)."""
+
+    pose: Pose
+    drive_angles: tuple[float, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class FKInfo:
+    """How the forward kinematics of the latest measurement converged."""
+
+    iterations: int
+    residual: float  # metres: largest rod-length constraint violation
+
+
+@dataclass(frozen=True, slots=True)
+class LinkStats:
+    connected: bool = False
+    port: str = ""
+    frames_rx: int = 0
+    frames_tx: int = 0
+    crc_errors: int = 0
+    framing_errors: int = 0
+    dropped_bytes: int = 0
+    naks: int = 0
+    reconnects: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class LoopStats:
+    """Control-loop health over a sliding window of recent ticks (times in seconds)."""
+
+    target_rate: float = 0.0
+    rate: float = 0.0
+    ticks: int = 0
+    overruns: int = 0
+    jitter_p50: float = 0.0
+    jitter_p99: float = 0.0
+    jitter_max: float = 0.0
+    compute_p50: float = 0.0
+    compute_p99: float = 0.0
+    compute_max: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
+class FaultInfo:
+    code: str
+    message: str
+    stamp: float
+
+
+@dataclass(frozen=True, slots=True)
+class GoalInfo:
+    id: str
+    pose: Pose
+    duration: float
+    progress: float  # 0..1 of the trajectory's duration
+
+
+@dataclass(frozen=True, slots=True)
+class GoalAccepted:
+    id: str
+    duration: float
+
+
+@dataclass(frozen=True, slots=True)
+class StateSnapshot:
+    """Everything known after one control tick."""
+
+    robot: str
+    stamp: float  # host wall clock, seconds since the epoch
+    sequence: int  # increments on every processed STATE frame
+    mode: Mode
+    link: LinkStats
+    loop: LoopStats
+    mcu_time_us: int | None = None
+    measured: PoseReading | None = None
+    fk: FKInfo | None = None
+    commanded: PoseReading | None = None
+    goal: GoalInfo | None = None
+    tracking_error: float | None = None  # rad: largest |commanded - measured| over the six drives
+    fault: FaultInfo | None = None
+
+
+class EventKind(enum.StrEnum):
+    MODE = "mode"
+    FAULT = "fault"
+    GOAL_ACCEPTED = "goal_accepted"
+    GOAL_FINISHED = "goal_finished"
+    GOAL_REPLACED = "goal_replaced"
+
+
+@dataclass(frozen=True, slots=True)
+class Event:
+    """Something that happened once. `data` holds JSON-ready values, plus `Pose` objects (views converts them)."""
+
+    kind: EventKind
+    stamp: float
+    data: Mapping[str, Any] = field(default_factory=dict)
+
+
+class ControllerError(Exception):
+    """Root of the errors a controller command can raise; the REST layer maps them to 409."""
+
+
+class NotConnected(ControllerError):
+    """The link to the MCU is down (or the handshake has not finished)."""
+
+
+class NotEnabled(ControllerError):
+    """The command needs enabled drives."""
+
+
+class FaultLatched(ControllerError):
+    """A fault is latched; POST /v1/reset clears it."""

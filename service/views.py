@@ -1,0 +1,124 @@
+"""The one place where SI values become the external units: millimetres and degrees.
+
+REST responses, Zenoh payloads and the CLI all come through here, so their field names and units cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from kinematics import Pose
+from service.model import Event, LinkStats, LoopStats, PoseReading, StateSnapshot
+
+__all__ = [
+    "event_dict",
+    "pose_dict",
+    "pose_from_dict",
+    "reading_dict",
+    "state_dict",
+]
+
+_M_TO_MM = 1000.0
+_S_TO_US = 1e6
+
+
+def pose_dict(pose: Pose) -> dict[str, float]:
+    """Pose as {x, y, z} in mm and {roll, pitch, yaw} in degrees."""
+    x, y, z, roll, pitch, yaw = (float(v) for v in pose.xyzrpy())
+    return {
+        "x": x * _M_TO_MM,
+        "y": y * _M_TO_MM,
+        "z": z * _M_TO_MM,
+        "roll": math.degrees(roll),
+        "pitch": math.degrees(pitch),
+        "yaw": math.degrees(yaw),
+    }
+
+
+def pose_from_dict(d: Mapping[str, float]) -> Pose:
+    """Inverse of `pose_dict`: mm and degrees in, SI `Pose` out."""
+    return Pose.from_xyzrpy(
+        d["x"] / _M_TO_MM,
+        d["y"] / _M_TO_MM,
+        d["z"] / _M_TO_MM,
+        math.radians(d["roll"]),
+        math.radians(d["pitch"]),
+        math.radians(d["yaw"]),
+    )
+
+
+def degrees(angles: Iterable[float]) -> list[float]:
+    return [math.degrees(a) for a in angles]
+
+
+def reading_dict(reading: PoseReading | None) -> dict[str, Any] | None:
+    if reading is None:
+        return None
+    return {"pose": pose_dict(reading.pose), "drive_angles": degrees(reading.drive_angles)}
+
+
+def _link_dict(link: LinkStats) -> dict[str, Any]:
+    return {
+        "connected": link.connected,
+        "port": link.port,
+        "frames_rx": link.frames_rx,
+        "frames_tx": link.frames_tx,
+        "crc_errors": link.crc_errors,
+        "framing_errors": link.framing_errors,
+        "dropped_bytes": link.dropped_bytes,
+        "naks": link.naks,
+        "reconnects": link.reconnects,
+    }
+
+
+def _loop_dict(loop: LoopStats) -> dict[str, Any]:
+    return {
+        "target_rate_hz": loop.target_rate,
+        "rate_hz": loop.rate,
+        "ticks": loop.ticks,
+        "overruns": loop.overruns,
+        "jitter_p50_us": loop.jitter_p50 * _S_TO_US,
+        "jitter_p99_us": loop.jitter_p99 * _S_TO_US,
+        "jitter_max_us": loop.jitter_max * _S_TO_US,
+        "compute_p50_us": loop.compute_p50 * _S_TO_US,
+        "compute_p99_us": loop.compute_p99 * _S_TO_US,
+        "compute_max_us": loop.compute_max * _S_TO_US,
+    }
+
+
+def state_dict(s: StateSnapshot, *, full: bool = True) -> dict[str, Any]:
+    """A snapshot as JSON-ready data. `full=False` is the compact per-tick Zenoh sample."""
+    out: dict[str, Any] = {
+        "robot": s.robot,
+        "stamp": s.stamp,
+        "sequence": s.sequence,
+        "mode": s.mode.value,
+        "measured": reading_dict(s.measured),
+        "commanded": reading_dict(s.commanded),
+        "tracking_error": None if s.tracking_error is None else math.degrees(s.tracking_error),
+    }
+    if not full:
+        return out
+    out.update(
+        mcu_time_us=s.mcu_time_us,
+        link=_link_dict(s.link),
+        loop=_loop_dict(s.loop),
+        goal=None
+        if s.goal is None
+        else {
+            "id": s.goal.id,
+            "pose": pose_dict(s.goal.pose),
+            "duration": s.goal.duration,
+            "progress": s.goal.progress,
+        },
+        fk=None if s.fk is None else {"iterations": s.fk.iterations, "residual_mm": s.fk.residual * _M_TO_MM},
+        fault=None if s.fault is None else {"code": s.fault.code, "message": s.fault.message},
+    )
+    return out
+
+
+def event_dict(robot: str, event: Event) -> dict[str, Any]:
+    data = {k: pose_dict(v) if isinstance(v, Pose) else v for k, v in event.data.items()}
+    return {"robot": robot, "kind": event.kind.value, "stamp": event.stamp, **data}
