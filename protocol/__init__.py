@@ -1,3 +1,100 @@
-"""Sans-IO wire protocol between the host and the STM32: bytes in, messages out."""
+"""Sans-IO wire protocol between the host and the STM32: bytes in, messages out.
 
-__all__: list[str] = []
+Binary mode (COBS + CRC-16, the default) and a line-based text mode for bring-up share one interface:
+``feed(bytes)`` / ``next_frame()`` on a decoder, ``encode(message, seq)`` on an encoder; pick one with
+:func:`codec`. The wire format is specified in docs/protocol.md.
+"""
+
+from protocol._binary import (
+    CRC_INIT,
+    CRC_POLY,
+    MAX_ENCODED_FRAME,
+    MAX_PAYLOAD,
+    Decoder,
+    DecoderStats,
+    Encoder,
+    Refusal,
+    decode_frame,
+    encode_frame,
+)
+from protocol._cobs import cobs_decode, cobs_encode
+from protocol._errors import (
+    CRCError,
+    EncodeError,
+    FramingError,
+    LocalProtocolError,
+    PayloadError,
+    PayloadSizeError,
+    ProtocolError,
+    RemoteProtocolError,
+    UnknownCodecError,
+    UnknownMessageType,
+    VersionMismatch,
+)
+from protocol._handshake import check_hello_reply, versions_compatible
+from protocol._messages import (
+    ANGLE_LIMIT_RAD,
+    ANGLE_RESOLUTION_DEG,
+    MESSAGE_TYPES,
+    PROTOCOL_VERSION,
+    ClearFault,
+    Config,
+    Disable,
+    Enable,
+    FaultCode,
+    Frame,
+    Hello,
+    HelloReply,
+    Message,
+    MessageType,
+    Nak,
+    NakReason,
+    Setpoint,
+    State,
+)
+
+__all__ = [
+    "ANGLE_LIMIT_RAD",
+    "ANGLE_RESOLUTION_DEG",
+    "CRC_INIT",
+    "CRC_POLY",
+    "MAX_ENCODED_FRAME",
+    "MAX_PAYLOAD",
+    "MESSAGE_TYPES",
+    "PROTOCOL_VERSION",
+    "CRCError",
+    "ClearFault",
+    "Config",
+    "Decoder",
+    "DecoderStats",
+    "Disable",
+    "Enable",
+    "EncodeError",
+    "Encoder",
+    "FaultCode",
+    "Frame",
+    "FramingError",
+    "Hello",
+    "HelloReply",
+    "LocalProtocolError",
+    "Message",
+    "MessageType",
+    "Nak",
+    "NakReason",
+    "PayloadError",
+    "PayloadSizeError",
+    "ProtocolError",
+    "Refusal",
+    "RemoteProtocolError",
+    "Setpoint",
+    "State",
+    "UnknownCodecError",
+    "UnknownMessageType",
+    "VersionMismatch",
+    "check_hello_reply",
+    "cobs_decode",
+    "cobs_encode",
+    "decode_frame",
+    "encode_frame",
+    "versions_compatible",
+]
