@@ -18,6 +18,7 @@ from protocol._binary import (
     encode_frame,
 )
 from protocol._cobs import cobs_decode, cobs_encode
+from protocol._codec import CODECS, codec
 from protocol._errors import (
     CRCError,
     EncodeError,
@@ -52,16 +53,20 @@ from protocol._messages import (
     Setpoint,
     State,
 )
+from protocol._text import MAX_LINE, TEXT_TAGS, TextDecoder, TextEncoder, decode_line, text_checksum
 
 __all__ = [
     "ANGLE_LIMIT_RAD",
     "ANGLE_RESOLUTION_DEG",
+    "CODECS",
     "CRC_INIT",
     "CRC_POLY",
     "MAX_ENCODED_FRAME",
+    "MAX_LINE",
     "MAX_PAYLOAD",
     "MESSAGE_TYPES",
     "PROTOCOL_VERSION",
+    "TEXT_TAGS",
     "CRCError",
     "ClearFault",
     "Config",
@@ -88,13 +93,18 @@ __all__ = [
     "RemoteProtocolError",
     "Setpoint",
     "State",
+    "TextDecoder",
+    "TextEncoder",
     "UnknownCodecError",
     "UnknownMessageType",
     "VersionMismatch",
     "check_hello_reply",
     "cobs_decode",
     "cobs_encode",
+    "codec",
     "decode_frame",
+    "decode_line",
     "encode_frame",
+    "text_checksum",
     "versions_compatible",
 ]
