@@ -1,0 +1,36 @@
+"""The simulated STM32: the real protocol over a real pty or TCP socket; servos, pots, fault injection.
+
+`SimulatedMCU` is the device with no I/O; `PtySimulator` and `TcpSimulator` run it in a thread behind a
+pseudo-terminal (`.port`) or a listening socket (`.address`); `.faults` on both injects cable noise, silence,
+resets and stalled drives.
+"""
+
+from service.sim.device import FIRMWARE_VERSION, MCUCounters, SimulatedMCU
+from service.sim.faults import FaultInjector, LineStats
+from service.sim.potentiometer import Potentiometers
+from service.sim.runner import (
+    PtySimulator,
+    SimStats,
+    SimulatorCrashed,
+    SimulatorError,
+    SimulatorStateError,
+    TcpSimulator,
+)
+from service.sim.servo import ServoBank, ServoParams
+
+__all__ = [
+    "FIRMWARE_VERSION",
+    "FaultInjector",
+    "LineStats",
+    "MCUCounters",
+    "Potentiometers",
+    "PtySimulator",
+    "ServoBank",
+    "ServoParams",
+    "SimStats",
+    "SimulatedMCU",
+    "SimulatorCrashed",
+    "SimulatorError",
+    "SimulatorStateError",
+    "TcpSimulator",
+]

@@ -1,0 +1,285 @@
+"""The simulated STM32's firmware logic, with no I/O: handshake, configuration, enable, watchdog and faults.
+
+`SimulatedMCU` is driven from outside: `handle(frame)` for each frame the host sent (returns the replies),
+`step(dt)` to let simulated time pass, `state()` for the STATE its timer sends. The I/O runners in
+`service.sim.runner` call these from one thread at the configured rate; tests can call them directly with
+simulated time.
+
+Semantics (docs/protocol.md is the reference):
+  * Nothing is sent unprompted until HELLO. HELLO with another major version → NAK VERSION_MISMATCH; with the
+    same major → HELLO reply. Anything else before the handshake → NAK HELLO_REQUIRED. HELLO again is answered
+    again and changes nothing else (a host that reconnects must not disturb a running device).
+  * CONFIG (rate_hz in [1, 5000], watchdog_ms in [1, 60000], else NAK OUT_OF_RANGE) starts STATE at rate_hz.
+  * ENABLE: NAK NOT_CONFIGURED before CONFIG, NAK FAULT_LATCHED while a fault is latched; otherwise the drives
+    power up holding where they are and the watchdog starts counting.
+  * SETPOINT: NAK NOT_ENABLED while disabled, NAK OUT_OF_RANGE if an angle is beyond ±95°; otherwise the
+    drives target it, its seq becomes `last_setpoint_seq`, and the watchdog is fed.
+  * Watchdog: enabled and no valid SETPOINT for watchdog_ms → drives off, fault WATCHDOG latched.
+  * DISABLE always works. CLEAR_FAULT clears the latch; the drives stay off.
+Commands that succeed have no reply: their effect shows in the next STATE.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from protocol import (
+    PROTOCOL_VERSION,
+    ClearFault,
+    Config,
+    Disable,
+    Enable,
+    FaultCode,
+    Frame,
+    Hello,
+    HelloReply,
+    Message,
+    Nak,
+    NakReason,
+    Setpoint,
+    State,
+)
+from service.calibration import Calibration
+from service.sim.potentiometer import Potentiometers
+from service.sim.servo import ServoBank, ServoParams
+
+__all__ = ["FIRMWARE_VERSION", "MCUCounters", "SimulatedMCU"]
+
+FIRMWARE_VERSION = (0, 1, 0)
+CHANNELS = 6
+RATE_RANGE_HZ = (1, 5000)
+WATCHDOG_RANGE_MS = (1, 60000)
+# STATE.mcu_time_us is a free-running 32-bit µs counter, as on the STM32's TIM2; it wraps after ~71 min.
+_TIME_MASK_US = (1 << 32) - 1
+
+
+@dataclass(frozen=True, slots=True)
+class MCUCounters:
+    """What the device has done since it was created (survives `reset`, which is a test-side view)."""
+
+    frames_handled: int = 0
+    setpoints_applied: int = 0
+    naks: int = 0
+    states: int = 0
+    watchdog_trips: int = 0
+    resets: int = 0
+
+
+def _type_code(message: Message) -> int:
+    return int(message.TYPE)
+
+
+class SimulatedMCU:
+    """The device model: the STM32's firmware state machine, its six servos and its ADC.
+
+    Args:
+        calibration: the pots' true offsets and gains (default: the shipped calibration).
+        seed: seeds the ADC noise.
+        initial_angles: (6,) rad, where the cranks rest at power-on (default 0).
+        servo: servo characteristics.
+        noise_counts: ADC noise, counts rms.
+    """
+
+    def __init__(
+        self,
+        calibration: Calibration | None = None,
+        seed: int = 0,
+        initial_angles: npt.ArrayLike | None = None,
+        servo: ServoParams | None = None,
+        noise_counts: float = 0.5,
+    ) -> None:
+        self.calibration = calibration or Calibration.default()
+        self.servos = ServoBank(CHANNELS, servo, initial_angles)
+        self.pots = Potentiometers(self.calibration, noise_counts, np.random.default_rng(seed))
+        self._frames = 0
+        self._setpoints = 0
+        self._naks = 0
+        self._states = 0
+        self._trips = 0
+        self._resets = 0
+        self._clear_session()
+
+    def _clear_session(self) -> None:
+        self._time_ns = 0
+        self._handshaken = False
+        self._rate_hz: int | None = None
+        self._watchdog_ns = 0
+        self._enabled = False
+        self._fault = FaultCode.NONE
+        self._last_setpoint_seq = 0
+        self._last_feed_ns = 0
+        self.servos.power(False)
+
+    # --- what the runner and tests read ---------------------------------------------------------------
+
+    @property
+    def handshaken(self) -> bool:
+        return self._handshaken
+
+    @property
+    def rate_hz(self) -> int | None:
+        """The STATE rate CONFIG set, or None before CONFIG (then the timer sends nothing)."""
+        return self._rate_hz
+
+    @property
+    def enabled(self) -> bool:
+        return self._enabled
+
+    @property
+    def fault(self) -> FaultCode:
+        return self._fault
+
+    @property
+    def time_us(self) -> int:
+        """The MCU's own µs clock since power-on or the last reset (not wrapped)."""
+        return self._time_ns // 1000
+
+    @property
+    def angles(self) -> npt.NDArray[np.float64]:
+        """(6,) rad, the drives' true angles (what the pots measure, before noise)."""
+        return self.servos.angles
+
+    @property
+    def counters(self) -> MCUCounters:
+        return MCUCounters(self._frames, self._setpoints, self._naks, self._states, self._trips, self._resets)
+
+    # --- fault injection --------------------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Power-cycle the MCU: handshake, configuration, fault latch and clock are gone; drives go limp."""
+        self._resets += 1
+        self._clear_session()
+
+    def stall(self, drive: int) -> None:
+        """Jam drive `drive` (0-based): it stops following its setpoint. The firmware does not notice."""
+        self._check_drive(drive)
+        self.servos.stall(drive, True)
+
+    def unstall(self, drive: int) -> None:
+        self._check_drive(drive)
+        self.servos.stall(drive, False)
+
+    @staticmethod
+    def _check_drive(drive: int) -> None:
+        if not 0 <= drive < CHANNELS:
+            raise ValueError(f"drive must be in 0..{CHANNELS - 1}, got {drive}")
+
+    # --- time -------------------------------------------------------------------------------------------
+
+    def step(self, dt: float) -> None:
+        """Let `dt` seconds of simulated time pass: the servos move and the watchdog counts."""
+        if dt < 0.0 or not math.isfinite(dt):
+            raise ValueError(f"dt must be finite and >= 0, got {dt!r}")
+        self.advance_ns(round(dt * 1e9))
+
+    def advance_ns(self, ns: int) -> None:
+        """`step` in integer nanoseconds, so a runner's clock and the MCU's never drift apart by rounding."""
+        if ns < 0:
+            raise ValueError(f"ns must be >= 0, got {ns}")
+        if self._enabled:
+            trip_at = self._last_feed_ns + self._watchdog_ns
+            if self._time_ns + ns >= trip_at:
+                # Move the drives exactly up to the moment the watchdog fires, then cut them off.
+                before = max(0, trip_at - self._time_ns)
+                self.servos.step(before * 1e-9)
+                self._time_ns += before
+                ns -= before
+                self._trip_watchdog()
+        self.servos.step(ns * 1e-9)
+        self._time_ns += ns
+
+    def _trip_watchdog(self) -> None:
+        self._enabled = False
+        self._fault = FaultCode.WATCHDOG
+        self._trips += 1
+        self.servos.power(False)
+
+    # --- messages ---------------------------------------------------------------------------------------
+
+    def state(self) -> State:
+        """The STATE the timer sends now: one ADC conversion of the six pots and the status bits."""
+        self._states += 1
+        a = self.pots.read(self.servos.angles)
+        return State(
+            mcu_time_us=self.time_us & _TIME_MASK_US,
+            last_setpoint_seq=self._last_setpoint_seq,
+            adc=(a[0], a[1], a[2], a[3], a[4], a[5]),
+            enabled=self._enabled,
+            watchdog_tripped=self._fault == FaultCode.WATCHDOG,
+            fault=self._fault,
+        )
+
+    def handle(self, frame: Frame) -> list[Message]:
+        """Apply one frame from the host; return the replies to send (HELLO reply or NAK, else nothing)."""
+        self._frames += 1
+        replies = self._dispatch(frame)
+        self._naks += sum(isinstance(r, Nak) for r in replies)
+        return replies
+
+    def _dispatch(self, frame: Frame) -> list[Message]:
+        message = frame.message
+        if isinstance(message, Hello):
+            if message.major != PROTOCOL_VERSION[0]:
+                return [self._nak(frame, NakReason.VERSION_MISMATCH)]
+            self._handshaken = True
+            major, minor = PROTOCOL_VERSION
+            return [HelloReply(major, minor, FIRMWARE_VERSION, self.calibration.adc_bits, CHANNELS)]
+        if not isinstance(message, Config | Enable | Disable | Setpoint | ClearFault):
+            # An MCU→host message sent to the MCU: a type this end does not accept.
+            return [self._nak(frame, NakReason.UNKNOWN_TYPE)]
+        if not self._handshaken:
+            return [self._nak(frame, NakReason.HELLO_REQUIRED)]
+        if isinstance(message, Config):
+            return self._config(frame, message)
+        if isinstance(message, Enable):
+            return self._enable(frame)
+        if isinstance(message, Disable):
+            self._enabled = False
+            self.servos.power(False)
+            return []
+        if isinstance(message, Setpoint):
+            return self._setpoint(frame, message.angles)
+        self._fault = FaultCode.NONE  # ClearFault
+        return []
+
+    def _config(self, frame: Frame, message: Config) -> list[Message]:
+        if not RATE_RANGE_HZ[0] <= message.rate_hz <= RATE_RANGE_HZ[1]:
+            return [self._nak(frame, NakReason.OUT_OF_RANGE)]
+        if not WATCHDOG_RANGE_MS[0] <= message.watchdog_ms <= WATCHDOG_RANGE_MS[1]:
+            return [self._nak(frame, NakReason.OUT_OF_RANGE)]
+        self._rate_hz = int(message.rate_hz)
+        self._watchdog_ns = int(message.watchdog_ms) * 1_000_000
+        self._last_feed_ns = self._time_ns  # a new timeout restarts the count
+        return []
+
+    def _enable(self, frame: Frame) -> list[Message]:
+        if self._rate_hz is None:
+            return [self._nak(frame, NakReason.NOT_CONFIGURED)]
+        if self._fault != FaultCode.NONE:
+            return [self._nak(frame, NakReason.FAULT_LATCHED)]
+        if not self._enabled:
+            self._enabled = True
+            self.servos.power(True)
+        self._last_feed_ns = self._time_ns
+        return []
+
+    def _setpoint(self, frame: Frame, angles: Sequence[float]) -> list[Message]:
+        if not self._enabled:
+            return [self._nak(frame, NakReason.NOT_ENABLED)]
+        limit = self.servos.params.limit
+        # A hair of slack: the wire quantises angles, and ±95° exactly must stay legal after the round trip.
+        if len(angles) != CHANNELS or any(not abs(a) <= limit + 1e-9 for a in angles):
+            return [self._nak(frame, NakReason.OUT_OF_RANGE)]
+        self.servos.set_targets(np.asarray(angles, dtype=np.float64))
+        self._last_setpoint_seq = frame.seq
+        self._last_feed_ns = self._time_ns
+        self._setpoints += 1
+        return []
+
+    def _nak(self, frame: Frame, reason: NakReason) -> Nak:
+        return Nak(refused_type=_type_code(frame.message), refused_seq=frame.seq, reason=reason)

@@ -1,0 +1,521 @@
+"""The simulated STM32 behind real I/O: a pty (what `sim://` opens) or a TCP socket (`socket://host:port`).
+
+One background thread per simulator plays the MCU: it waits in `select()` on the device's file descriptors
+with a timeout up to the next timer deadline, so a SETPOINT is applied as soon as it arrives, and it sends
+STATE on absolute deadlines (`time.perf_counter_ns`), which keeps the average rate exact however late a
+single wake-up is. The MCU's clock is advanced from the same counter, so STATE timestamps are the timer's.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import errno
+import os
+import select
+import socket
+import threading
+import time
+import tty
+from dataclasses import dataclass
+from types import TracebackType
+from typing import Any, Self
+
+import numpy.typing as npt
+
+import protocol
+from protocol import Message, Nak, State
+from service.calibration import Calibration
+from service.sim.device import RATE_RANGE_HZ, MCUCounters, SimulatedMCU
+from service.sim.faults import FaultInjector, LineStats
+from service.sim.servo import ServoParams
+
+__all__ = [
+    "PtySimulator",
+    "SimStats",
+    "SimulatorCrashed",
+    "SimulatorError",
+    "SimulatorStateError",
+    "TcpSimulator",
+]
+
+# Bytes waiting for a host that does not read: a USB CDC endpoint buffers a little, then drops.
+_TX_LIMIT = 64 * 1024
+_READ_SIZE = 4096
+# If the thread falls this many periods behind (a stopped debugger, a starved CI box), the timer skips ahead
+# instead of sending a burst of stale STATE frames.
+_MAX_BEHIND_PERIODS = 50
+# Longest select() sleep when no timer runs; stop() wakes the thread through a pipe anyway.
+_IDLE_WAIT_S = 0.5
+
+
+class SimulatorError(Exception):
+    """Root of the simulator's errors."""
+
+
+class SimulatorStateError(SimulatorError, RuntimeError):
+    """The simulator was used in the wrong order (started twice, `.port` before `.start()`)."""
+
+
+class SimulatorCrashed(SimulatorError):
+    """The device thread died; the original exception is the ``__cause__``."""
+
+
+@dataclass(frozen=True, slots=True)
+class SimStats:
+    """Counters of one simulator run.
+
+    Attributes:
+        states_sent: STATE frames put on the wire (not counting those a silent device held back).
+        naks_sent: NAK frames put on the wire.
+        frames_sent: all frames put on the wire.
+        frames_received: frames the device decoded.
+        setpoints_applied: SETPOINTs the device accepted.
+        bytes_received / bytes_sent: at the device's end of the cable, after fault injection.
+        tx_discarded_bytes: bytes thrown away because no host read them (buffer full, no TCP client).
+        late_ticks: timer ticks skipped because the thread fell far behind.
+        connections: TCP clients accepted (pty: 0).
+        decoder: the device decoder's stats, since the last reset or connection.
+        rx_line / tx_line: what fault injection did host → MCU and MCU → host.
+        mcu: the device model's counters.
+    """
+
+    states_sent: int
+    naks_sent: int
+    frames_sent: int
+    frames_received: int
+    setpoints_applied: int
+    bytes_received: int
+    bytes_sent: int
+    tx_discarded_bytes: int
+    late_ticks: int
+    connections: int
+    decoder: Any
+    rx_line: LineStats
+    tx_line: LineStats
+    mcu: MCUCounters
+
+
+class _Simulator:
+    """The thread, the timer and the codec, shared by the pty and TCP front ends."""
+
+    def __init__(
+        self,
+        rate_hz: float | None = None,
+        codec: str = "binary",
+        seed: int = 0,
+        calibration: Calibration | None = None,
+        initial_angles: npt.ArrayLike | None = None,
+        servo: ServoParams | None = None,
+        noise_counts: float = 0.5,
+    ) -> None:
+        if rate_hz is not None and not RATE_RANGE_HZ[0] <= rate_hz <= RATE_RANGE_HZ[1]:
+            raise ValueError(f"rate_hz must be in {list(RATE_RANGE_HZ)} Hz, got {rate_hz!r}")
+        self._rate_override = rate_hz
+        self._codec_name = codec
+        self._decoder, self._encoder = _make_codec(codec)
+        self.mcu = SimulatedMCU(calibration, seed, initial_angles, servo, noise_counts)
+        self.faults = FaultInjector(seed + 1, self._device_action)
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._stopping = threading.Event()
+        self._wake_r = -1
+        self._wake_w = -1
+        self._error: BaseException | None = None
+        self._tx = bytearray()
+        self._tx_seq = 0
+        self._mcu_ns = 0  # perf_counter_ns the MCU clock has been advanced to
+        self._states_sent = 0
+        self._naks_sent = 0
+        self._frames_sent = 0
+        self._frames_received = 0
+        self._bytes_received = 0
+        self._bytes_sent = 0
+        self._tx_discarded = 0
+        self._late_ticks = 0
+        self._connections = 0
+
+    # --- lifecycle ----------------------------------------------------------------------------------------
+
+    def start(self) -> Self:
+        """Open the device's I/O and start its thread. Returns self, for ``with Sim().start() as sim``."""
+        if self._thread is not None:
+            raise SimulatorStateError(f"{type(self).__name__} already started")
+        self._open()
+        self._wake_r, self._wake_w = os.pipe()
+        os.set_blocking(self._wake_r, False)
+        self._mcu_ns = time.perf_counter_ns()
+        self._thread = threading.Thread(target=self._run, name=f"{type(self).__name__}-device", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop and join the thread, close its descriptors. Idempotent. Raises SimulatorCrashed if it died."""
+        thread, self._thread = self._thread, None
+        if thread is None:
+            return
+        self._stopping.set()
+        with contextlib.suppress(OSError):
+            os.write(self._wake_w, b"x")
+        thread.join()
+        os.close(self._wake_r)
+        os.close(self._wake_w)
+        self._close()
+        if self._error is not None:
+            raise SimulatorCrashed(f"the simulated device thread died: {self._error!r}") from self._error
+
+    def __enter__(self) -> Self:
+        if self._thread is None:
+            self.start()
+        return self
+
+    def __exit__(
+        self, exc_type: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.stop()
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.is_alive()
+
+    def stats(self) -> SimStats:
+        with self._lock:
+            return SimStats(
+                states_sent=self._states_sent,
+                naks_sent=self._naks_sent,
+                frames_sent=self._frames_sent,
+                frames_received=self._frames_received,
+                setpoints_applied=self.mcu.counters.setpoints_applied,
+                bytes_received=self._bytes_received,
+                bytes_sent=self._bytes_sent,
+                tx_discarded_bytes=self._tx_discarded,
+                late_ticks=self._late_ticks,
+                connections=self._connections,
+                decoder=dataclasses.replace(self._decoder.stats),
+                rx_line=self.faults.stats("rx"),
+                tx_line=self.faults.stats("tx"),
+                mcu=self.mcu.counters,
+            )
+
+    def true_angles(self) -> npt.NDArray[Any]:
+        """(6,) rad, the drives' real angles (what no host can see except through the pots)."""
+        with self._lock:
+            return self.mcu.angles
+
+    # --- what the front ends provide ---------------------------------------------------------------------
+
+    def _open(self) -> None:
+        raise NotImplementedError
+
+    def _close(self) -> None:
+        raise NotImplementedError
+
+    def _read_fds(self) -> list[int]:
+        raise NotImplementedError
+
+    def _write_fd(self) -> int | None:
+        """The descriptor to send on, or None when no host is there to receive."""
+        raise NotImplementedError
+
+    def _on_readable(self, fd: int) -> bytes:
+        """Read what arrived on `fd` (may handle a connection instead and return b"")."""
+        raise NotImplementedError
+
+    def _write(self, fd: int, data: bytes) -> int:
+        raise NotImplementedError
+
+    # --- the device thread -------------------------------------------------------------------------------
+
+    def _device_action(self, action: str, drive: int) -> None:
+        with self._lock:
+            if action == "reset":
+                self.mcu.reset()
+                # A power cycle loses the UART's half-received frame and the unsent FIFO too.
+                self._decoder, self._encoder = _make_codec(self._codec_name)
+                self._tx.clear()
+                self._tx_seq = 0
+            elif action == "stall":
+                self.mcu.stall(drive)
+            else:
+                self.mcu.unstall(drive)
+
+    def _new_session(self) -> None:
+        """A new host on the line (TCP connect): forget half-received and unsent bytes, keep the device."""
+        self._decoder, self._encoder = _make_codec(self._codec_name)
+        self._tx.clear()
+
+    def _advance_to(self, t_ns: int) -> None:
+        if t_ns > self._mcu_ns:
+            self.mcu.advance_ns(t_ns - self._mcu_ns)
+            self._mcu_ns = t_ns
+
+    def _send(self, messages: list[Message]) -> None:
+        if not messages or self.faults.silent:
+            return
+        fd = self._write_fd()
+        for message in messages:
+            data = self.faults.apply("tx", self._encoder.encode(message, self._tx_seq))
+            self._tx_seq = (self._tx_seq + 1) & 0xFFFF
+            if fd is None or len(self._tx) + len(data) > _TX_LIMIT:
+                self._tx_discarded += len(data)
+                continue
+            self._tx += data
+            self._frames_sent += 1
+            if isinstance(message, State):
+                self._states_sent += 1
+            elif isinstance(message, Nak):
+                self._naks_sent += 1
+
+    def _flush(self) -> None:
+        fd = self._write_fd()
+        if fd is None:
+            self._tx_discarded += len(self._tx)
+            self._tx.clear()
+            return
+        while self._tx:
+            try:
+                n = self._write(fd, bytes(self._tx))
+            except BlockingIOError:
+                return
+            except OSError as exc:
+                if exc.errno in (errno.EPIPE, errno.ECONNRESET, errno.EIO):
+                    self._tx_discarded += len(self._tx)
+                    self._tx.clear()
+                    return
+                raise
+            self._bytes_sent += n
+            del self._tx[:n]
+
+    def _period_ns(self) -> int | None:
+        rate = self._rate_override if self._rate_override is not None else self.mcu.rate_hz
+        return None if rate is None else round(1e9 / rate)
+
+    def _run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as exc:  # kept for stop() to re-raise in the owner's thread
+            self._error = exc
+
+    def _loop(self) -> None:
+        period: int | None = None
+        deadline: int | None = None
+        while not self._stopping.is_set():
+            with self._lock:
+                new_period = self._period_ns() if self.mcu.rate_hz is not None else None
+                rfds = [self._wake_r, *self._read_fds()]
+                wfd = self._write_fd() if self._tx else None
+            if new_period is None:
+                deadline = None
+            elif new_period != period or deadline is None:
+                deadline = time.perf_counter_ns() + new_period
+            period = new_period
+            now = time.perf_counter_ns()
+            timeout = _IDLE_WAIT_S if deadline is None else max(0, deadline - now) / 1e9
+            readable, _writable, _ = select.select(rfds, [] if wfd is None else [wfd], [], timeout)
+            if self._wake_r in readable:
+                with contextlib.suppress(BlockingIOError):
+                    os.read(self._wake_r, 64)
+            with self._lock:
+                # Timer first: a tick that fell due while we slept samples the drives at its own instant.
+                now = time.perf_counter_ns()
+                if deadline is not None and period is not None:
+                    if now - deadline > _MAX_BEHIND_PERIODS * period:
+                        skipped = (now - deadline) // period
+                        self._late_ticks += skipped
+                        deadline += skipped * period
+                    while deadline <= now and self.mcu.rate_hz is not None:
+                        self._advance_to(deadline)
+                        self._send([self.mcu.state()])
+                        deadline += period
+                for fd in readable:
+                    if fd != self._wake_r:
+                        self._receive(fd)
+                self._flush()
+
+    def _receive(self, fd: int) -> None:
+        data = self._on_readable(fd)
+        if not data:
+            return
+        self._bytes_received += len(data)
+        self._decoder.feed(self.faults.apply("rx", data))
+        self._advance_to(time.perf_counter_ns())
+        while (frame := self._decoder.next_frame()) is not None:
+            self._frames_received += 1
+            self._send(self.mcu.handle(frame))
+        # Intact frames the decoder could not turn into messages (unknown type, bad payload) are NAKed too.
+        while (refusal := self._decoder.next_refusal()) is not None:
+            self._send([refusal.nak()])
+
+
+def _make_codec(name: str) -> tuple[Any, Any]:
+    factory = getattr(protocol, "codec", None)  # TEMP until protocol.codec lands
+    if factory is not None:
+        return factory(name)  # type: ignore[no-any-return]
+    if name == "binary":
+        return protocol.Decoder(), protocol.Encoder()
+    raise ValueError(f"unknown codec {name!r}")
+
+
+class PtySimulator(_Simulator):
+    """The simulated STM32 on a pseudo-terminal: open `.port` with pyserial like a USB-serial device.
+
+    Args:
+        rate_hz: None: STATE at the rate CONFIG asks for (like the firmware). A number: the timer runs at
+            that rate whatever CONFIG says (CONFIG must still be sent to start it).
+        codec: ``"binary"`` or ``"text"``.
+        seed: seeds the ADC noise and the fault injector, so runs repeat.
+        calibration: the pots' true offsets and gains (default: the shipped calibration file).
+        initial_angles: (6,) rad, where the cranks rest at power-on.
+        servo: servo characteristics.
+        noise_counts: ADC noise, counts rms.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._master = -1
+        self._slave = -1
+        self._port = ""
+
+    @property
+    def port(self) -> str:
+        """Path of the pty's slave end (e.g. ``/dev/pts/7``) for the host to open."""
+        if not self._port:
+            raise SimulatorStateError("PtySimulator.port is only known after start()")
+        return self._port
+
+    def _open(self) -> None:
+        self._master, self._slave = os.openpty()
+        # Raw on both ends: no echo, no newline translation, no line editing, binary-transparent.
+        tty.setraw(self._master)
+        tty.setraw(self._slave)
+        os.set_blocking(self._master, False)
+        self._port = os.ttyname(self._slave)
+        # The slave stays open here for the simulator's life: otherwise the master reads EIO whenever no host
+        # has the port open, and a host could not close and reopen it (reconnect) without killing the device.
+
+    def _close(self) -> None:
+        os.close(self._master)
+        os.close(self._slave)
+        self._master = self._slave = -1
+
+    def _read_fds(self) -> list[int]:
+        return [self._master]
+
+    def _write_fd(self) -> int | None:
+        return self._master
+
+    def _on_readable(self, fd: int) -> bytes:
+        try:
+            return os.read(fd, _READ_SIZE)
+        except BlockingIOError:
+            return b""
+        except OSError as exc:
+            if exc.errno == errno.EIO:  # no slave open right now; cannot happen while we hold ours
+                return b""
+            raise
+
+    def _write(self, fd: int, data: bytes) -> int:
+        return os.write(fd, data)
+
+
+class TcpSimulator(_Simulator):
+    """The simulated STM32 behind a TCP socket, for the daemon's ``socket://host:port`` link.
+
+    One client at a time; a second one is accepted and closed at once. When the client goes away the
+    device keeps its state (enabled drives trip the watchdog, as on a real MCU whose host vanished);
+    the next client must send HELLO only if the device was reset meanwhile, but a HELLO is always welcome.
+
+    Args:
+        host: interface to listen on (keep it 127.0.0.1 in tests).
+        port: TCP port; 0 picks a free one (read `.address` after start).
+        **kwargs: as `PtySimulator`.
+    """
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._host = host
+        self._port_wanted = port
+        self._listener: socket.socket | None = None
+        self._client: socket.socket | None = None
+        self._address: tuple[str, int] | None = None
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """(host, port) the simulator listens on."""
+        if self._address is None:
+            raise SimulatorStateError("TcpSimulator.address is only known after start()")
+        return self._address
+
+    @property
+    def url(self) -> str:
+        """The pyserial URL that reaches this simulator: ``socket://host:port``."""
+        host, port = self.address
+        return f"socket://{host}:{port}"
+
+    def _open(self) -> None:
+        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        try:
+            listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            listener.bind((self._host, self._port_wanted))
+            listener.listen(4)
+        except OSError:
+            listener.close()
+            raise
+        listener.setblocking(False)
+        self._listener = listener
+        host, port = listener.getsockname()[:2]
+        self._address = (str(host), int(port))
+
+    def _close(self) -> None:
+        if self._client is not None:
+            self._client.close()
+            self._client = None
+        if self._listener is not None:
+            self._listener.close()
+            self._listener = None
+
+    def _read_fds(self) -> list[int]:
+        fds = [] if self._listener is None else [self._listener.fileno()]
+        if self._client is not None:
+            fds.append(self._client.fileno())
+        return fds
+
+    def _write_fd(self) -> int | None:
+        return None if self._client is None else self._client.fileno()
+
+    def _on_readable(self, fd: int) -> bytes:
+        if self._listener is not None and fd == self._listener.fileno():
+            self._accept()
+            return b""
+        assert self._client is not None
+        try:
+            data = self._client.recv(_READ_SIZE)
+        except BlockingIOError:
+            return b""
+        except OSError:
+            data = b""
+        if not data:  # the host hung up; the device keeps its state for the next one
+            self._client.close()
+            self._client = None
+            self._new_session()
+        return data
+
+    def _accept(self) -> None:
+        assert self._listener is not None
+        try:
+            conn, _ = self._listener.accept()
+        except BlockingIOError:
+            return
+        if self._client is not None:
+            conn.close()  # busy: one host at a time, like one USB cable
+            return
+        conn.setblocking(False)
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._client = conn
+        self._connections += 1
+        self._new_session()
+
+    def _write(self, fd: int, data: bytes) -> int:
+        assert self._client is not None
+        return self._client.send(data)
+
