@@ -1,0 +1,83 @@
+"""What a route can ask for: the controller of this app and, for commands, a valid bearer token.
+
+Both are async on purpose: FastAPI runs a plain `def` dependency in a worker thread, and the API has no
+blocking work that would justify one.
+"""
+
+from __future__ import annotations
+
+import hmac
+from collections.abc import Callable
+from typing import Annotated, Protocol
+
+from fastapi import Depends, HTTPException, Request, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from kinematics import Geometry, Pose
+from service.model import Event, GoalAccepted, StateSnapshot
+
+__all__ = ["ControllerAPI", "ControllerDep", "GeometryDep", "get_controller", "require_token"]
+
+
+class ControllerAPI(Protocol):
+    """The part of `service.controller.Controller` the REST API uses (see docs/architecture.md)."""
+
+    robot: str
+    geometry: Geometry
+
+    def snapshot(self) -> StateSnapshot: ...
+
+    async def enable(self) -> None: ...
+
+    async def disable(self) -> None: ...
+
+    async def stop(self) -> None: ...
+
+    async def reset(self) -> None: ...
+
+    async def submit_goal(
+        self, pose: Pose, *, duration: float | None = None, relative: bool = False
+    ) -> GoalAccepted: ...
+
+    def add_listener(
+        self,
+        *,
+        on_state: Callable[[StateSnapshot], None] | None = None,
+        on_event: Callable[[Event], None] | None = None,
+    ) -> Callable[[], None]: ...
+
+
+async def get_controller(request: Request) -> ControllerAPI:
+    controller: ControllerAPI = request.app.state.controller
+    return controller
+
+
+ControllerDep = Annotated[ControllerAPI, Depends(get_controller)]
+
+
+async def get_geometry(controller: ControllerDep) -> Geometry:
+    return controller.geometry
+
+
+GeometryDep = Annotated[Geometry, Depends(get_geometry)]
+
+# auto_error=False: a missing header is our 401 (with the WWW-Authenticate challenge), not HTTPBearer's 403.
+_bearer = HTTPBearer(
+    auto_error=False, description="Required on commands when the daemon has a token configured"
+)
+
+
+async def require_token(
+    request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
+) -> None:
+    """Refuse the request with 401 unless the app has no token or the request carries `Bearer <token>`."""
+    expected: str | None = request.app.state.token
+    if not expected:
+        return
+    # compare_digest so the comparison time does not tell an attacker how much of a guess was right.
+    if credentials is None or not hmac.compare_digest(credentials.credentials.encode(), expected.encode()):
+        raise HTTPException(
+            status_code=status.HTTP_401_UNAUTHORIZED,
+            detail={"error": "unauthorized", "message": "this command needs 'Authorization: Bearer <token>'"},
+            headers={"WWW-Authenticate": "Bearer"},
+        )

@@ -1,0 +1,67 @@
+"""Read-only endpoints: full state, measured pose, geometry, a health check. Never need a token."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException, status
+
+from service import views
+from service.api.deps import ControllerDep
+from service.api.schemas import CommandError, GeometryOut, HealthOut, PoseReadingOut, StateOut
+
+__all__ = ["router"]
+
+router = APIRouter(tags=["state"])
+
+
+@router.get(
+    "/v1/state", response_model=StateOut, summary="Everything the controller knows after its last tick"
+)
+async def get_state(controller: ControllerDep) -> dict[str, Any]:
+    return views.state_dict(controller.snapshot(), full=True)
+
+
+@router.get(
+    "/v1/pose",
+    response_model=PoseReadingOut,
+    summary="The latest measured pose (forward kinematics of the measured drive angles)",
+    responses={503: {"model": CommandError, "description": "No measurement yet (e.g. link disconnected)"}},
+)
+async def get_pose(controller: ControllerDep) -> dict[str, Any]:
+    snap = controller.snapshot()
+    reading = views.reading_dict(snap.measured)
+    if reading is None or snap.fk is None:
+        raise HTTPException(
+            status_code=status.HTTP_503_SERVICE_UNAVAILABLE,
+            detail={
+                "error": "no_measurement",
+                "message": f"no measured pose yet (mode {snap.mode.value}, "
+                f"link {'up' if snap.link.connected else 'down'})",
+            },
+        )
+    fk = views.state_dict(snap, full=True)["fk"]
+    return {
+        **reading,
+        "iterations": fk["iterations"],
+        "residual_mm": fk["residual_mm"],
+        "stamp": snap.stamp,
+        "sequence": snap.sequence,
+        "mode": snap.mode,
+    }
+
+
+@router.get(
+    "/v1/geometry", response_model=GeometryOut, summary="The robot's geometry in mm/deg and its home pose"
+)
+async def get_geometry(controller: ControllerDep) -> dict[str, Any]:
+    geometry = controller.geometry
+    return {**geometry.to_mapping(), "home": views.pose_dict(geometry.home)}
+
+
+@router.get(
+    "/healthz", response_model=HealthOut, summary="Liveness: the server answers and the controller runs"
+)
+async def healthz(controller: ControllerDep) -> dict[str, Any]:
+    snap = controller.snapshot()
+    return {"status": "ok", "mode": snap.mode, "connected": snap.link.connected}

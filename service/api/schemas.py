@@ -1,0 +1,268 @@
+"""Request and response bodies of the REST API, in the external units: millimetres, degrees, seconds.
+
+Every numeric field's description ends with its unit in brackets (``[mm]``, ``[deg]``, ``[s]``, ``[µs]``,
+``[Hz]``, ``[count]``, ``[fraction]``) so the OpenAPI page at /docs says what a number means; a test walks the
+schema for it. Inputs use finite floats only: NaN or infinity in a pose is refused with a 422 that names the
+field, before any controller code sees it.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, FiniteFloat
+
+from service.model import Mode
+
+__all__ = [
+    "ARMS",
+    "CommandError",
+    "DriveAngles",
+    "ErrorBody",
+    "FKOut",
+    "FaultOut",
+    "ForwardRequest",
+    "ForwardResponse",
+    "GeometryOut",
+    "GoalAcceptedOut",
+    "GoalOut",
+    "GoalRefused",
+    "GoalRefusedBody",
+    "GoalRequest",
+    "GoalTooFastBody",
+    "GoalTooFastError",
+    "HealthOut",
+    "InverseRequest",
+    "InverseResponse",
+    "LinkOut",
+    "LoopOut",
+    "ModeOut",
+    "PoseIn",
+    "PoseOut",
+    "PoseReadingOut",
+    "ReadingOut",
+    "StateOut",
+]
+
+ARMS = 6
+
+DriveAngles = Annotated[
+    list[FiniteFloat],
+    Field(
+        min_length=ARMS,
+        max_length=ARMS,
+        description="The six drive (crank) angles θi1, arm 0 first; 0 = crank level, positive lifts it [deg]",
+    ),
+]
+
+
+class _Strict(BaseModel):
+    # A misspelt key ("duraton") must be an error, not a silently ignored option.
+    model_config = ConfigDict(extra="forbid")
+
+
+class PoseIn(_Strict):
+    """Platform pose in the base frame; orientation R = Rz(yaw)·Ry(pitch)·Rx(roll) about fixed base axes."""
+
+    x: FiniteFloat = Field(description="Platform centre x in the base frame [mm]")
+    y: FiniteFloat = Field(description="Platform centre y in the base frame [mm]")
+    z: FiniteFloat = Field(description="Platform centre z above the base plate [mm]")
+    roll: FiniteFloat = Field(description="Rotation about the fixed base X axis, applied first [deg]")
+    pitch: FiniteFloat = Field(description="Rotation about the fixed base Y axis, applied second [deg]")
+    yaw: FiniteFloat = Field(description="Rotation about the fixed base Z axis, applied last [deg]")
+
+
+class PoseOut(BaseModel):
+    """Platform pose in the base frame; orientation R = Rz(yaw)·Ry(pitch)·Rx(roll) about fixed base axes."""
+
+    x: float = Field(description="Platform centre x in the base frame [mm]")
+    y: float = Field(description="Platform centre y in the base frame [mm]")
+    z: float = Field(description="Platform centre z above the base plate [mm]")
+    roll: float = Field(description="Rotation about the fixed base X axis, applied first [deg]")
+    pitch: float = Field(description="Rotation about the fixed base Y axis, applied second [deg]")
+    yaw: float = Field(description="Rotation about the fixed base Z axis, applied last [deg]")
+
+
+class GoalRequest(_Strict):
+    pose: PoseIn = Field(description="Goal pose; with relative=true, the offset to add to the current goal")
+    duration: FiniteFloat | None = Field(
+        default=None,
+        gt=0,
+        description="Stretch the motion to take this long; omitted = as fast as the limits allow [s]",
+    )
+    relative: bool = Field(
+        default=False,
+        description="Add the pose to the current goal: translation in base frame, rotation R_delta·R_goal",
+    )
+
+
+class GoalAcceptedOut(BaseModel):
+    id: str = Field(description="Goal id, also reported in the state's `goal` and in goal events")
+    duration: float = Field(description="Planned duration of the motion [s]")
+
+
+class ModeOut(BaseModel):
+    mode: Mode = Field(description="The controller's mode after the command")
+
+
+class ErrorBody(BaseModel):
+    error: str = Field(description="Machine-readable cause, e.g. not_enabled, fault_latched, not_connected")
+    message: str = Field(description="Human-readable explanation")
+
+
+class CommandError(BaseModel):
+    detail: ErrorBody
+
+
+class GoalRefusedBody(BaseModel):
+    error: Literal["unreachable", "drive_limit", "singular"] = Field(description="Why the path was refused")
+    arms: list[int] = Field(description="Offending arms, 0-based (arm 0 is the first) [count]")
+    reasons: list[str] = Field(description="One human-readable reason per offending arm")
+    at: float = Field(description="Where along the path it fails: 0 = start, 1 = goal [fraction]")
+    message: str = Field(description="Human-readable summary")
+
+
+class GoalRefused(BaseModel):
+    detail: GoalRefusedBody
+
+
+class GoalTooFastBody(BaseModel):
+    error: Literal["too_fast"]
+    limit: str = Field(description="The motion limit that makes the requested duration infeasible")
+    minimum_duration: float | None = Field(description="Fastest feasible duration, if known [s]")
+    message: str = Field(description="Human-readable explanation, including the fastest feasible duration")
+
+
+class GoalTooFastError(BaseModel):
+    detail: GoalTooFastBody
+
+
+class ReadingOut(BaseModel):
+    pose: PoseOut
+    drive_angles: list[float] = Field(description="The six drive angles θi1, arm 0 first [deg]")
+
+
+class LinkOut(BaseModel):
+    connected: bool = Field(description="Link to the MCU is up and the handshake is done")
+    port: str = Field(description="Serial device, pty or socket the link uses")
+    frames_rx: int = Field(description="Frames received [count]")
+    frames_tx: int = Field(description="Frames sent [count]")
+    crc_errors: int = Field(description="Received frames dropped for a bad CRC [count]")
+    framing_errors: int = Field(description="Received frames dropped for bad framing [count]")
+    dropped_bytes: int = Field(description="Bytes discarded while resynchronising [count]")
+    naks: int = Field(description="NAKs received from the MCU [count]")
+    reconnects: int = Field(description="Times the link was re-established [count]")
+
+
+class LoopOut(BaseModel):
+    target_rate_hz: float = Field(description="Configured control rate [Hz]")
+    rate_hz: float = Field(description="Measured control rate over the recent window [Hz]")
+    ticks: int = Field(description="Control ticks since start [count]")
+    overruns: int = Field(description="Ticks whose computation overran the period [count]")
+    jitter_p50_us: float = Field(description="Median tick-period jitter [µs]")
+    jitter_p99_us: float = Field(description="99th-percentile tick-period jitter [µs]")
+    jitter_max_us: float = Field(description="Largest tick-period jitter in the window [µs]")
+    compute_p50_us: float = Field(description="Median per-tick compute time [µs]")
+    compute_p99_us: float = Field(description="99th-percentile per-tick compute time [µs]")
+    compute_max_us: float = Field(description="Largest per-tick compute time in the window [µs]")
+
+
+class GoalOut(BaseModel):
+    id: str = Field(description="Goal id as returned by POST /v1/goal")
+    pose: PoseOut
+    duration: float = Field(description="Planned duration [s]")
+    progress: float = Field(description="Elapsed share of the duration, 0..1 [fraction]")
+
+
+class FKOut(BaseModel):
+    iterations: int = Field(description="Newton iterations of the forward kinematics [count]")
+    residual_mm: float = Field(description="Largest rod-length constraint violation after FK [mm]")
+
+
+class FaultOut(BaseModel):
+    code: str = Field(description="Machine-readable fault code")
+    message: str = Field(description="Human-readable explanation")
+
+
+class StateOut(BaseModel):
+    robot: str = Field(description="Robot name from the configuration")
+    stamp: float = Field(description="Host wall-clock time of the snapshot, since the Unix epoch [s]")
+    sequence: int = Field(description="Increments on every processed STATE frame [count]")
+    mode: Mode
+    measured: ReadingOut | None = Field(
+        description="Latest measured pose (from FK) and drive angles; null if none"
+    )
+    commanded: ReadingOut | None = Field(description="Latest commanded pose and drive angles; null if none")
+    tracking_error: float | None = Field(
+        description="Largest |commanded − measured| over the six drives; null when not commanding [deg]"
+    )
+    mcu_time_us: int | None = Field(description="MCU clock of the latest STATE frame [µs]")
+    link: LinkOut
+    loop: LoopOut
+    goal: GoalOut | None = Field(description="The goal in progress, or null")
+    fk: FKOut | None = Field(description="How the latest forward kinematics converged, or null")
+    fault: FaultOut | None = Field(description="The latched fault, or null")
+
+
+class PoseReadingOut(BaseModel):
+    pose: PoseOut = Field(description="Measured platform pose from forward kinematics")
+    drive_angles: list[float] = Field(description="Measured drive angles, arm 0 first [deg]")
+    iterations: int = Field(description="Newton iterations the forward kinematics took [count]")
+    residual_mm: float = Field(description="Largest rod-length constraint violation after FK [mm]")
+    stamp: float = Field(description="Host wall-clock time of the measurement, since the Unix epoch [s]")
+    sequence: int = Field(description="STATE frame sequence; advances with every new measurement [count]")
+    mode: Mode
+
+
+class InverseRequest(_Strict):
+    pose: PoseIn
+
+
+class InverseResponse(BaseModel):
+    drive_angles: list[float] = Field(description="The six drive angles θi1, arm 0 first [deg]")
+    joints: list[list[float]] = Field(
+        description="Per arm (arm 0 first) [θi1 drive, θi2 rod relative to crank in the crank plane, "
+        "θi3 rod out of the crank plane] [deg]"
+    )
+    iterations: int = Field(description="Solver iterations; 0 for the closed form [count]")
+
+
+class ForwardRequest(_Strict):
+    drive_angles: DriveAngles
+    seed: PoseIn | None = Field(
+        default=None,
+        description="Pose to start the Newton iteration from; omitted = the geometry's home pose",
+    )
+
+
+class ForwardResponse(BaseModel):
+    pose: PoseOut
+    iterations: int = Field(description="Newton iterations [count]")
+    residual_mm: float = Field(description="Largest rod-length constraint violation at the solution [mm]")
+
+
+class GeometryOut(BaseModel):
+    """The `[geometry]` table of the robot in mm/deg (the same keys as the TOML file), plus its home pose."""
+
+    # Kinematics owns the key set; let any key it adds through instead of silently dropping it.
+    model_config = ConfigDict(extra="allow")
+
+    base_radius: float | list[float] = Field(description="Radius of the drive axes on the base [mm]")
+    base_height: float | list[float] = Field(description="Height of the drive axes above the base plate [mm]")
+    crank_length: float | list[float] = Field(description="Crank length l1 [mm]")
+    rod_length: float | list[float] = Field(description="Rod length l2 [mm]")
+    platform_radius: float | list[float] = Field(description="Radius of the platform ball joints [mm]")
+    drive_angles: float | list[float] = Field(description="Azimuth ξi of each drive on the base [deg]")
+    crank_directions: float | list[float] = Field(description="Azimuth of each crank's swing plane [deg]")
+    platform_joint_angles: float | list[float] = Field(description="Azimuth ζi of each platform joint [deg]")
+    crank_branch: int = Field(
+        description="Which of the two crank IK solutions the robot is built in: -1 or +1"
+    )
+    drive_limits: list[float] = Field(description="Allowed drive angle range [min, max] [deg]")
+    home: PoseOut = Field(description="Home pose derived from the geometry")
+
+
+class HealthOut(BaseModel):
+    status: Literal["ok"]
+    mode: Mode
+    connected: bool = Field(description="Link to the MCU is up")
