@@ -1,3 +1,31 @@
-"""Kinematics of the 6-RSS rotary parallel robot: geometry, poses, inverse and forward kinematics."""
+"""Kinematics of the 6-RSS rotary parallel robot: geometry, poses, inverse and forward kinematics.
 
-__all__: list[str] = []
+Pure numpy/scipy, SI units (metres, radians) throughout; geometry files are millimetres and degrees.
+"""
+
+from ._errors import ForwardKinematicsDiverged, GeometryError, KinematicsError, PoseError, UnreachablePose
+from ._forward import FKSolution, crank_tips, forward
+from ._geometry import ARMS, Geometry
+from ._inverse import IKSolution, inverse, inverse_batch
+from ._jacobian import condition_number, jacobian
+from ._pose import Pose, rotation_from_rpy
+
+__all__ = [
+    "ARMS",
+    "FKSolution",
+    "ForwardKinematicsDiverged",
+    "Geometry",
+    "GeometryError",
+    "IKSolution",
+    "KinematicsError",
+    "Pose",
+    "PoseError",
+    "UnreachablePose",
+    "condition_number",
+    "crank_tips",
+    "forward",
+    "inverse",
+    "inverse_batch",
+    "jacobian",
+    "rotation_from_rpy",
+]

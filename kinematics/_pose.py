@@ -1,0 +1,175 @@
+"""Platform poses: position of the platform frame's origin and its orientation, in the base frame U0."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from ._errors import PoseError
+from ._types import FloatArray
+
+__all__ = ["Pose", "rotation_from_rpy"]
+
+
+def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
+    """Rotation matrix R = Rz(yaw) · Ry(pitch) · Rx(roll) (roll, pitch, yaw about the fixed base axes).
+
+    Written out rather than through ``scipy.spatial.transform.Rotation.from_euler("xyz", ...)``, which
+    gives the same matrix (the tests check it) but costs ~20 µs: this runs on every control tick.
+
+    Parameters
+    ----------
+    roll, pitch, yaw : float
+        Angles in radians about the base frame's x, y and z axes, applied in that order.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Maps platform-frame coordinates to base-frame coordinates.
+    """
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _vector(value: Any, shape: tuple[int, ...], name: str) -> FloatArray:
+    try:
+        array = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise PoseError(f"{name} must be numeric, got {value!r}") from exc
+    if array.shape != shape:
+        raise PoseError(f"{name} must have shape {shape}, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise PoseError(f"{name} must be finite, got {array.tolist()}")
+    return array
+
+
+def _frozen(array: FloatArray) -> FloatArray:
+    array.flags.writeable = False
+    return array
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Pose:
+    """Pose of the platform frame in the base frame U0.
+
+    The platform frame has its origin at the centre of the platform joints' circle and its z axis
+    along the platform normal; orientation is roll, pitch, yaw about the fixed base axes,
+    R = Rz(yaw) · Ry(pitch) · Rx(roll). The arrays are read-only.
+
+    Attributes
+    ----------
+    position : ndarray, shape (3,)
+        Origin of the platform frame in U0, metres.
+    rpy : ndarray, shape (3,)
+        Roll, pitch, yaw in radians.
+    rotation : ndarray, shape (3, 3)
+        R, mapping platform-frame vectors to U0 (derived from ``rpy``).
+    """
+
+    position: FloatArray
+    rpy: FloatArray
+    rotation: FloatArray = field(init=False)
+
+    def __post_init__(self) -> None:
+        position = _frozen(_vector(self.position, (3,), "position"))
+        rpy = _frozen(_vector(self.rpy, (3,), "rpy"))
+        object.__setattr__(self, "position", position)
+        object.__setattr__(self, "rpy", rpy)
+        object.__setattr__(self, "rotation", _frozen(rotation_from_rpy(*rpy.tolist())))
+
+    @classmethod
+    def _trusted(cls, position: FloatArray, rpy: FloatArray, rotation: FloatArray) -> Pose:
+        # The solvers build poses from arrays they own and already know to be finite; skipping the
+        # checks and the second trig evaluation keeps forward() cheap.
+        pose = object.__new__(cls)
+        object.__setattr__(pose, "position", _frozen(position))
+        object.__setattr__(pose, "rpy", _frozen(rpy))
+        object.__setattr__(pose, "rotation", _frozen(rotation))
+        return pose
+
+    @classmethod
+    def from_xyzrpy(cls, x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> Pose:
+        """Pose from a position in metres and roll, pitch, yaw in radians (R = Rz(yaw)·Ry(pitch)·Rx(roll))."""
+        return cls(np.array([x, y, z], dtype=np.float64), np.array([roll, pitch, yaw], dtype=np.float64))
+
+    @classmethod
+    def from_rotation_matrix(cls, position: Any, rotation: Any) -> Pose:
+        """Pose from a position (3,) in metres and a rotation matrix (3, 3) mapping platform to base.
+
+        Raises
+        ------
+        PoseError
+            If ``rotation`` is not orthonormal with determinant +1 (to 1e-9).
+        """
+        matrix = _vector(rotation, (3, 3), "rotation")
+        if not np.allclose(matrix @ matrix.T, np.eye(3), atol=1e-9) or np.linalg.det(matrix) <= 0.0:
+            raise PoseError(f"rotation is not a proper rotation matrix: {matrix.tolist()}")
+        rpy = Rotation.from_matrix(matrix).as_euler("xyz")
+        return cls(_vector(position, (3,), "position"), rpy)
+
+    @classmethod
+    def from_matrix(cls, transform: Any) -> Pose:
+        """Pose from a homogeneous transform (4, 4), base_from_platform, translation in metres."""
+        matrix = _vector(transform, (4, 4), "transform")
+        if not np.allclose(matrix[3], [0.0, 0.0, 0.0, 1.0]):
+            raise PoseError(f"transform's last row must be [0, 0, 0, 1], got {matrix[3].tolist()}")
+        return cls.from_rotation_matrix(matrix[:3, 3], matrix[:3, :3])
+
+    @classmethod
+    def from_quaternion(cls, position: Any, quaternion: Any) -> Pose:
+        """Pose from a position (3,) in metres and a unit quaternion (4,) in scalar-last order (x, y, z, w).
+
+        Raises
+        ------
+        PoseError
+            If the quaternion's norm is not 1 (to 1e-6): a silently normalised typo is worse than an error.
+        """
+        quat = _vector(quaternion, (4,), "quaternion")
+        if abs(float(np.linalg.norm(quat)) - 1.0) > 1e-6:
+            raise PoseError(f"quaternion must have unit norm, got {quat.tolist()}")
+        rpy = Rotation.from_quat(quat).as_euler("xyz")
+        return cls(_vector(position, (3,), "position"), rpy)
+
+    def xyzrpy(self) -> FloatArray:
+        """The pose as ``[x, y, z, roll, pitch, yaw]``, shape (6,), metres and radians (a new array)."""
+        return np.concatenate((self.position, self.rpy))
+
+    def quaternion(self) -> FloatArray:
+        """Orientation as a unit quaternion, shape (4,), scalar-last (x, y, z, w), sign chosen with w ≥ 0."""
+        quat: FloatArray = Rotation.from_matrix(self.rotation).as_quat(canonical=True)
+        return quat
+
+    def matrix(self) -> FloatArray:
+        """Homogeneous transform base_from_platform, shape (4, 4), translation in metres."""
+        transform = np.eye(4)
+        transform[:3, :3] = self.rotation
+        transform[:3, 3] = self.position
+        return transform
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Pose):
+            return NotImplemented
+        return bool(np.array_equal(self.position, other.position) and np.array_equal(self.rpy, other.rpy))
+
+    def __hash__(self) -> int:
+        return hash((self.position.tobytes(), self.rpy.tobytes()))
+
+    def __repr__(self) -> str:
+        x, y, z = (1000.0 * self.position).tolist()
+        roll, pitch, yaw = np.degrees(self.rpy).tolist()
+        return (
+            f"Pose(x={x:.3f} mm, y={y:.3f} mm, z={z:.3f} mm, "
+            f"roll={roll:.3f}°, pitch={pitch:.3f}°, yaw={yaw:.3f}°)"
+        )

@@ -1,0 +1,3 @@
+"""Package data: the default geometry (``default.toml``)."""
+
+__all__: list[str] = []
