@@ -1,21 +1,124 @@
-"""The `hexapod` command line."""
+"""The `hexapod` command line: the daemon, the simulator, configuration checks and client commands."""
 
 from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
+
+from service import bus, client
+from service.config import ConfigError, DaemonConfig, load_config, parse_host_port
+from service.sim import cli as sim_cli
+
+__all__ = ["build_parser", "main"]
+
+
+def _add_serve(subparsers: Any) -> None:
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        "serve",
+        help="run the control daemon",
+        description="Run the control daemon. Flags override the configuration file; without either, the daemon "
+        "runs on the built-in simulated STM32 with HTTP on 127.0.0.1:8000.",
+    )
+    p.add_argument("--config", metavar="FILE", help="TOML configuration file (see deploy/hexapod.toml)")
+    p.add_argument("--link", metavar="URL", help="sim://, socket://HOST:PORT or a serial device path")
+    p.add_argument("--baud", type=int, help="serial baud rate for a device path")
+    p.add_argument("--codec", choices=["binary", "text"], help="wire encoding")
+    p.add_argument("--http", metavar="HOST:PORT", help="REST API bind address (default 127.0.0.1:8000)")
+    p.add_argument("--token", help="require 'Authorization: Bearer TOKEN' on POST requests")
+    p.add_argument("--robot", metavar="NAME", help="robot name, namespaces the Zenoh keys (default 'default')")
+    p.add_argument("--rate", type=int, metavar="HZ", help="control loop rate (default 500)")
+    p.add_argument("--zenoh-mode", choices=["peer", "client", "router"], help="Zenoh session mode")
+    p.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT",
+                   help="Zenoh listen endpoint (repeatable; default tcp/127.0.0.1:7447)")
+    p.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to")
+    p.add_argument("--no-zenoh", action="store_true", help="do not publish on Zenoh")
+    p.add_argument("--geometry", metavar="FILE", help="robot geometry TOML (mm, deg)")
+    p.add_argument("--calibration", metavar="FILE", help="potentiometer calibration TOML")
+    p.add_argument("--log-level", choices=["debug", "info", "warning", "error"])
+    p.add_argument("--log-format", choices=["text", "json"])
+    p.set_defaults(func=_serve)
+
+
+def config_from_args(args: argparse.Namespace) -> DaemonConfig:
+    cfg = load_config(args.config)
+    overrides: dict[str, Any] = {
+        "link.url": args.link,
+        "link.baud": args.baud,
+        "link.codec": args.codec,
+        "http.token": args.token,
+        "robot": args.robot,
+        "loop.rate_hz": args.rate,
+        "zenoh.mode": args.zenoh_mode,
+        "zenoh.listen": args.zenoh_listen,
+        "zenoh.connect": args.zenoh_connect,
+        "zenoh.enabled": False if args.no_zenoh else None,
+        "geometry.file": args.geometry,
+        "calibration.file": args.calibration,
+        "log.level": args.log_level,
+        "log.format": args.log_format,
+    }
+    if args.http:
+        host, port = parse_host_port(args.http, what="--http")
+        overrides["http.host"], overrides["http.port"] = host, port
+    return cfg.with_overrides(overrides)
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from service.daemon import run_daemon  # the daemon pulls in uvicorn, zenoh...: only when serving
+
+    try:
+        cfg = config_from_args(args)
+    except ConfigError as exc:
+        print(f"hexapod serve: {exc}", file=sys.stderr)
+        return 2
+    return run_daemon(cfg, config_path=args.config)
+
+
+def _add_check_config(subparsers: Any) -> None:
+    p: argparse.ArgumentParser = subparsers.add_parser(
+        "check-config", help="validate a configuration file (and the geometry and calibration it names)"
+    )
+    p.add_argument("file", metavar="FILE")
+    p.set_defaults(func=_check_config)
+
+
+def _check_config(args: argparse.Namespace) -> int:
+    from service.daemon import load_parts
+
+    try:
+        cfg = load_config(args.file)
+        geometry, _, _ = load_parts(cfg)
+    except ValueError as exc:  # ConfigError, GeometryError, calibration and limit errors are all ValueErrors
+        print(f"{args.file}: {exc}", file=sys.stderr)
+        return 1
+    print(
+        f"{args.file}: ok (robot {cfg.robot!r}, link {cfg.link.url}, http {cfg.http.host}:{cfg.http.port}, "
+        f"{cfg.loop.rate_hz} Hz, geometry {cfg.geometry.file or 'built-in'}, "
+        f"home z {geometry.home.position[2] * 1000:.1f} mm)"
+    )
+    return 0
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hexapod", description="Control daemon for 6-RSS rotary parallel robots.")
-    parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_serve(sub)
+    sim_cli.add_parser(sub)
+    sub.choices["sim"].set_defaults(func=sim_cli.run)
+    _add_check_config(sub)
+    client.add_parsers(sub)
+    for name in ("state", "move", "enable", "disable", "stop", "reset"):
+        sub.choices[name].set_defaults(func=client.run)
+    bus.add_parser(sub)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    parser.parse_args(argv)
-    return 0
+    args = parser.parse_args(argv)
+    result: int = args.func(args)
+    return result
 
 
 if __name__ == "__main__":

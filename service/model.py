@@ -85,6 +85,10 @@ class LoopStats:
     compute_p50: float = 0.0
     compute_p99: float = 0.0
     compute_max: float = 0.0
+    missed: int = 0  # STATE frames that never arrived (gaps in the MCU's timestamps)
+    latency_p50: float = 0.0  # STATE received -> SETPOINT written
+    latency_p99: float = 0.0
+    latency_max: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

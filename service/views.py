@@ -85,6 +85,10 @@ def _loop_dict(loop: LoopStats) -> dict[str, Any]:
         "compute_p50_us": loop.compute_p50 * _S_TO_US,
         "compute_p99_us": loop.compute_p99 * _S_TO_US,
         "compute_max_us": loop.compute_max * _S_TO_US,
+        "missed": loop.missed,
+        "latency_p50_us": loop.latency_p50 * _S_TO_US,
+        "latency_p99_us": loop.latency_p99 * _S_TO_US,
+        "latency_max_us": loop.latency_max * _S_TO_US,
     }
 
 

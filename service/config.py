@@ -1,0 +1,177 @@
+"""The daemon's configuration: a TOML file (millimetres, degrees), overridden by command-line flags.
+
+Every key has a safe default, so no file at all means: the simulated STM32, HTTP on 127.0.0.1:8000, Zenoh peer on
+tcp/127.0.0.1:7447 with multicast scouting off, 500 Hz. Unknown keys are errors (a typo must not silently fall back to
+a default on a robot), and every error names the key it is about.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+__all__ = [
+    "CalibrationSection",
+    "ConfigError",
+    "DaemonConfig",
+    "GeometrySection",
+    "HttpSection",
+    "LimitsSection",
+    "LinkSection",
+    "LogSection",
+    "LoopSection",
+    "ZenohSection",
+    "load_config",
+    "parse_host_port",
+]
+
+
+class ConfigError(ValueError):
+    """A configuration file or flag is wrong; the message names the key."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class LinkSection(_Section):
+    url: str = Field("sim://", description="sim://, socket://HOST:PORT, or a serial device path such as /dev/ttyACM0")
+    baud: int = Field(1_000_000, gt=0, description="serial baud rate (ignored by sim:// and socket://)")
+    codec: Literal["binary", "text"] = Field("binary", description="wire encoding: binary frames or bring-up text")
+    reconnect_min_s: float = Field(0.2, gt=0, description="first reconnect delay, s")
+    reconnect_max_s: float = Field(5.0, gt=0, description="longest reconnect delay, s")
+    handshake_timeout_s: float = Field(1.0, gt=0, description="how long to wait for HELLO and the first STATE, s")
+
+
+class HttpSection(_Section):
+    host: str = Field("127.0.0.1", description="bind address of the REST API")
+    port: int = Field(8000, ge=0, le=65535, description="TCP port of the REST API (0: any free port)")
+    token: str = Field("", description="if set, POST requests need 'Authorization: Bearer <token>'")
+
+
+class LoopSection(_Section):
+    rate_hz: int = Field(500, ge=1, le=5000, description="control loop rate: the MCU sends STATE at this rate, Hz")
+    watchdog_ms: int = Field(100, ge=1, le=60000, description="MCU watchdog: drives off without SETPOINTs, ms")
+    tracking_error_deg: float = Field(5.0, gt=0, description="largest commanded-vs-measured drive error, deg")
+    tracking_error_time_s: float = Field(0.2, gt=0, description="how long the error may exceed it before a fault, s")
+    stale_periods: float = Field(3, gt=0, description="no STATE for this many periods: fault (stale MCU)")
+    stale_min_ms: float = Field(50.0, gt=0, description="but never less than this, ms (host scheduling noise)")
+
+
+class ZenohSection(_Section):
+    mode: Literal["peer", "client", "router"] = Field("peer", description="Zenoh session mode")
+    listen: tuple[str, ...] = Field(("tcp/127.0.0.1:7447",), description="Zenoh listen endpoints")
+    connect: tuple[str, ...] = Field((), description="Zenoh endpoints to connect to (e.g. a router)")
+    multicast_scouting: bool = Field(False, description="Zenoh multicast scouting (off: explicit endpoints only)")
+    state_decimation: int = Field(1, ge=1, description="publish every Nth state sample")
+    enabled: bool = Field(True, description="publish on Zenoh at all")
+
+
+class LimitsSection(_Section):
+    linear_speed_mm_s: float = Field(100.0, gt=0, description="mm/s")
+    linear_accel_mm_s2: float = Field(500.0, gt=0, description="mm/s²")
+    angular_speed_deg_s: float = Field(90.0, gt=0, description="deg/s")
+    angular_accel_deg_s2: float = Field(450.0, gt=0, description="deg/s²")
+    drive_speed_deg_s: float = Field(300.0, gt=0, description="deg/s, per drive")
+    max_condition: float = Field(1e3, gt=1, description="largest Jacobian condition number along a path")
+
+
+class GeometrySection(_Section):
+    file: str = Field("", description="robot geometry TOML (mm, deg); empty: the built-in default robot")
+
+
+class CalibrationSection(_Section):
+    file: str = Field("", description="potentiometer calibration TOML; empty: the built-in one (matches the sim)")
+
+
+class LogSection(_Section):
+    level: Literal["debug", "info", "warning", "error"] = Field("info", description="log level")
+    format: Literal["text", "json"] = Field("text", description="one line per event: text or JSON")
+
+
+class DaemonConfig(_Section):
+    robot: str = Field("default", description="robot name: namespaces the Zenoh keys hexapod/<robot>/...")
+    link: LinkSection = LinkSection()
+    http: HttpSection = HttpSection()
+    loop: LoopSection = LoopSection()
+    zenoh: ZenohSection = ZenohSection()
+    limits: LimitsSection = LimitsSection()
+    geometry: GeometrySection = GeometrySection()
+    calibration: CalibrationSection = CalibrationSection()
+    log: LogSection = LogSection()
+
+    @field_validator("robot")
+    @classmethod
+    def _robot_name(cls, v: str) -> str:
+        # The name becomes a Zenoh key segment: keep it to characters that cannot form wildcards or separators.
+        if not re.fullmatch(r"[A-Za-z0-9_-]{1,64}", v):
+            raise ValueError("must be 1-64 letters, digits, '-' or '_'")
+        return v
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> DaemonConfig:
+        """Apply dotted-key overrides (``{"link.url": "sim://"}``), as the command line does; validated again."""
+        data = self.model_dump()
+        for dotted, value in overrides.items():
+            if value is None:
+                continue
+            node = data
+            *parents, leaf = dotted.split(".")
+            for p in parents:
+                node = node[p]
+            node[leaf] = value
+        return _validate(data)
+
+
+def _location(loc: Sequence[int | str]) -> str:
+    return ".".join(str(part) for part in loc) or "<root>"
+
+
+def _validate(data: Mapping[str, Any]) -> DaemonConfig:
+    try:
+        return DaemonConfig.model_validate(data)
+    except ValidationError as exc:
+        lines = []
+        for err in exc.errors():
+            msg = "unknown key" if err["type"] == "extra_forbidden" else err["msg"]
+            lines.append(f"{_location(err['loc'])}: {msg}")
+        raise ConfigError("invalid configuration: " + "; ".join(lines)) from exc
+
+
+def load_config(path: str | Path | None) -> DaemonConfig:
+    """Read and validate a configuration file; ``None`` gives the defaults.
+
+    Raises:
+        ConfigError: the file cannot be read or parsed, or a key is unknown or out of range (the message names it).
+    """
+    if path is None:
+        return DaemonConfig()
+    p = Path(path)
+    try:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror or exc}") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from exc
+    cfg = _validate(raw)
+    # Relative geometry/calibration paths are relative to the file that names them, not to the working directory.
+    base = p.resolve().parent
+    updates: dict[str, Any] = {}
+    for key in ("geometry", "calibration"):
+        f = getattr(cfg, key).file
+        if f and not Path(f).is_absolute():
+            updates[f"{key}.file"] = str(base / f)
+    return cfg.with_overrides(updates) if updates else cfg
+
+
+def parse_host_port(text: str, *, what: str) -> tuple[str, int]:
+    """``"127.0.0.1:8000"`` → ``("127.0.0.1", 8000)``; ``[::1]:8000`` works too."""
+    m = re.fullmatch(r"\[?([^\[\]]+?)\]?:(\d{1,5})", text.strip())
+    if not m or not 0 <= int(m.group(2)) <= 65535:
+        raise ConfigError(f"{what}: expected HOST:PORT, got {text!r}")
+    return m.group(1), int(m.group(2))
+

@@ -1,0 +1,757 @@
+"""The daemon's core: the mode machine and the control loop, one tick per STATE frame from the MCU.
+
+The MCU's timer paces everything: each STATE it sends is answered at once with a SETPOINT (IK of the trajectory
+sampled at the MCU's own timestamp), and then measured — calibration, forward kinematics, snapshot, listeners. No host
+timer sits at the sampling point, so asyncio's ~1 ms timer granularity never shows in the loop.
+
+All state is touched on one event loop (the one `start()` ran on). The public coroutines may be awaited from another
+loop (the HTTP server's, if the core runs in its own thread): they hop over with `run_coroutine_threadsafe`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+import uuid
+from collections.abc import Callable, Coroutine
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import numpy as np
+
+from kinematics import (
+    ForwardKinematicsDiverged,
+    Geometry,
+    KinematicsError,
+    Pose,
+    UnreachablePose,
+    forward,
+    inverse,
+)
+from protocol import (
+    PROTOCOL_VERSION,
+    ClearFault,
+    Config,
+    Disable,
+    Enable,
+    FaultCode,
+    Frame,
+    Hello,
+    HelloReply,
+    Nak,
+    NakReason,
+    ProtocolError,
+    Setpoint,
+    State,
+    check_hello_reply,
+)
+from service.calibration import Calibration
+from service.link import Link, LinkError
+from service.loopstats import LoopRecorder
+from service.model import (
+    ControllerError,
+    Event,
+    EventKind,
+    FaultInfo,
+    FaultLatched,
+    FKInfo,
+    GoalAccepted,
+    GoalInfo,
+    LinkStats,
+    Mode,
+    NotConnected,
+    NotEnabled,
+    PoseReading,
+    StateSnapshot,
+)
+from service.reconnect import Backoff
+from service.trajectory import MotionLimits, Trajectory, Twist, compose_relative, plan, stop_trajectory
+
+__all__ = ["Controller", "ControllerSettings"]
+
+log = logging.getLogger(__name__)
+
+T = TypeVar("T")
+_MCU_CLOCK_WRAP = 1 << 32  # STATE.mcu_time_us is a u32: it wraps every 71.6 minutes
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerSettings:
+    """What the controller needs from the configuration, in SI units."""
+
+    robot: str = "default"
+    rate_hz: int = 500
+    watchdog_ms: int = 100
+    tracking_error: float = math.radians(10.0)
+    tracking_error_time: float = 0.25
+    stale_periods: float = 3.0
+    stale_min: float = 0.05
+    handshake_timeout: float = 1.0
+    reconnect_min: float = 0.2
+    reconnect_max: float = 5.0
+    baud: int = 1_000_000
+    codec: str = "binary"
+
+
+class HandshakeError(ConnectionError):
+    """The MCU did not answer HELLO/CONFIG as the protocol says."""
+
+
+class Controller:
+    """Owns the link to the MCU, the mode machine and the control loop. See docs/architecture.md."""
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        geometry: Geometry,
+        calibration: Calibration,
+        limits: MotionLimits,
+        settings: ControllerSettings = ControllerSettings(),
+    ) -> None:
+        self.url = url
+        self.robot = settings.robot
+        self.geometry = geometry
+        self.calibration = calibration
+        self.limits = limits
+        self.settings = settings
+        self.period = 1.0 / settings.rate_hz
+        # A host without real-time scheduling cannot promise 3 periods (6 ms at 500 Hz): GC pauses and GIL
+        # hand-offs alone exceed that (docs/performance.md). The floor keeps a slow host from faulting a live MCU.
+        self.stale_timeout = max(settings.stale_periods * self.period, settings.stale_min)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._supervisor: asyncio.Task[None] | None = None
+        self._closing = False
+        self._link: Link | None = None
+        self._lost: asyncio.Future[Exception | None] | None = None
+        self._hello: asyncio.Future[HelloReply] | None = None
+        self._first_state: asyncio.Future[State] | None = None
+        self._enabled_ack: asyncio.Future[None] | None = None
+        self._stale_timer: asyncio.TimerHandle | None = None
+        self._dead_timer: asyncio.TimerHandle | None = None
+        self._reconnects = 0
+        self._naks = 0
+        self._connected_once = False
+        self._last_tick = 0.0
+
+        self._mode = Mode.DISCONNECTED
+        self._fault: FaultInfo | None = None
+        self._sequence = 0
+        self._recorder = LoopRecorder(settings.rate_hz)
+        self._mcu_raw: int | None = None
+        self._mcu_clock = 0.0  # seconds, unwrapped
+
+        self._measured: PoseReading | None = None
+        self._measured_pose: Pose = geometry.home
+        self._fk: FKInfo | None = None
+        self._mcu_time_us: int | None = None
+
+        # Commanded side; only meaningful while enabled.
+        self._cmd_pose: Pose | None = None
+        self._cmd_twist: Twist = Twist.zero()
+        self._cmd_joints: np.ndarray | None = None
+        self._cmd_angles: np.ndarray | None = None
+        self._cmd_time = 0.0  # MCU clock of the last command tick
+        self._trajectory: Trajectory | None = None
+        self._traj_t0 = 0.0
+        self._goal: tuple[str, Pose] | None = None
+        self._over_error_since: float | None = None
+
+        self._state_listeners: list[Callable[[StateSnapshot], None]] = []
+        self._event_listeners: list[Callable[[Event], None]] = []
+        self._latency_observers: list[Callable[[float], None]] = []
+        self._snapshot = self._build_snapshot()
+
+    # ------------------------------------------------------------------ lifecycle
+
+    async def start(self) -> None:
+        """Start connecting (in the background). Never moves the robot: drives stay off until `enable()`."""
+        self._loop = asyncio.get_running_loop()
+        self._supervisor = asyncio.create_task(self._supervise(), name=f"hexapod-{self.robot}-link")
+
+    async def close(self) -> None:
+        """Drives off, link closed. Safe to call twice."""
+        await self._on_core(self._close)
+
+    async def _close(self) -> None:
+        self._closing = True
+        link = self._link
+        if link is not None and link.is_open:
+            await self._disable()
+            # Let the DISABLE reach the wire before the fd goes away.
+            await asyncio.sleep(0.02)
+        if self._supervisor is not None:
+            self._supervisor.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._supervisor
+        self._drop_link()
+
+    # ------------------------------------------------------------------ public API
+
+    def snapshot(self) -> StateSnapshot:
+        return self._snapshot
+
+    @property
+    def mode(self) -> Mode:
+        return self._mode
+
+    def is_healthy(self, max_age: float) -> bool:
+        """True while the loop does its job: STATE frames handled within `max_age` s, or the link supervisor
+        retrying (disconnected) or holding a fault. A control loop that stopped handling frames is not healthy."""
+        if self._supervisor is None or self._supervisor.done():
+            return False
+        if self._mode in (Mode.DISCONNECTED, Mode.FAULT):
+            return True
+        return time.monotonic() - self._last_tick < max_age
+
+    def add_listener(
+        self,
+        *,
+        on_state: Callable[[StateSnapshot], None] | None = None,
+        on_event: Callable[[Event], None] | None = None,
+    ) -> Callable[[], None]:
+        if on_state is not None:
+            self._state_listeners.append(on_state)
+        if on_event is not None:
+            self._event_listeners.append(on_event)
+
+        def remove() -> None:
+            if on_state is not None and on_state in self._state_listeners:
+                self._state_listeners.remove(on_state)
+            if on_event is not None and on_event in self._event_listeners:
+                self._event_listeners.remove(on_event)
+
+        return remove
+
+    def add_latency_observer(self, observer: Callable[[float], None]) -> None:
+        """Called with every response latency (STATE received → SETPOINT written), in seconds."""
+        self._latency_observers.append(observer)
+
+    async def enable(self) -> None:
+        await self._on_core(self._enable)
+
+    async def disable(self) -> None:
+        await self._on_core(self._disable)
+
+    async def stop(self) -> None:
+        await self._on_core(self._stop)
+
+    async def reset(self) -> None:
+        await self._on_core(self._reset)
+
+    async def submit_goal(
+        self, pose: Pose, *, duration: float | None = None, relative: bool = False
+    ) -> GoalAccepted:
+        async def go() -> GoalAccepted:
+            return self._submit_goal(pose, duration, relative)
+
+        return await self._on_core(go)
+
+    async def _on_core(self, fn: Callable[[], Coroutine[Any, Any, T]]) -> T:
+        loop = self._loop
+        if loop is None or loop is asyncio.get_running_loop():
+            return await fn()
+        return await asyncio.wrap_future(asyncio.run_coroutine_threadsafe(fn(), loop))
+
+    # ------------------------------------------------------------------ commands (on the core's loop)
+
+    def _require_connected(self) -> Link:
+        if self._mode is Mode.DISCONNECTED or self._link is None or not self._link.is_open:
+            raise NotConnected(f"not connected to the MCU at {self.url}")
+        return self._link
+
+    async def _enable(self) -> None:
+        link = self._require_connected()
+        if self._mode is Mode.FAULT:
+            raise FaultLatched(self._fault_text())
+        if self._mode in (Mode.ENABLED, Mode.MOVING):
+            return
+        measured = self._measured
+        if measured is None:
+            raise NotConnected("no measurement from the MCU yet")
+        angles = np.array(measured.drive_angles)
+        try:
+            joints = inverse(self.geometry, measured.pose).joints
+        except UnreachablePose as exc:
+            raise ControllerError(f"cannot enable at the measured pose: {exc}") from exc
+        lo, hi = self.geometry.drive_limits
+        if np.any(angles < lo) or np.any(angles > hi):
+            bad = [i for i, a in enumerate(angles) if not lo <= a <= hi]
+            raise ControllerError(
+                f"cannot enable: drive(s) {bad} outside the drive limits "
+                f"[{math.degrees(lo):.1f}°, {math.degrees(hi):.1f}°]; move the platform back by hand"
+            )
+        # Commanded starts exactly where the robot is, so nothing jumps.
+        self._cmd_pose = measured.pose
+        self._cmd_twist = Twist.zero()
+        self._cmd_joints = joints
+        self._cmd_angles = angles
+        self._trajectory = None
+        self._goal = None
+        self._over_error_since = None
+        assert self._loop is not None
+        self._enabled_ack = self._loop.create_future()
+        link.send(Enable())
+        self._set_mode(Mode.ENABLED, "enabled by request")
+        try:
+            await asyncio.wait_for(asyncio.shield(self._enabled_ack), self.settings.handshake_timeout)
+        except TimeoutError as exc:
+            self._disable_drives()
+            if self._mode is not Mode.FAULT:
+                self._set_mode(Mode.DISABLED, "MCU did not confirm ENABLE")
+            raise ControllerError("the MCU did not confirm ENABLE in time") from exc
+        finally:
+            self._enabled_ack = None
+
+    async def _disable(self) -> None:
+        self._disable_drives()
+        if self._mode in (Mode.ENABLED, Mode.MOVING):
+            self._finish_goal("disabled")
+            self._set_mode(Mode.DISABLED, "disabled by request")
+
+    async def _stop(self) -> None:
+        if self._mode not in (Mode.ENABLED, Mode.MOVING):
+            raise self._not_enabled_error()
+        if self._mode is Mode.MOVING and self._cmd_pose is not None:
+            self._trajectory = stop_trajectory(self._cmd_pose, self._cmd_twist, self.limits)
+            self._traj_t0 = self._cmd_time
+            self._finish_goal("stopped")
+
+    async def _reset(self) -> None:
+        if self._mode is not Mode.FAULT:
+            return
+        link = self._link
+        if link is not None and link.is_open:
+            link.send(ClearFault())
+            link.send(Disable())
+            self._fault = None
+            self._set_mode(Mode.DISABLED, "fault cleared by request")
+        else:
+            self._fault = None
+            self._set_mode(Mode.DISCONNECTED, "fault cleared; link down")
+
+    def _submit_goal(self, pose: Pose, duration: float | None, relative: bool) -> GoalAccepted:
+        if self._mode not in (Mode.ENABLED, Mode.MOVING) or self._cmd_pose is None:
+            raise self._not_enabled_error()
+        target = compose_relative(self._goal[1] if self._goal else self._cmd_pose, pose.xyzrpy()) if relative else pose
+        trajectory = plan(
+            self.geometry, self._cmd_pose, target, self.limits, start_twist=self._cmd_twist, duration=duration
+        )
+        goal_id = uuid.uuid4().hex[:12]
+        if self._goal is not None:
+            self._emit(EventKind.GOAL_REPLACED, id=self._goal[0], by=goal_id)
+        # The new path starts at the last commanded pose and velocity at the last command tick: no jump.
+        self._trajectory = trajectory
+        self._traj_t0 = self._cmd_time
+        self._goal = (goal_id, target)
+        self._emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=trajectory.duration)
+        self._set_mode(Mode.MOVING, f"goal {goal_id}")
+        return GoalAccepted(goal_id, trajectory.duration)
+
+    def _not_enabled_error(self) -> ControllerError:
+        if self._mode is Mode.FAULT:
+            return FaultLatched(self._fault_text())
+        if self._mode is Mode.DISCONNECTED:
+            return NotConnected(f"not connected to the MCU at {self.url}")
+        return NotEnabled(f"drives are not enabled (mode {self._mode.value}); POST /v1/enable first")
+
+    def _fault_text(self) -> str:
+        f = self._fault
+        return f"fault latched: {f.code}: {f.message}; POST /v1/reset clears it" if f else "fault latched"
+
+    # ------------------------------------------------------------------ connection supervision
+
+    async def _supervise(self) -> None:
+        backoff = Backoff(self.settings.reconnect_min, self.settings.reconnect_max)
+        while not self._closing:
+            try:
+                await self._connect_once(backoff)
+            except asyncio.CancelledError:
+                raise
+            except (LinkError, HandshakeError, ProtocolError, OSError) as exc:
+                log.warning("link %s: %s", self.url, exc)
+            except Exception:
+                log.exception("link %s: unexpected error", self.url)
+            self._drop_link()
+            if self._closing:
+                break
+            if self._mode is not Mode.DISCONNECTED:
+                self._set_mode(Mode.DISCONNECTED, "link lost")
+            await asyncio.sleep(backoff.next_delay())
+
+    async def _connect_once(self, backoff: Backoff) -> None:
+        loop = asyncio.get_running_loop()
+        self._lost = loop.create_future()
+        self._hello = loop.create_future()
+        self._first_state = loop.create_future()
+        lost = self._lost
+        link = Link(
+            self.url,
+            baud=self.settings.baud,
+            codec_name=self.settings.codec,
+            on_frame=self._on_frame,
+            on_lost=self._on_lost,
+        )
+        await link.open()
+        self._link = link
+        timeout = self.settings.handshake_timeout
+        link.send(Hello(*PROTOCOL_VERSION))
+        reply = await self._await_or_lost(self._hello, timeout, "HELLO reply")
+        check_hello_reply(reply)
+        if reply.channels != 6:
+            raise HandshakeError(f"MCU reports {reply.channels} channels; this robot needs 6")
+        self._mcu_raw = None
+        self._recorder.reset_link()
+        link.send(Config(rate_hz=self.settings.rate_hz, watchdog_ms=self.settings.watchdog_ms))
+        # Whatever the MCU was doing before we came, the drives are off until someone enables them.
+        link.send(Disable())
+        first = await self._await_or_lost(self._first_state, timeout, "first STATE")
+        if first.watchdog_tripped and first.fault in (FaultCode.WATCHDOG, FaultCode.NONE):
+            # Latched by our own absence while the link was down: that loss is already reported as such.
+            log.warning("clearing the watchdog fault the MCU latched while the link was down")
+            link.send(ClearFault())
+        self._last_tick = time.monotonic()
+        backoff.reset()
+        if self._connected_once:
+            self._reconnects += 1
+        self._connected_once = True
+        self._fault = None if self._mode is not Mode.FAULT else self._fault
+        self._set_mode(Mode.DISABLED, f"connected to {self.url} (firmware {'.'.join(map(str, reply.firmware))})")
+        self._arm_stale_timer()
+        exc = await lost
+        if exc is not None:
+            raise LinkError(f"{self.url}: {exc}")
+        raise LinkError(f"{self.url}: link closed")
+
+    async def _await_or_lost(self, fut: asyncio.Future[T], timeout: float, what: str) -> T:
+        assert self._lost is not None
+        done, _ = await asyncio.wait({fut, self._lost}, timeout=timeout, return_when=asyncio.FIRST_COMPLETED)
+        if fut in done:
+            return fut.result()
+        if self._lost in done:
+            raise LinkError(f"{self.url}: link closed while waiting for {what}")
+        raise HandshakeError(f"{self.url}: no {what} within {timeout:.1f} s")
+
+    def _on_lost(self, exc: Exception | None) -> None:
+        if self._lost is not None and not self._lost.done():
+            self._lost.set_result(exc)
+
+    def _drop_link(self) -> None:
+        for timer in (self._stale_timer, self._dead_timer):
+            if timer is not None:
+                timer.cancel()
+        self._stale_timer = self._dead_timer = None
+        if self._link is not None:
+            self._link.close()
+        self._link = None
+        for fut in (self._hello, self._first_state):
+            if fut is not None and not fut.done():
+                fut.cancel()
+        self._measured = None
+        self._cmd_pose = None
+        self._trajectory = None
+        if self._goal is not None:
+            self._finish_goal("link lost")
+        self._refresh_snapshot()
+
+    def _arm_stale_timer(self) -> None:
+        # One lazy timer, not one per tick: when it fires it looks at the time of the last STATE and re-arms itself
+        # for the remainder, so the hot path only stores a timestamp.
+        assert self._loop is not None
+        if self._stale_timer is None:
+            self._stale_timer = self._loop.call_later(self.stale_timeout, self._on_stale)
+
+    def _on_stale(self) -> None:
+        assert self._loop is not None
+        self._stale_timer = None
+        if self._link is None:
+            return
+        limit = self.stale_timeout
+        silent = time.monotonic() - self._last_tick
+        if silent < limit:
+            self._stale_timer = self._loop.call_later(limit - silent, self._on_stale)
+            return
+        # Frames that arrived while the loop was busy may be waiting in the same iteration as this timer: give the
+        # reader two iterations to drain them before calling the MCU stale.
+        self._loop.call_soon(self._loop.call_soon, self._confirm_stale)
+
+    def _confirm_stale(self) -> None:
+        assert self._loop is not None
+        if self._link is None:
+            return
+        limit = self.stale_timeout
+        silent = time.monotonic() - self._last_tick
+        if silent < limit:
+            self._arm_stale_timer()
+            return
+        if self._mode in (Mode.ENABLED, Mode.MOVING, Mode.DISABLED):
+            self._enter_fault(
+                "stale_mcu",
+                f"no STATE from the MCU for {silent * 1000:.1f} ms "
+                f"(limit {limit * 1000:.1f} ms)",
+            )
+        # Silent for longer than a handshake may take: the MCU is gone or was reset; start over.
+        if self._dead_timer is None:
+            self._dead_timer = self._loop.call_later(self.settings.handshake_timeout, self._on_dead)
+
+    def _on_dead(self) -> None:
+        self._dead_timer = None
+        log.warning("MCU silent for %.1f s: reconnecting", self.settings.handshake_timeout)
+        self._on_lost(LinkError("MCU stopped sending STATE"))
+
+    # ------------------------------------------------------------------ frames
+
+    def _on_frame(self, frame: Frame, t_rx: float) -> None:
+        msg = frame.message
+        if type(msg) is State:
+            self._on_state(msg, t_rx)
+        elif type(msg) is HelloReply:
+            if self._hello is not None and not self._hello.done():
+                self._hello.set_result(msg)
+        elif type(msg) is Nak:
+            self._on_nak(msg)
+        else:
+            log.warning("unexpected %s from the MCU", type(msg).__name__)
+
+    def _on_nak(self, nak: Nak) -> None:
+        self._naks += 1
+        if nak.reason is NakReason.HELLO_REQUIRED:
+            if self._hello is not None and self._hello.done():
+                # The MCU forgot the handshake: it was reset. Everything it had is gone; start over.
+                self._enter_fault("mcu_reset", "the MCU was reset (it asks for HELLO again)")
+                self._on_lost(LinkError("MCU reset"))
+            return
+        if nak.reason is NakReason.VERSION_MISMATCH and self._hello is not None and not self._hello.done():
+            self._hello.set_exception(
+                HandshakeError(f"MCU refused protocol version {PROTOCOL_VERSION[0]}.{PROTOCOL_VERSION[1]}")
+            )
+            return
+        if nak.reason is NakReason.FAULT_LATCHED and self._enabled_ack is not None and not self._enabled_ack.done():
+            self._enabled_ack.set_exception(FaultLatched("the MCU has a fault latched; POST /v1/reset"))
+            self._set_mode(Mode.DISABLED, "the MCU refused ENABLE: fault latched")
+            return
+        if nak.reason is NakReason.NOT_ENABLED and self._mode not in (Mode.ENABLED, Mode.MOVING):
+            return  # a SETPOINT that crossed a DISABLE on the wire
+        log.warning("MCU refused type 0x%02x seq %d: %s", nak.refused_type, nak.refused_seq, nak.reason.name)
+
+    def _on_state(self, state: State, t_rx: float) -> None:
+        self._last_tick = time.monotonic()
+        if self._stale_timer is None:
+            # Frames flow again after a silence (the timer only stops while stale).
+            if self._dead_timer is not None:
+                self._dead_timer.cancel()
+                self._dead_timer = None
+            self._arm_stale_timer()
+        raw = state.mcu_time_us
+        if self._mcu_raw is not None:
+            self._mcu_clock += ((raw - self._mcu_raw) % _MCU_CLOCK_WRAP) * 1e-6
+        self._mcu_raw = raw
+        self._mcu_time_us = raw
+        self._recorder.tick(t_rx, self._mcu_clock)
+        if self._first_state is not None and not self._first_state.done():
+            self._first_state.set_result(state)
+
+        # Answer first: the SETPOINT is what the MCU is waiting for; measurement can follow.
+        if self._mode in (Mode.ENABLED, Mode.MOVING):
+            if self._enabled_ack is not None and not self._enabled_ack.done() and state.enabled:
+                self._enabled_ack.set_result(None)
+            self._command_tick(state)
+            latency = time.perf_counter() - t_rx
+            self._recorder.response(latency)
+            for observe in self._latency_observers:
+                observe(latency)
+
+        self._measure(state)
+        self._check_mcu(state)
+        self._recorder.computed(time.perf_counter() - t_rx)
+        self._sequence += 1
+        self._refresh_snapshot()
+
+    def _command_tick(self, state: State) -> None:
+        link = self._link
+        if link is None or self._cmd_angles is None or self._cmd_joints is None:
+            return
+        t = self._mcu_clock
+        pose = self._cmd_pose
+        trajectory = self._trajectory
+        if trajectory is not None:
+            sample = trajectory.sample(t - self._traj_t0)
+            pose = sample.pose
+            self._cmd_twist = sample.twist
+            if sample.done:
+                self._trajectory = None
+                self._cmd_twist = Twist.zero()
+                if self._goal is not None:
+                    self._finish_goal("arrived")
+                if self._mode is Mode.MOVING:
+                    self._set_mode(Mode.ENABLED, "goal reached")
+            try:
+                ik = inverse(self.geometry, pose, seed=self._cmd_joints)
+            except KinematicsError as exc:
+                # The whole path was checked before it was accepted; reaching here means it was not enough.
+                self._enter_fault("ik_failed", f"commanded pose became unreachable: {exc}")
+                return
+            target = ik.drive_angles
+            self._cmd_joints = ik.joints
+            self._cmd_pose = pose
+        else:
+            target = self._cmd_angles
+        # Safety net under the path check: never command past the drive limits or faster than the drive limit.
+        step = self.limits.drive_speed * self.period * 1.05
+        lo, hi = self.geometry.drive_limits
+        target = np.clip(np.clip(target, self._cmd_angles - step, self._cmd_angles + step), lo, hi)
+        link.send(Setpoint(tuple(float(a) for a in target)))  # type: ignore[arg-type]
+        self._cmd_angles = target
+        self._cmd_time = t
+
+    def _measure(self, state: State) -> None:
+        angles = self.calibration.angles_from_counts(state.adc)
+        try:
+            fk = forward(self.geometry, angles, seed=self._measured_pose)
+        except ForwardKinematicsDiverged:
+            try:
+                fk = forward(self.geometry, angles, seed=self.geometry.home)
+            except ForwardKinematicsDiverged as exc:
+                log.warning("forward kinematics failed for the measured drive angles: %s", exc)
+                self._measured = None
+                self._fk = None
+                return
+        self._measured_pose = fk.pose
+        self._measured = PoseReading(fk.pose, tuple(float(a) for a in angles))
+        self._fk = FKInfo(fk.iterations, fk.residual)
+
+    def _check_mcu(self, state: State) -> None:
+        if self._mode is Mode.FAULT:
+            return
+        if state.watchdog_tripped or state.fault is not FaultCode.NONE:
+            code = "mcu_watchdog" if state.watchdog_tripped else f"mcu_{state.fault.name.lower()}"
+            self._enter_fault(code, f"the MCU reports {state.fault.name} (watchdog tripped: {state.watchdog_tripped})")
+            return
+        if self._mode in (Mode.ENABLED, Mode.MOVING) and self._enabled_ack is None and not state.enabled:
+            self._enter_fault("mcu_disabled", "the MCU turned the drives off by itself")
+            return
+        error = self._tracking_error()
+        if error is None or self._mode not in (Mode.ENABLED, Mode.MOVING):
+            self._over_error_since = None
+            return
+        if error > self.settings.tracking_error:
+            if self._over_error_since is None:
+                self._over_error_since = self._mcu_clock
+            elif self._mcu_clock - self._over_error_since >= self.settings.tracking_error_time:
+                self._enter_fault(
+                    "tracking_error",
+                    f"drive tracking error {math.degrees(error):.1f}° above "
+                    f"{math.degrees(self.settings.tracking_error):.1f}° for "
+                    f"{self.settings.tracking_error_time:.2f} s",
+                )
+        else:
+            self._over_error_since = None
+
+    def _tracking_error(self) -> float | None:
+        if self._cmd_angles is None or self._measured is None or self._mode not in (Mode.ENABLED, Mode.MOVING):
+            return None
+        return float(np.max(np.abs(self._cmd_angles - np.asarray(self._measured.drive_angles))))
+
+    # ------------------------------------------------------------------ mode machine
+
+    def _disable_drives(self) -> None:
+        link = self._link
+        if link is not None and link.is_open:
+            with contextlib.suppress(LinkError):
+                link.send(Disable())
+        self._trajectory = None
+
+    def _enter_fault(self, code: str, message: str) -> None:
+        if self._mode is Mode.FAULT:
+            return
+        log.error("fault %s: %s", code, message)
+        self._disable_drives()
+        self._finish_goal("fault")
+        self._fault = FaultInfo(code, message, time.time())
+        if self._enabled_ack is not None and not self._enabled_ack.done():
+            self._enabled_ack.set_exception(FaultLatched(f"fault {code}: {message}"))
+        self._set_mode(Mode.FAULT, message)
+        self._emit(EventKind.FAULT, code=code, message=message)
+
+    def _finish_goal(self, how: str) -> None:
+        if self._goal is not None:
+            goal_id, _ = self._goal
+            self._goal = None
+            self._emit(EventKind.GOAL_FINISHED, id=goal_id, result=how)
+
+    def _set_mode(self, mode: Mode, reason: str) -> None:
+        if mode is self._mode:
+            return
+        previous = self._mode
+        self._mode = mode
+        if mode in (Mode.DISABLED, Mode.DISCONNECTED, Mode.FAULT):
+            self._cmd_pose = None if mode is not Mode.FAULT else self._cmd_pose
+            self._trajectory = None
+        log.info("mode %s -> %s (%s)", previous.value, mode.value, reason)
+        self._emit(EventKind.MODE, mode=mode.value, previous=previous.value, reason=reason)
+        self._refresh_snapshot()
+
+    def _emit(self, kind: EventKind, **data: Any) -> None:
+        event = Event(kind, time.time(), data)
+        for listener in list(self._event_listeners):
+            try:
+                listener(event)
+            except Exception:
+                log.exception("event listener failed; dropping it")
+                self._event_listeners.remove(listener)
+
+    # ------------------------------------------------------------------ snapshots
+
+    def _build_snapshot(self) -> StateSnapshot:
+        link = self._link
+        link_stats = LinkStats(connected=False, port=self.url, reconnects=self._reconnects, naks=self._naks)
+        if link is not None:
+            st = link.decoder.stats
+            link_stats = LinkStats(
+                connected=link.is_open and self._mode is not Mode.DISCONNECTED,
+                port=self.url,
+                frames_rx=st.frames,
+                frames_tx=link.counters.frames_tx,
+                crc_errors=st.crc_errors,
+                framing_errors=st.framing_errors,
+                dropped_bytes=st.dropped_bytes,
+                naks=self._naks,
+                reconnects=self._reconnects,
+            )
+        commanded = None
+        goal = None
+        enabled = self._mode in (Mode.ENABLED, Mode.MOVING)
+        if enabled and self._cmd_pose is not None and self._cmd_angles is not None:
+            commanded = PoseReading(self._cmd_pose, tuple(float(a) for a in self._cmd_angles))
+        if self._goal is not None and self._trajectory is not None:
+            duration = self._trajectory.duration
+            progress = 1.0 if duration <= 0 else min(1.0, max(0.0, (self._cmd_time - self._traj_t0) / duration))
+            goal = GoalInfo(self._goal[0], self._goal[1], duration, progress)
+        return StateSnapshot(
+            robot=self.robot,
+            stamp=time.time(),
+            sequence=self._sequence,
+            mode=self._mode,
+            link=link_stats,
+            loop=self._recorder.stats(time.monotonic()),
+            mcu_time_us=self._mcu_time_us,
+            measured=self._measured,
+            fk=self._fk,
+            commanded=commanded,
+            goal=goal,
+            tracking_error=self._tracking_error(),
+            fault=self._fault,
+        )
+
+    def _refresh_snapshot(self) -> None:
+        self._snapshot = snap = self._build_snapshot()
+        for listener in list(self._state_listeners):
+            try:
+                listener(snap)
+            except Exception:
+                log.exception("state listener failed; dropping it")
+                self._state_listeners.remove(listener)
+

@@ -1,0 +1,266 @@
+"""`hexapod serve`: builds the parts from the configuration, runs them, and stops them in a safe order.
+
+Start-up never moves the robot: the controller connects and reports `disabled`; only POST /v1/enable powers the
+drives. Shutdown (SIGTERM, SIGINT) disables the drives first, then stops HTTP, closes Zenoh and the link. A second
+SIGINT forces exit. SIGHUP re-reads the configuration file and applies its safe parts (motion limits, log level)
+without dropping the link; everything else needs a restart, and the log says which keys were ignored.
+
+This module is the only one that owns signals and the process's lifetime (uvicorn's own handlers are switched off).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import os
+import signal
+import time
+from collections.abc import Callable, Generator
+from dataclasses import dataclass, field
+from importlib.metadata import PackageNotFoundError, version
+from typing import Any
+
+import uvicorn
+
+from kinematics import Geometry
+from service.api import create_app
+from service.bus import StateBus, attach, open_session, zenoh_config
+from service.calibration import Calibration
+from service.config import DaemonConfig, load_config
+from service.controller import Controller, ControllerSettings
+from service.logs import setup_logging
+from service.metrics import Metrics, add_metrics_route
+from service.model import Mode
+from service.sdnotify import Notifier, watchdog_interval
+from service.sim import PtySimulator
+from service.trajectory import MotionLimits
+
+__all__ = ["Daemon", "build_controller", "run_daemon"]
+
+log = logging.getLogger("hexapod")
+
+
+def _version() -> str:
+    try:
+        return version("hexapod")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def limits_from_config(cfg: DaemonConfig) -> MotionLimits:
+    return MotionLimits.from_config(cfg.limits.model_dump())
+
+
+def settings_from_config(cfg: DaemonConfig) -> ControllerSettings:
+    return ControllerSettings(
+        robot=cfg.robot,
+        rate_hz=cfg.loop.rate_hz,
+        watchdog_ms=cfg.loop.watchdog_ms,
+        tracking_error=math.radians(cfg.loop.tracking_error_deg),
+        tracking_error_time=cfg.loop.tracking_error_time_s,
+        stale_periods=cfg.loop.stale_periods,
+        stale_min=cfg.loop.stale_min_ms / 1000.0,
+        handshake_timeout=cfg.link.handshake_timeout_s,
+        reconnect_min=cfg.link.reconnect_min_s,
+        reconnect_max=cfg.link.reconnect_max_s,
+        baud=cfg.link.baud,
+        codec=cfg.link.codec,
+    )
+
+
+def load_parts(cfg: DaemonConfig) -> tuple[Geometry, Calibration, MotionLimits]:
+    """Geometry, calibration and limits named by the configuration (built-in defaults when no file is named)."""
+    geometry = Geometry.from_toml(cfg.geometry.file) if cfg.geometry.file else Geometry.default()
+    calibration = Calibration.from_toml(cfg.calibration.file) if cfg.calibration.file else Calibration.default()
+    return geometry, calibration, limits_from_config(cfg)
+
+
+def build_controller(cfg: DaemonConfig, url: str) -> Controller:
+    geometry, calibration, limits = load_parts(cfg)
+    return Controller(
+        url, geometry=geometry, calibration=calibration, limits=limits, settings=settings_from_config(cfg)
+    )
+
+
+class _Server(uvicorn.Server):
+    """uvicorn without its signal handlers: the daemon owns signals and decides the shutdown order."""
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Generator[None, None, None]:
+        yield
+
+
+@dataclass
+class Daemon:
+    """All the running parts of one `hexapod serve`. `run()` until `stop()` (or a signal)."""
+
+    config: DaemonConfig
+    config_path: str | None = None
+    notifier: Notifier = field(default_factory=Notifier.from_environment)
+    sim: PtySimulator | None = None
+    controller: Controller | None = None
+    server: _Server | None = None
+    bus: StateBus | None = None
+    zenoh_session: Any = None
+    metrics: Metrics | None = None
+    _stop: asyncio.Event = field(default_factory=asyncio.Event)
+    _force: bool = False
+    _cleanups: list[Callable[[], None]] = field(default_factory=list)
+
+    @property
+    def http_port(self) -> int | None:
+        """The port the REST API listens on (useful with port 0), once it listens."""
+        if self.server is None or not self.server.started:
+            return None
+        for srv in self.server.servers:
+            for sock in srv.sockets:
+                return int(sock.getsockname()[1])
+        return None
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    async def run(self) -> None:
+        cfg = self.config
+        url = cfg.link.url
+        if url.startswith("sim://"):
+            # The built-in simulated STM32, on a real pty: the daemon talks to it exactly as to hardware.
+            self.sim = PtySimulator(codec=cfg.link.codec).start()
+            url = self.sim.port
+            log.info("simulated STM32 on %s", url)
+        try:
+            await self._run(url)
+        finally:
+            await self._shutdown()
+
+    async def _run(self, url: str) -> None:
+        cfg = self.config
+        self.metrics = metrics = Metrics(robot=cfg.robot, version=_version())
+        self.controller = controller = build_controller(cfg, cfg.link.url if self.sim is None else url)
+        controller.url = url
+        self._cleanups.append(controller.add_listener(on_state=metrics.observe_snapshot,
+                                                      on_event=metrics.observe_event))
+        controller.add_latency_observer(metrics.observe_response_latency)
+
+        if cfg.zenoh.enabled:
+            self.zenoh_session = open_session(
+                zenoh_config(
+                    mode=cfg.zenoh.mode,
+                    listen=cfg.zenoh.listen,
+                    connect=cfg.zenoh.connect,
+                    multicast_scouting=cfg.zenoh.multicast_scouting,
+                )
+            )
+            self.bus = StateBus(self.zenoh_session, cfg.robot, decimation=cfg.zenoh.state_decimation).start()
+            self._cleanups.append(attach(self.bus, controller))
+
+        app = create_app(controller, token=cfg.http.token or None)
+        add_metrics_route(app, metrics)
+        self.server = _Server(
+            uvicorn.Config(app, host=cfg.http.host, port=cfg.http.port, log_config=None, access_log=False,
+                           lifespan="off")
+        )
+        await controller.start()
+        server_task = asyncio.create_task(self.server.serve(), name="http")
+        try:
+            while not self.server.started:
+                if server_task.done():
+                    server_task.result()  # re-raises why uvicorn could not start (port in use...)
+                    raise RuntimeError(f"HTTP server stopped during start-up on {cfg.http.host}:{cfg.http.port}")
+                await asyncio.sleep(0.01)
+            log.info("REST API on http://%s:%s  (robot %r, link %s)", cfg.http.host, self.http_port, cfg.robot,
+                     cfg.link.url)
+            # READY once HTTP listens and the link state is known: connected, or retrying after a first attempt.
+            await self._wait_link_known(controller)
+            self.notifier.ready(status=f"mode {controller.mode.value}")
+            watchdog = asyncio.create_task(self._watchdog(controller), name="sd-watchdog")
+            try:
+                await self._stop.wait()
+            finally:
+                watchdog.cancel()
+        finally:
+            self.notifier.stopping(status="stopping: drives off")
+            # Drives off before anything else goes away.
+            await controller.close()
+            self.server.should_exit = True
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(server_task, timeout=5.0)
+
+    async def _wait_link_known(self, controller: Controller, timeout: float = 3.0) -> None:
+        deadline = time.monotonic() + timeout
+        while controller.mode is Mode.DISCONNECTED and time.monotonic() < deadline and not self._stop.is_set():
+            await asyncio.sleep(0.02)
+
+    async def _watchdog(self, controller: Controller) -> None:
+        """WATCHDOG=1 only while the control loop is healthy: ticking, or (link down) its supervisor retrying."""
+        interval = watchdog_interval()
+        if interval is None:
+            return
+        while True:
+            await asyncio.sleep(interval / 4)
+            if controller.is_healthy(max_age=interval / 2):
+                self.notifier.watchdog()
+                self.notifier.status(f"mode {controller.mode.value}")
+
+    async def _shutdown(self) -> None:
+        for cleanup in self._cleanups:
+            with contextlib.suppress(Exception):
+                cleanup()
+        if self.bus is not None:
+            self.bus.close()
+        if self.zenoh_session is not None:
+            with contextlib.suppress(Exception):
+                self.zenoh_session.close()
+        if self.sim is not None:
+            self.sim.stop()
+
+    # --- signals
+
+    def install_signals(self, loop: asyncio.AbstractEventLoop) -> None:
+        loop.add_signal_handler(signal.SIGTERM, self._on_term, signal.SIGTERM)
+        loop.add_signal_handler(signal.SIGINT, self._on_term, signal.SIGINT)
+        loop.add_signal_handler(signal.SIGHUP, self._on_hup)
+
+    def _on_term(self, sig: signal.Signals) -> None:
+        if self._stop.is_set() and sig is signal.SIGINT:
+            log.warning("second SIGINT: exiting now")
+            os._exit(130)
+        log.info("%s: stopping", sig.name)
+        self._stop.set()
+
+    def _on_hup(self) -> None:
+        if self.config_path is None:
+            log.info("SIGHUP: no configuration file to reload")
+            return
+        try:
+            new = load_config(self.config_path)
+        except ValueError as exc:
+            log.error("SIGHUP: configuration not reloaded: %s", exc)
+            return
+        setup_logging(new.log.level, new.log.format)
+        if self.controller is not None:
+            self.controller.limits = limits_from_config(new)
+        ignored = [k for k in ("link", "http", "loop", "zenoh", "geometry", "calibration", "robot")
+                   if getattr(new, k) != getattr(self.config, k)]
+        self.config = self.config.model_copy(update={"limits": new.limits, "log": new.log})
+        log.info("SIGHUP: reloaded limits and log level%s",
+                 f"; changes to {', '.join(ignored)} need a restart" if ignored else "")
+
+
+def run_daemon(cfg: DaemonConfig, config_path: str | None = None) -> int:
+    setup_logging(cfg.log.level, cfg.log.format)
+
+    async def main() -> None:
+        daemon = Daemon(cfg, config_path=config_path)
+        daemon.install_signals(asyncio.get_running_loop())
+        await daemon.run()
+
+    try:
+        asyncio.run(main())
+    except (OSError, ValueError) as exc:
+        log.error("cannot start: %s", exc)
+        return 1
+    return 0
+
