@@ -7,9 +7,12 @@ a 500 with the traceback in the log — and the server keeps serving.
 from __future__ import annotations
 
 import logging
+import math
 from typing import Any
 
 from fastapi import FastAPI, Request
+from fastapi.encoders import jsonable_encoder
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -68,8 +71,26 @@ async def _diverged(request: Request, exc: Exception) -> JSONResponse:
     return _detail(422, error="fk_diverged", message=f"forward kinematics did not converge: {exc}")
 
 
+def _json_safe(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)  # 'nan', 'inf': JSON has no literal for them
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
+    # FastAPI's default body echoes the offending input; when that input is NaN or infinity (exactly what
+    # FiniteFloat refuses), a strict JSON encoder cannot write it and the 422 would turn into a 500.
+    assert isinstance(exc, RequestValidationError)
+    return JSONResponse(status_code=422, content={"detail": _json_safe(jsonable_encoder(exc.errors()))})
+
+
 def install_error_handlers(app: FastAPI) -> None:
     """Register the domain-error → HTTP mapping on `app`."""
+    app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(ControllerError, _controller_error)
     app.add_exception_handler(PathRefused, _path_refused)
     app.add_exception_handler(GoalTooFast, _too_fast)

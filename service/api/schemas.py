@@ -1,7 +1,7 @@
 """Request and response bodies of the REST API, in the external units: millimetres, degrees, seconds.
 
 Every numeric field's description ends with its unit in brackets (``[mm]``, ``[deg]``, ``[s]``, ``[µs]``,
-``[Hz]``, ``[count]``, ``[fraction]``) so the OpenAPI page at /docs says what a number means; a test walks the
+``[Hz]``, ``[count]``, ``[fraction]``, ``[index]``, ``[sign]``) so the OpenAPI page at /docs says what a number means; a test walks the
 schema for it. Inputs use finite floats only: NaN or infinity in a pose is refused with a 422 that names the
 field, before any controller code sees it.
 """
@@ -116,7 +116,7 @@ class CommandError(BaseModel):
 
 class GoalRefusedBody(BaseModel):
     error: Literal["unreachable", "drive_limit", "singular"] = Field(description="Why the path was refused")
-    arms: list[int] = Field(description="Offending arms, 0-based (arm 0 is the first) [count]")
+    arms: list[int] = Field(description="Offending arms, 0-based (arm 0 is the first) [index]")
     reasons: list[str] = Field(description="One human-readable reason per offending arm")
     at: float = Field(description="Where along the path it fails: 0 = start, 1 = goal [fraction]")
     message: str = Field(description="Human-readable summary")
@@ -255,8 +255,8 @@ class GeometryOut(BaseModel):
     drive_angles: float | list[float] = Field(description="Azimuth ξi of each drive on the base [deg]")
     crank_directions: float | list[float] = Field(description="Azimuth of each crank's swing plane [deg]")
     platform_joint_angles: float | list[float] = Field(description="Azimuth ζi of each platform joint [deg]")
-    crank_branch: int = Field(
-        description="Which of the two crank IK solutions the robot is built in: -1 or +1"
+    crank_branch: int | list[int] = Field(
+        description="Crank IK solution the robot is built in, -1 or +1 [sign]"
     )
     drive_limits: list[float] = Field(description="Allowed drive angle range [min, max] [deg]")
     home: PoseOut = Field(description="Home pose derived from the geometry")

@@ -1,0 +1,87 @@
+"""Fixtures for the API tests: the simulated STM32 on a real pty, the real controller, a real HTTP server."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import AsyncIterator, Awaitable, Callable
+from dataclasses import dataclass
+
+import httpx
+import pytest
+from fastapi import FastAPI
+
+from kinematics import Geometry
+from service.api import create_app
+from service.calibration import Calibration
+from service.controller import Controller, ControllerSettings
+from service.model import Mode
+from service.sim import PtySimulator
+from service.trajectory import MotionLimits
+from tests.api.server import serve
+
+TOKEN = "s3cret-test-token"
+CONNECT_TIMEOUT_S = 20.0
+# The HTTP server shares the event loop with the control loop here, on a CI box that may be loaded: a slower
+# rate and wide staleness/watchdog margins keep "the test machine was busy" from latching a fault mid-test.
+SETTINGS = ControllerSettings(rate_hz=100, stale_periods=25, watchdog_ms=1000)
+
+
+@dataclass
+class Daemon:
+    controller: Controller
+    app: FastAPI
+    url: str
+    client: httpx.AsyncClient
+    token: str | None
+
+
+async def wait_for(check: Callable[[], Awaitable[bool]], *, timeout: float, what: str) -> None:
+    """Poll `check` until it is true; fail naming `what` after `timeout` seconds (generous: CI may be loaded)."""
+    loop = asyncio.get_running_loop()
+    deadline = loop.time() + timeout
+    while not await check():
+        if loop.time() > deadline:
+            pytest.fail(f"timed out after {timeout} s waiting for: {what}")
+        await asyncio.sleep(0.02)
+
+
+@contextlib.asynccontextmanager
+async def running_daemon(token: str | None) -> AsyncIterator[Daemon]:
+    """Simulator → controller → app → uvicorn → httpx, torn down in the reverse order."""
+    sim = PtySimulator().start()
+    try:
+        controller = Controller(
+            sim.port,
+            geometry=Geometry.default(),
+            calibration=Calibration.default(),
+            limits=MotionLimits(),
+            settings=SETTINGS,
+        )
+        await controller.start()
+        try:
+
+            async def connected() -> bool:
+                snap = controller.snapshot()
+                return snap.mode is Mode.DISABLED and snap.measured is not None
+
+            await wait_for(connected, timeout=CONNECT_TIMEOUT_S, what="controller connected to the simulator")
+            app = create_app(controller, token=token)
+            async with serve(app) as url, httpx.AsyncClient(base_url=url, timeout=20.0) as client:
+                yield Daemon(controller=controller, app=app, url=url, client=client, token=token)
+        finally:
+            await controller.close()
+    finally:
+        sim.stop()
+
+
+@pytest.fixture
+async def daemon() -> AsyncIterator[Daemon]:
+    async with running_daemon(None) as d:
+        yield d
+
+
+@pytest.fixture
+async def daemon_with_token() -> AsyncIterator[Daemon]:
+    async with running_daemon(TOKEN) as d:
+        yield d
