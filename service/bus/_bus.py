@@ -28,6 +28,12 @@ log = logging.getLogger(__name__)
 _LOG_EVERY = 1000
 
 
+def _matching(pub: zenoh.Publisher) -> bool:
+    # The stub says bool, but eclipse-zenoh 1.10 returns a MatchingStatus object, which is always truthy.
+    status: Any = pub.matching_status
+    return bool(getattr(status, "matching", status))
+
+
 class StateSource(Protocol):
     """What `attach` needs from a controller."""
 
@@ -43,7 +49,8 @@ class StateSource(Protocol):
 
 @dataclass(frozen=True, slots=True)
 class BusStats:
-    """Counters: states_seen counts every call, states_published only those that decimation let through."""
+    """Counters: states_seen counts every call; states_published those put on the network (decimation let them
+    through and some subscriber was listening)."""
 
     states_seen: int
     states_published: int
@@ -83,7 +90,7 @@ class StateBus:
         self._events = 0
         self._errors = 0
         self._queries = 0
-        # Guards declare/undeclare only: start/close may come from another thread than the publishing one.
+        # Guards the publishers: start/close may come from another thread than the publishing ones.
         self._lock = threading.Lock()
 
     # -- lifecycle
@@ -152,27 +159,34 @@ class StateBus:
         self._seen = n + 1
         if n % self.decimation:
             return
-        pub = self._state_pub
-        if pub is None:
-            return
-        try:
-            pub.put(json.dumps(state_dict(snapshot, full=False)))
-        except Exception as exc:  # a publishing fault must never reach the control loop
-            self._failed("state", exc)
-        else:
-            self._published += 1
+        # The binding's publisher is not safe to use from two threads at once ("Already borrowed"): the lock
+        # keeps `close` from another thread off it. Uncontended, it costs a fraction of a microsecond.
+        with self._lock:
+            pub = self._state_pub
+            if pub is None:
+                return
+            try:
+                # Asking costs under a microsecond; serialising a sample nobody listens to costs tens.
+                if not _matching(pub):
+                    return
+                pub.put(json.dumps(state_dict(snapshot, full=False)))
+            except Exception as exc:  # a publishing fault must never reach the control loop
+                self._failed("state", exc)
+            else:
+                self._published += 1
 
     def publish_event(self, event: Event) -> None:
         """Publish `event` on the events key (never decimated). Never raises."""
-        pub = self._event_pub
-        if pub is None:
-            return
-        try:
-            pub.put(json.dumps(event_dict(self.robot, event)))
-        except Exception as exc:  # same rule as publish_state
-            self._failed("event", exc)
-        else:
-            self._events += 1
+        with self._lock:
+            pub = self._event_pub
+            if pub is None:
+                return
+            try:
+                pub.put(json.dumps(event_dict(self.robot, event)))
+            except Exception as exc:  # same rule as publish_state
+                self._failed("event", exc)
+            else:
+                self._events += 1
 
     def _failed(self, what: str, exc: Exception) -> None:
         self._errors += 1
@@ -202,11 +216,12 @@ class StateBus:
     @property
     def has_subscribers(self) -> bool:
         """Whether some subscriber on the network matches the state key (False before `start`)."""
-        pub = self._state_pub
-        try:
-            return pub is not None and bool(pub.matching_status)
-        except zenoh.ZError:
-            return False
+        with self._lock:
+            pub = self._state_pub
+            try:
+                return pub is not None and _matching(pub)
+            except zenoh.ZError:
+                return False
 
     @property
     def stats(self) -> BusStats:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import queue
 import socket
@@ -9,31 +10,7 @@ import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
-import numpy as np
 import pytest
-
-import kinematics
-
-if not hasattr(kinematics, "Pose"):  # pragma: no cover - only until kinematics exports Pose (issue 2)
-    try:
-        from kinematics._pose import Pose as _Pose
-    except ImportError:
-
-        class _Pose:  # type: ignore[no-redef]
-            """Stand-in with the two methods service.views uses."""
-
-            def __init__(self, xyzrpy: tuple[float, ...]) -> None:
-                self._v = np.array(xyzrpy, dtype=float)
-
-            @classmethod
-            def from_xyzrpy(cls, *v: float) -> _Pose:
-                return cls(v)
-
-            def xyzrpy(self) -> np.ndarray:
-                return self._v.copy()
-
-    kinematics.Pose = _Pose  # type: ignore[attr-defined]
-
 import zenoh
 
 from kinematics import Pose
@@ -92,8 +69,6 @@ class Collector:
         self.q: queue.Queue[tuple[str, dict[str, Any]]] = queue.Queue()
 
     def __call__(self, sample: zenoh.Sample) -> None:
-        import json
-
         self.q.put((str(sample.key_expr), json.loads(sample.payload.to_bytes())))
 
     def take(self, n: int, timeout: float = WAIT_S) -> list[tuple[str, dict[str, Any]]]:

@@ -244,13 +244,32 @@ def test_publishing_on_a_closed_session_is_logged_not_raised(
         for seq in range(3):
             bus.publish_state(snapshot(sequence=seq))
             bus.publish_event(event())
-    assert bus.stats.publish_errors == 6
-    assert bus.stats.states_published == 0
+    # A closed session has no subscribers, so states are skipped; events are put regardless and fail.
+    assert bus.stats.states_published == 0 and bus.stats.events_published == 0
+    assert bus.stats.publish_errors == 3
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
     assert len(warnings) == 1  # rate-limited: the control loop must not flood the log
     assert "alpha" in warnings[0].getMessage()
     bus.close()
     bus.close()
+
+
+def test_samples_are_not_serialised_until_someone_subscribes(
+    pair: tuple[zenoh.Session, zenoh.Session],
+) -> None:
+    pub, sub = pair
+    with started_bus(pub) as bus:
+        for seq in range(10):
+            bus.publish_state(snapshot(sequence=seq))
+        assert not bus.has_subscribers
+        assert bus.stats.states_seen == 10 and bus.stats.states_published == 0
+        assert bus.latest is not None and bus.latest.sequence == 9  # the queryable still has it
+        got = Collector()
+        sub.declare_subscriber("hexapod/alpha/state", got)
+        wait_until(lambda: bus.has_subscribers, what="the subscriber to be routed")
+        bus.publish_state(snapshot(sequence=10))
+        [(_, d)] = got.take(1)
+        assert d["sequence"] == 10 and bus.stats.states_published == 1
 
 
 def test_publish_from_another_thread_while_closing_never_raises(

@@ -1,0 +1,106 @@
+"""Cost of StateBus.publish_state per call, against json.dumps of the same sample measured in the same run.
+
+publish_state runs on every control tick (up to 1 kHz), so its cost is budget taken from the loop. Absolute
+times depend on the machine; the ratios to the json.dumps baseline are what to compare between runs.
+Loopback only: one publishing session, optionally one subscriber session connected to it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable
+
+import zenoh
+
+from kinematics import Pose
+from service.bus import StateBus, open_session, zenoh_config
+from service.model import LinkStats, LoopStats, Mode, PoseReading, StateSnapshot
+from service.views import state_dict
+
+CALLS = 20_000
+REPEATS = 5
+WAIT_S = 20.0
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def make_snapshot(seq: int) -> StateSnapshot:
+    drives = tuple(math.radians(a) for a in (10.0, -20.0, 30.0, -40.0, 50.0, -60.0))
+    return StateSnapshot(
+        robot="bench", stamp=time.time(), sequence=seq, mode=Mode.MOVING,
+        link=LinkStats(connected=True), loop=LoopStats(target_rate=1000.0),
+        measured=PoseReading(Pose.from_xyzrpy(0.012, -0.034, 0.151, 0.04, -0.02, 0.5), drives),
+        commanded=PoseReading(Pose.from_xyzrpy(0.010, -0.030, 0.150, 0.03, -0.01, 0.5), drives),
+        tracking_error=0.013,
+    )
+
+
+def per_call(fn: Callable[[], object]) -> float:
+    """Best-of-REPEATS mean seconds per call (best: the least disturbed by the rest of the machine)."""
+    best = math.inf
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        for _ in range(CALLS):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / CALLS)
+    return best
+
+
+def main() -> int:
+    snap = make_snapshot(1)
+    compact = state_dict(snap, full=False)
+    results: dict[str, float] = {}
+    results["json.dumps(compact dict)  [baseline]"] = per_call(lambda: json.dumps(compact))
+    results["state_dict + json.dumps"] = per_call(lambda: json.dumps(state_dict(snap, full=False)))
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    pub_session = open_session(zenoh_config(listen=(ep,)))
+    sub_session: zenoh.Session | None = None
+    received = 0
+    lock = threading.Lock()
+
+    def count(_: zenoh.Sample) -> None:
+        nonlocal received
+        with lock:
+            received += 1
+
+    try:
+        with StateBus(pub_session, "bench") as bus:
+            results["publish_state, no subscriber"] = per_call(lambda: bus.publish_state(snap))
+            sub_session = open_session(zenoh_config(listen=(), connect=(ep,)))
+            sub_session.declare_subscriber(bus.state_key, count)
+            deadline = time.monotonic() + WAIT_S
+            while not bus.has_subscribers and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if not bus.has_subscribers:
+                print("subscriber never matched", file=sys.stderr)
+                return 1
+            results["publish_state, 1 subscriber"] = per_call(lambda: bus.publish_state(snap))
+        with StateBus(pub_session, "bench", decimation=10) as bus10:
+            results["publish_state, decimation=10, 1 sub"] = per_call(lambda: bus10.publish_state(snap))
+        published = bus.stats.states_published + bus10.stats.states_published
+        errors = bus.stats.publish_errors + bus10.stats.publish_errors
+    finally:
+        if sub_session is not None:
+            sub_session.close()
+        pub_session.close()
+
+    base = results["json.dumps(compact dict)  [baseline]"]
+    print(f"{CALLS} calls x best of {REPEATS}; payload {len(json.dumps(compact))} bytes")
+    for name, t in results.items():
+        print(f"  {name:<40} {t * 1e6:8.2f} us/call  {t / base:6.2f} x baseline")
+    print(f"  published {published}, subscriber received {received}, publish errors {errors}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
