@@ -1,9 +1,9 @@
 """Request and response bodies of the REST API, in the external units: millimetres, degrees, seconds.
 
 Every numeric field's description ends with its unit in brackets (``[mm]``, ``[deg]``, ``[s]``, ``[µs]``,
-``[Hz]``, ``[count]``, ``[fraction]``, ``[index]``, ``[sign]``) so the OpenAPI page at /docs says what a number means; a test walks the
-schema for it. Inputs use finite floats only: NaN or infinity in a pose is refused with a 422 that names the
-field, before any controller code sees it.
+``[Hz]``, ``[count]``, ``[fraction]``, ``[index]``, ``[sign]``) so the OpenAPI page at /docs says what a number
+means; a test walks the schema for it. Inputs use finite floats only: NaN or infinity in a pose is refused with
+a 422 that names the field, before any controller code sees it.
 """
 
 from __future__ import annotations
