@@ -17,6 +17,10 @@ if TYPE_CHECKING:
 
 __all__ = ["FKSolution", "crank_tips", "forward"]
 
+# Index permutations for a row-wise cross product (a × b)_k = a_{k+1} b_{k+2} − a_{k+2} b_{k+1}.
+_NEXT = np.array([1, 2, 0])
+_PREV = np.array([2, 0, 1])
+
 
 @dataclass(frozen=True, slots=True)
 class FKSolution:
@@ -116,36 +120,33 @@ def forward(
     # The constraint is in m² / 2; dividing by l2 turns the test into one on the rod-length error (m).
     scaled_tol = tol * float(geometry.rod_length.min())
     platform_joints_t = geometry.platform_joints.T
-    position = seed.position.copy()
-    rpy = seed.rpy.copy()
+    q = seed.xyzrpy()  # position and rpy below are views of it, updated in place
+    position, rpy = q[:3], q[3:]
     rotation = seed.rotation
     jac = np.empty((6, 6))
     iterations = 0
     while True:
         arms = rotation @ platform_joints_t  # (3, 6): M p_i as columns
         rel = arms.T + (position - tips)  # n_i = W_i − C_i, (6, 3)
-        constraint = 0.5 * np.einsum("ij,ij->i", rel, rel) - half_rod_sq
-        if abs(constraint).max() <= scaled_tol:
+        constraint = 0.5 * (rel * rel).sum(axis=1) - half_rod_sq
+        largest = abs(constraint).max()
+        if largest <= scaled_tol:
             break
-        if iterations == max_iterations or not np.isfinite(constraint).all():
+        if iterations == max_iterations or largest != largest:  # NaN: the iterate left all reason
             residual = float(np.abs(np.sqrt(2.0 * (constraint + half_rod_sq)) - geometry.rod_length).max())
             raise ForwardKinematicsDiverged(
                 f"forward kinematics did not converge in {iterations} iterations "
                 f"(largest rod-length error {1000.0 * residual:.3g} mm)", iterations, residual)
-        ax, ay, az = arms
-        nx, ny, nz = rel.T
         jac[:, :3] = rel
-        moment = np.stack((ay * nz - az * ny, az * nx - ax * nz, ax * ny - ay * nx), axis=1)
-        np.matmul(moment, _rate_matrix(rpy[1], rpy[2]), out=jac[:, 3:])
+        moment = arms.T[:, _NEXT] * rel[:, _PREV] - arms.T[:, _PREV] * rel[:, _NEXT]  # M p_i × n_i
+        np.matmul(moment, _rate_matrix(float(rpy[1]), float(rpy[2])), out=jac[:, 3:])
         try:
-            step = np.linalg.solve(jac, constraint)
+            q -= np.linalg.solve(jac, constraint)
         except np.linalg.LinAlgError as exc:
             raise ForwardKinematicsDiverged(
                 f"forward kinematics hit a singular pose after {iterations} iterations", iterations,
                 float("nan")) from exc
-        position -= step[:3]
-        rpy -= step[3:]
-        rotation = rotation_from_rpy(rpy[0], rpy[1], rpy[2])
+        rotation = rotation_from_rpy(*rpy.tolist())
         iterations += 1
     residual = float(np.abs(np.sqrt(2.0 * (constraint + half_rod_sq)) - geometry.rod_length).max())
     distance = math.dist(position, seed.position)
@@ -157,4 +158,4 @@ def forward(
             f"forward kinematics converged {1000.0 * distance:.1f} mm and {math.degrees(angle):.1f}° from its seed "
             f"(bounds {1000.0 * max_distance:.1f} mm, {math.degrees(max_angle):.1f}°): another assembly mode",
             iterations, residual)
-    return FKSolution(Pose._trusted(position, rpy, rotation), iterations, residual)
+    return FKSolution(Pose.from_xyzrpy(*q.tolist()), iterations, residual)

@@ -99,6 +99,12 @@ class Geometry:
     crank_v: FloatArray = field(init=False, repr=False)
     platform_joints: FloatArray = field(init=False, repr=False)
     home: Pose = field(init=False, repr=False)
+    # Affine map from a pose's [R row-major, P] (12,) to every arm's crank-plane coordinates
+    # [a (6), b (6), c (6)] = _plane_map @ flat + _plane_offset: one matrix product per IK call.
+    _plane_map: FloatArray = field(init=False, repr=False)
+    _plane_offset: FloatArray = field(init=False, repr=False)
+    # Python floats: comparing against numpy scalars costs a microsecond per control tick.
+    _drive_limits_floats: tuple[float, float] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         for key in (*_LENGTHS, *_ANGLES):
@@ -127,6 +133,7 @@ class Geometry:
                 "drive_limits",
             )
         object.__setattr__(self, "drive_limits", _readonly(limits))
+        object.__setattr__(self, "_drive_limits_floats", (float(limits[0]), float(limits[1])))
 
         xi, phi, zeta = self.drive_angles, self.crank_directions, self.platform_joint_angles
         zeros = np.zeros(ARMS)
@@ -136,6 +143,17 @@ class Geometry:
         object.__setattr__(self, "crank_v", _readonly(np.column_stack((-np.sin(phi), np.cos(phi), zeros))))
         object.__setattr__(self, "platform_joints", _readonly(np.column_stack(
             (self.platform_radius * np.cos(zeta), self.platform_radius * np.sin(zeta), zeros))))
+        plane_map = np.zeros((3 * ARMS, 12))
+        plane_offset = np.zeros(3 * ARMS)
+        z_axis = np.array([0.0, 0.0, 1.0])
+        for arm in range(ARMS):
+            for row, axis in enumerate((self.crank_u[arm], self.crank_v[arm], z_axis)):
+                # axis · (R p + P − D) = Σ_jk axis_j p_k R_jk + axis · P − axis · D
+                plane_map[row * ARMS + arm, :9] = np.outer(axis, self.platform_joints[arm]).ravel()
+                plane_map[row * ARMS + arm, 9:] = axis
+                plane_offset[row * ARMS + arm] = -axis @ self.drive_positions[arm]
+        object.__setattr__(self, "_plane_map", _readonly(plane_map))
+        object.__setattr__(self, "_plane_offset", _readonly(plane_offset))
         object.__setattr__(self, "home", self._level_cranks_pose())
 
     def _level_cranks_pose(self) -> Pose:
@@ -197,8 +215,9 @@ class Geometry:
             return cls(**values)
         except GeometryError as exc:
             # The constructor names SI fields; a file's reader wants the dotted key it wrote.
-            key = f"geometry.{exc.key}" if exc.key and not exc.key.startswith("geometry.") else exc.key
-            raise GeometryError(f"geometry.{exc}" if exc.key else str(exc), key) from exc
+            if exc.key is None:
+                raise
+            raise GeometryError(f"geometry.{exc}", f"geometry.{exc.key}") from exc
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Geometry:

@@ -62,49 +62,56 @@ def _crank_plane(geometry: Geometry, joints_base: FloatArray) -> tuple[FloatArra
     return x * u[:, 0] + y * u[:, 1], x * v[:, 0] + y * v[:, 1], z
 
 
-def _closed_form(
-    geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Joint angles θ1, θ2, θ3 (..., 6) and, per arm, the nearest and farthest crank-tip distances.
+def _cosine_ratio(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
+    """K/ρ of the closed form: cos(θ1 − atan2(c, a)); the arm reaches iff it is within [−1, 1].
 
-    The crank tip runs on a circle of radius l1 about D_i in the crank plane; the arm reaches iff the
-    rod length lies between the joint's nearest and farthest distance from that circle. Arms that do
-    not reach get NaN angles.
+    From (a − l1 cos θ1)² + (c − l1 sin θ1)² = (l2 cos θ3)² = l2² − b²:
+    a cos θ1 + c sin θ1 = K = (ρ² + l1² − l2² + b²) / (2 l1), with ρ = |(a, c)|.
     """
     l1, l2 = geometry.crank_length, geometry.rod_length
+    rho_sq = a * a + c * c
+    ratio: FloatArray = (rho_sq + b * b + (l1 * l1 - l2 * l2)) / ((2.0 * l1) * np.sqrt(rho_sq))
+    return ratio
+
+
+def _closed_form(
+    geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray, ratio: FloatArray
+) -> FloatArray:
+    """[θ1 (unwrapped, in (−2π, 2π)), θ2, θ3], shape (3, ...) from the crank-plane coordinates (...);
+    NaN where |ratio| > 1."""
+    joints = np.empty((3, *a.shape))
+    np.arcsin(b / geometry.rod_length, out=joints[2])
+    theta1 = np.add(np.arctan2(c, a), geometry.crank_branch * np.arccos(ratio), out=joints[0])
+    c1, s1 = np.cos(theta1), np.sin(theta1)
+    # The rod's direction rotated into the crank's own frame: its angle is θ2, already in (−π, π].
+    np.arctan2(c1 * c - s1 * a, c1 * a + s1 * c - geometry.crank_length, out=joints[1])
+    return joints
+
+
+def _unreachable(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray, theta1: FloatArray) -> None:
+    """Raise UnreachablePose naming every arm that fails and why (the slow, rare path)."""
+    l1, l2 = geometry.crank_length, geometry.rod_length
     rho = np.hypot(a, c)
-    nearest = np.hypot(rho - l1, b)
-    farthest = np.hypot(rho + l1, b)
-    reach = (nearest <= l2) & (farthest >= l2)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        theta3 = np.arcsin(b / l2)
-        projected_sq = l2 * l2 - b * b
-        k = (rho * rho + l1 * l1 - projected_sq) / (2.0 * l1)
-        # Clip only rounding at the workspace boundary; unreachable arms are masked to NaN below.
-        ratio = np.clip(k / np.maximum(rho, 1e-300), -1.0, 1.0)
-        theta1 = _wrap(np.arctan2(c, a) + geometry.crank_branch * np.arccos(ratio))
-        theta2 = _wrap(np.arctan2(c - l1 * np.sin(theta1), a - l1 * np.cos(theta1)) - theta1)
-    nan = ~reach
-    theta1[nan] = theta2[nan] = theta3[nan] = np.nan
-    return theta1, theta2, theta3, nearest, farthest
-
-
-def _unreachable(geometry: Geometry, theta1: FloatArray, nearest: FloatArray, farthest: FloatArray) -> None:
+    # The crank tip runs on a circle of radius l1 about D_i in the crank plane; the arm reaches iff the
+    # rod length lies between the joint's nearest and farthest distance from that circle.
+    nearest, farthest = np.hypot(rho - l1, b), np.hypot(rho + l1, b)
+    lo, hi = geometry.drive_limits
     arms: list[int] = []
     reasons: list[str] = []
-    lo, hi = geometry.drive_limits
     for arm in range(ARMS):
-        rod_mm = 1000.0 * geometry.rod_length[arm]
-        if nearest[arm] > geometry.rod_length[arm]:
-            reason = (f"rod too short (needs {1000.0 * nearest[arm]:.1f} mm from crank tip circle, "
-                      f"has {rod_mm:.1f} mm)")
-        elif farthest[arm] < geometry.rod_length[arm]:
-            reason = (f"rod too long (joint is at most {1000.0 * farthest[arm]:.1f} mm from crank tip "
-                      f"circle, rod is {rod_mm:.1f} mm)")
+        rod_mm = 1000.0 * l2[arm]
+        if nearest[arm] > l2[arm]:
+            reason = f"rod too short (needs {1000.0 * nearest[arm]:.1f} mm from crank tip circle, has {rod_mm:.1f} mm)"
+        elif farthest[arm] < l2[arm]:
+            reason = (f"rod too long (joint is at most {1000.0 * farthest[arm]:.1f} mm from crank tip circle, "
+                      f"rod is {rod_mm:.1f} mm)")
         elif theta1[arm] > hi:
             reason = f"drive limit ({math.degrees(theta1[arm]):.1f}° > {math.degrees(hi):.1f}°)"
         elif theta1[arm] < lo:
             reason = f"drive limit ({math.degrees(theta1[arm]):.1f}° < {math.degrees(lo):.1f}°)"
+        elif not math.isfinite(theta1[arm]):
+            # |K/ρ| a rounding error beyond 1 at the very edge of the workspace.
+            reason = "at the edge of its workspace (crank and rod aligned)"
         else:
             continue
         arms.append(arm)
@@ -114,13 +121,19 @@ def _unreachable(geometry: Geometry, theta1: FloatArray, nearest: FloatArray, fa
 
 
 def _solve_closed(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray) -> IKSolution:
-    theta1, theta2, theta3, nearest, farthest = _closed_form(geometry, a, b, c)
-    lo, hi = geometry.drive_limits
-    if not (np.all(nearest <= geometry.rod_length) and np.all(farthest >= geometry.rod_length)
-            and theta1.min() >= lo and theta1.max() <= hi):
-        _unreachable(geometry, theta1, nearest, farthest)
-    joints = np.column_stack((theta1, theta2, theta3))
-    return IKSolution(joints[:, 0].copy(), joints, 0)
+    ratio = _cosine_ratio(geometry, a, b, c)
+    if abs(ratio).max() > 1.0:  # NaN too: only at ρ = 0, a joint on the drive axis
+        with np.errstate(invalid="ignore"):
+            theta1 = _wrap(_closed_form(geometry, a, b, c, ratio)[0])
+        _unreachable(geometry, a, b, c, theta1)
+    joints = _closed_form(geometry, a, b, c, ratio)
+    theta1 = joints[0]
+    lo, hi = geometry._drive_limits_floats
+    if theta1.min() < lo or theta1.max() > hi:
+        theta1[:] = _wrap(theta1)  # only here: inside the limits θ1 is already in [−π, π]
+        if theta1.min() < lo or theta1.max() > hi:
+            _unreachable(geometry, a, b, c, theta1)
+    return IKSolution(theta1, joints.T, 0)
 
 
 def _solve_newton(
@@ -130,45 +143,46 @@ def _solve_newton(
 
     The Jacobian of (a, b, c) in (θ1, θ2, θ3) is block-triangular (b depends on θ3 alone), so each
     step solves for δθ3 first and then the 2×2 crank-plane block by Cramer's rule: the exact Newton
-    step without a general 3×3 solve.
+    step without a general 3×3 solve. Written for few numpy calls: this runs every control tick.
     """
     l1, l2 = geometry.crank_length, geometry.rod_length
-    theta = seed.T.copy()  # rows θ1, θ2, θ3: each row a (6,) vector over the arms
+    theta = seed.T.copy()  # rows θ1, θ2, θ3, each a (6,) vector over the arms
     angles = np.empty_like(theta)
-    for iteration in range(1, _MAX_NEWTON_ITERATIONS + 1):
-        np.copyto(angles, theta)
-        angles[1] += theta[0]  # θ1 + θ2, the rod's angle in the crank plane
-        cos, sin = np.cos(angles), np.sin(angles)
-        c1, cs, c3 = cos
-        s1, ss, s3 = sin
-        projected = l2 * c3
-        d3 = (b - l2 * s3) / projected
-        t = l2 * s3 * d3
-        ra = l1 * c1 + projected * cs - a - cs * t
-        rc = l1 * s1 + projected * ss - c - ss * t
-        sin2 = ss * c1 - cs * s1
-        d1 = -(ra * cs + rc * ss) / (l1 * sin2)
-        ds = (s1 * rc + c1 * ra) / (projected * sin2)
-        theta[0] += d1
-        theta[1] += ds - d1
-        theta[2] += d3
-        step = max(abs(d1).max(), abs(ds - d1).max(), abs(d3).max())
-        if step <= tol:
-            break
-        if not step < 1.0:  # also catches NaN: a singular step, let the closed form decide
+    step = np.empty_like(theta)
+    iterations = 0
+    while True:
+        if iterations == _MAX_NEWTON_ITERATIONS:
             return None
-    else:
-        return None
+        iterations += 1
+        np.copyto(angles, theta)
+        angles[1] += theta[0]  # θ1 + θ2: the rod's angle in the crank plane
+        c1, cs, c3 = np.cos(angles)
+        s1, ss, s3 = np.sin(angles)
+        projected = l2 * c3
+        rod_b = l2 * s3
+        np.divide(b - rod_b, projected, out=step[2])
+        # In-plane rod length after the δθ3 step (first order), so the 2×2 block sees its effect.
+        in_plane = projected - rod_b * step[2]
+        ra = l1 * c1 + cs * in_plane - a
+        rc = l1 * s1 + ss * in_plane - c
+        sin2 = ss * c1 - cs * s1
+        np.divide(ra * cs + rc * ss, -l1 * sin2, out=step[0])
+        np.subtract((s1 * rc + c1 * ra) / (projected * sin2), step[0], out=step[1])
+        theta += step
+        largest = abs(step).max()
+        if largest <= tol:
+            break
+        if not largest < 1.0:  # also catches NaN: a singular step, let the closed form decide
+            return None
     # Newton may land on the other crank branch or fold the rod (cos θ3 < 0): both satisfy the
     # equations but are not how the robot is built. The sign test is the closed form's branch choice.
-    c1, s1 = np.cos(theta[0]), np.sin(theta[0])
-    if np.any(geometry.crank_branch * (c * c1 - a * s1) >= 0.0) or np.any(np.cos(theta[2]) <= 0.0):
+    if (geometry.crank_branch * (c * c1 - a * s1)).max() >= 0.0 or c3.min() <= 0.0:
         return None
-    lo, hi = geometry.drive_limits
-    if theta[0].min() < lo or theta[0].max() > hi:
+    theta1 = theta[0]
+    lo, hi = geometry._drive_limits_floats
+    if theta1.min() < lo or theta1.max() > hi:
         return None  # the closed form names the arm and the limit
-    joints = theta.T.copy()
-    return IKSolution(joints[:, 0].copy(), joints, iteration)
+    return IKSolution(theta1, theta.T, iterations)
 
 
 def inverse(geometry: Geometry, pose: Pose, seed: Any = None, *, tol: float = 1e-12) -> IKSolution:
@@ -200,8 +214,7 @@ def inverse(geometry: Geometry, pose: Pose, seed: Any = None, *, tol: float = 1e
     PoseError
         If ``seed`` does not have shape (6, 3).
     """
-    joints_base = geometry.platform_joints @ pose.rotation.T + pose.position
-    a, b, c = _crank_plane(geometry, joints_base)
+    a, b, c = (geometry._plane_map @ pose._flat + geometry._plane_offset).reshape(3, ARMS)
     if seed is not None:
         seed_array = np.asarray(seed, dtype=np.float64)
         if seed_array.shape != (ARMS, 3):
@@ -244,8 +257,13 @@ def inverse_batch(geometry: Geometry, xyzrpy: Any) -> tuple[FloatArray, BoolArra
     rotations = Rotation.from_euler("xyz", poses[:, 3:]).as_matrix() if len(poses) else np.empty((0, 3, 3))
     joints_base = np.einsum("nij,kj->nki", rotations, geometry.platform_joints) + poses[:, None, :3]
     a, b, c = _crank_plane(geometry, joints_base)
-    theta1, theta2, theta3, _, _ = _closed_form(geometry, a, b, c)
-    lo, hi = geometry.drive_limits
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = _cosine_ratio(geometry, a, b, c)
+        joints = np.moveaxis(_closed_form(geometry, a, b, c, ratio), 0, -1)  # (N, 6, 3), a view
+        theta1 = joints[..., 0]
+        theta1[:] = _wrap(theta1)
+        lo, hi = geometry._drive_limits_floats
         reachable = np.all((theta1 >= lo) & (theta1 <= hi), axis=1)  # NaN compares False
-    return np.stack((theta1, theta2, theta3), axis=-1), reachable
+    joints = np.ascontiguousarray(joints)
+    joints[~(abs(ratio) <= 1.0)] = np.nan  # θ3 alone can be finite for an arm that does not reach
+    return joints, reachable

@@ -15,6 +15,17 @@ from ._types import FloatArray
 __all__ = ["Pose", "rotation_from_rpy"]
 
 
+def _rotation_entries(roll: float, pitch: float, yaw: float) -> list[float]:
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return [
+        cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+        sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+        -sp, cp * sr, cp * cr,
+    ]
+
+
 def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
     """Rotation matrix R = Rz(yaw) · Ry(pitch) · Rx(roll) (roll, pitch, yaw about the fixed base axes).
 
@@ -31,16 +42,7 @@ def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
     ndarray, shape (3, 3)
         Maps platform-frame coordinates to base-frame coordinates.
     """
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
+    return np.array(_rotation_entries(roll, pitch, yaw)).reshape(3, 3)
 
 
 def _vector(value: Any, shape: tuple[int, ...], name: str) -> FloatArray:
@@ -52,11 +54,6 @@ def _vector(value: Any, shape: tuple[int, ...], name: str) -> FloatArray:
         raise PoseError(f"{name} must have shape {shape}, got {array.shape}")
     if not np.all(np.isfinite(array)):
         raise PoseError(f"{name} must be finite, got {array.tolist()}")
-    return array
-
-
-def _frozen(array: FloatArray) -> FloatArray:
-    array.flags.writeable = False
     return array
 
 
@@ -81,28 +78,44 @@ class Pose:
     position: FloatArray
     rpy: FloatArray
     rotation: FloatArray = field(init=False)
+    # [R row-major (9), position (3)] in one buffer; position and rotation are views of it, and the
+    # inverse kinematics maps it to every arm's crank-plane coordinates with one matrix product.
+    _flat: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        position = _frozen(_vector(self.position, (3,), "position"))
-        rpy = _frozen(_vector(self.rpy, (3,), "rpy"))
-        object.__setattr__(self, "position", position)
-        object.__setattr__(self, "rpy", rpy)
-        object.__setattr__(self, "rotation", _frozen(rotation_from_rpy(*rpy.tolist())))
+        position = _vector(self.position, (3,), "position")
+        rpy = _vector(self.rpy, (3,), "rpy")
+        self._fill(*position.tolist(), *rpy.tolist())
 
-    @classmethod
-    def _trusted(cls, position: FloatArray, rpy: FloatArray, rotation: FloatArray) -> Pose:
-        # The solvers build poses from arrays they own and already know to be finite; skipping the
-        # checks and the second trig evaluation keeps forward() cheap.
-        pose = object.__new__(cls)
-        object.__setattr__(pose, "position", _frozen(position))
-        object.__setattr__(pose, "rpy", _frozen(rpy))
-        object.__setattr__(pose, "rotation", _frozen(rotation))
-        return pose
+    def _fill(self, x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> None:
+        flat = np.array([*_rotation_entries(roll, pitch, yaw), x, y, z])
+        flat.flags.writeable = False
+        rpy = np.array([roll, pitch, yaw])
+        rpy.flags.writeable = False
+        object.__setattr__(self, "_flat", flat)
+        object.__setattr__(self, "rotation", flat[:9].reshape(3, 3))
+        object.__setattr__(self, "position", flat[9:])
+        object.__setattr__(self, "rpy", rpy)
 
     @classmethod
     def from_xyzrpy(cls, x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> Pose:
-        """Pose from a position in metres and roll, pitch, yaw in radians (R = Rz(yaw)·Ry(pitch)·Rx(roll))."""
-        return cls(np.array([x, y, z], dtype=np.float64), np.array([roll, pitch, yaw], dtype=np.float64))
+        """Pose from a position in metres and roll, pitch, yaw in radians (R = Rz(yaw)·Ry(pitch)·Rx(roll)).
+
+        Raises
+        ------
+        PoseError
+            If a value is not a finite number.
+        """
+        # The control loop builds one pose per tick: plain floats skip the array validation path.
+        try:
+            values = [float(x), float(y), float(z), float(roll), float(pitch), float(yaw)]
+        except (TypeError, ValueError) as exc:
+            raise PoseError(f"pose coordinates must be numbers, got {(x, y, z, roll, pitch, yaw)!r}") from exc
+        if not all(map(math.isfinite, values)):
+            raise PoseError(f"pose coordinates must be finite, got {values}")
+        pose = object.__new__(cls)
+        pose._fill(*values)
+        return pose
 
     @classmethod
     def from_rotation_matrix(cls, position: Any, rotation: Any) -> Pose:
