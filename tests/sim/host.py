@@ -43,7 +43,8 @@ class Host:
 
     def poll(self) -> list[Frame]:
         """Frames that arrived since the last call (waits at most the port timeout)."""
-        data = self.port.read(4096)
+        # read(n) with a timeout waits for all n bytes: ask for what is there, or block for the first one.
+        data = self.port.read(max(1, self.port.in_waiting))
         if data:
             self.decoder.feed(data)
         frames = list(self.decoder)

@@ -1,0 +1,242 @@
+"""The simulator over a real pty, driven by the real protocol codec through pyserial."""
+
+from __future__ import annotations
+
+import math
+import struct
+import time
+from binascii import crc_hqx
+from collections.abc import Iterator
+
+import numpy as np
+import pytest
+
+from protocol import (
+    CRC_INIT,
+    ClearFault,
+    Config,
+    Disable,
+    Enable,
+    FaultCode,
+    Hello,
+    HelloReply,
+    Nak,
+    NakReason,
+    Setpoint,
+    State,
+    cobs_encode,
+)
+from service.calibration import Calibration
+from service.sim import PtySimulator, SimulatorStateError
+from tests.sim.host import WAIT_S, Host
+
+CAL = Calibration.default()
+TARGET = tuple(math.radians(d) for d in (25.0, -40.0, 60.0, -15.0, 80.0, -70.0))
+
+
+@pytest.fixture
+def sim() -> Iterator[PtySimulator]:
+    with PtySimulator(seed=11) as simulator:
+        yield simulator
+
+
+@pytest.fixture
+def host(sim: PtySimulator) -> Iterator[Host]:
+    with Host(sim.port) as h:
+        yield h
+
+
+def settle(host: Host, angles: tuple[float, ...], states: int = 100) -> list[State]:
+    """Stream SETPOINTs until the drives had time to arrive (~0.5 s of MCU time at 200 Hz)."""
+    return host.follow(angles, states)
+
+
+def assert_at(states: list[State], angles: tuple[float, ...], counts: float = 2.0) -> None:
+    adc = np.array([s.adc for s in states], dtype=float)
+    expected = CAL.counts_from_angles(np.array(angles))
+    assert np.all(np.abs(adc - expected) <= counts + 1), (adc.mean(axis=0), expected)
+    assert np.all(np.abs(adc.mean(axis=0) - expected) <= 1.0)
+    # And through the calibration, as the daemon reads it: within two counts' worth of angle.
+    measured = CAL.angles_from_counts(adc.mean(axis=0))
+    assert np.all(np.abs(measured - np.array(angles)) <= counts / np.abs(CAL.gain))
+
+
+def test_port_is_only_known_after_start() -> None:
+    sim = PtySimulator()
+    with pytest.raises(SimulatorStateError):
+        _ = sim.port
+    sim.stop()  # stopping a simulator that never ran is harmless
+
+
+def test_nothing_is_sent_before_hello(sim: PtySimulator, host: Host) -> None:
+    # The device is silent until spoken to: the first thing the host ever receives is the HELLO reply.
+    reply = host.hello()
+    assert reply == HelloReply(1, 0, (0, 1, 0), 12, 6)
+    assert len(host.received) == 1
+
+
+def test_setpoint_stream_converges_to_the_targets(sim: PtySimulator, host: Host) -> None:
+    host.start(rate_hz=200, watchdog_ms=500)
+    settle(host, TARGET, 120)
+    tail = host.follow(TARGET, 20)
+    assert_at(tail, TARGET)
+    assert all(s.enabled and s.fault == FaultCode.NONE for s in tail)
+    # STATE answers the newest SETPOINT, which is one the host sent.
+    assert 0 < tail[-1].last_setpoint_seq <= host.seq
+    # The MCU stamps STATE with its own timer: consecutive stamps are whole 5 ms periods apart.
+    stamps = np.array([s.mcu_time_us for s in tail])
+    gaps = np.diff(stamps)
+    assert np.all(gaps > 0)
+    assert np.all(np.abs(gaps / 5000 - np.round(gaps / 5000)) * 5000 <= 1)
+    stats = sim.stats()
+    assert stats.setpoints_applied >= 130
+    assert stats.decoder.crc_errors == 0 and stats.naks_sent == 0
+
+
+def test_watchdog_trips_when_the_host_goes_silent_and_clear_fault_recovers(sim: PtySimulator, host: Host) -> None:
+    host.start(rate_hz=200, watchdog_ms=60)
+    fed = host.follow(TARGET, 10)[-1]
+    tripped = host.next_state(lambda s: s.watchdog_tripped, "STATE with the watchdog tripped")
+    assert not tripped.enabled and tripped.fault == FaultCode.WATCHDOG
+    # It did not fire early: the last SETPOINT was answered to the STATE stamped `fed`.
+    assert tripped.mcu_time_us - fed.mcu_time_us >= 60_000 - 5_000
+    # STATE keeps flowing with the latch held.
+    later = host.next_state()
+    assert later.watchdog_tripped
+    assert host.nak_for(host.send(Enable())).reason == NakReason.FAULT_LATCHED
+    assert host.nak_for(host.send(Setpoint(TARGET))).reason == NakReason.NOT_ENABLED  # type: ignore[arg-type]
+    host.send(ClearFault())
+    cleared = host.next_state(lambda s: not s.watchdog_tripped, "STATE after CLEAR_FAULT")
+    assert cleared.fault == FaultCode.NONE and not cleared.enabled
+    host.send(Enable())
+    host.next_state(lambda s: s.enabled, "STATE enabled again")
+    settle(host, TARGET, 100)
+    assert_at(host.follow(TARGET, 10), TARGET)
+    assert sim.stats().mcu.watchdog_trips == 1
+
+
+def test_version_mismatch_is_refused(sim: PtySimulator, host: Host) -> None:
+    seq = host.send(Hello(2, 0))
+    nak = host.nak_for(seq)
+    assert nak.reason == NakReason.VERSION_MISMATCH and nak.refused_type == Hello.TYPE
+    # A peer of another major frames its HELLO with its own major in the type byte; still told why.
+    raw = struct.pack("<BHBB", 0x21, 77, 2, 0)
+    host.send_raw(cobs_encode(raw + struct.pack("<H", crc_hqx(raw, CRC_INIT))) + b"\x00")
+    nak = host.nak_for(77)
+    # (refused_type names the message the MCU understood, HELLO: a Frame does not keep the raw type byte.)
+    assert nak.reason == NakReason.VERSION_MISMATCH and nak.refused_type == Hello.TYPE
+    # And the session is still closed.
+    assert host.nak_for(host.send(Config(100, 100))).reason == NakReason.HELLO_REQUIRED
+
+
+def test_corrupted_bytes_cost_at_most_the_frame_they_hit(sim: PtySimulator, host: Host) -> None:
+    host.start(rate_hz=200, watchdog_ms=1000, enable=False)
+    seqs: list[int] = []
+    hits = 5
+    for _ in range(hits):
+        for _ in range(10):
+            host.next_state()
+        sim.faults.corrupt_next_frame("tx")
+    for _ in range(20):
+        host.next_state()
+    seqs = [f.seq for f in host.received if isinstance(f.message, State)]
+    sent = set(range(seqs[0], seqs[-1] + 1))
+    lost = sent - set(seqs)
+    assert len(lost) == hits, sorted(lost)
+    # Each lost frame is one CRC (or COBS) error on the host, and every other frame arrived intact.
+    assert host.decoder.stats.crc_errors + host.decoder.stats.framing_errors == hits
+    assert sim.stats().tx_line.bytes_corrupted == hits
+
+
+def test_a_corrupted_setpoint_is_dropped_and_the_next_one_applies(sim: PtySimulator, host: Host) -> None:
+    host.start(rate_hz=200, watchdog_ms=1000)
+    host.follow(TARGET, 5)
+    sim.faults.corrupt_next_frame("rx")
+    bad = host.send(Setpoint(TARGET))  # type: ignore[arg-type]
+    good = host.send(Setpoint(TARGET))  # type: ignore[arg-type]
+    state = host.next_state(lambda s: s.last_setpoint_seq == good, "STATE acknowledging the next SETPOINT")
+    assert state.last_setpoint_seq != bad
+    stats = sim.stats()
+    assert stats.decoder.crc_errors + stats.decoder.framing_errors == 1
+    assert stats.naks_sent == 0  # a damaged frame is not NAKed: its seq cannot be trusted
+
+
+def test_random_line_noise_is_bounded_loss(sim: PtySimulator, host: Host) -> None:
+    host.start(rate_hz=500, watchdog_ms=1000, enable=False)
+    sim.faults.corrupt_rate = 0.002
+    for _ in range(600):
+        host.next_state()
+    sim.faults.corrupt_rate = 0.0
+    seqs = [f.seq for f in host.received if isinstance(f.message, State)]
+    lost = (seqs[-1] - seqs[0] + 1) - len(seqs)
+    corrupted = sim.stats().tx_line.bytes_corrupted
+    assert corrupted > 0
+    # A hit delimiter joins two frames, so one byte can cost two; never more.
+    assert lost <= 2 * corrupted
+
+
+def test_reset_requires_hello_again(sim: PtySimulator, host: Host) -> None:
+    host.start(rate_hz=200, watchdog_ms=500)
+    before = host.follow(TARGET, 5)[-1]
+    sim.faults.reset()
+    assert host.nak_for(host.send(Config(200, 500))).reason == NakReason.HELLO_REQUIRED
+    assert host.hello() == HelloReply(1, 0, (0, 1, 0), 12, 6)
+    host.send(Config(200, 500))
+    after = host.next_state(lambda s: s.mcu_time_us < before.mcu_time_us, "STATE from the restarted clock")
+    assert not after.enabled and after.last_setpoint_seq == 0
+    assert host.nak_for(host.send(Setpoint(TARGET))).reason == NakReason.NOT_ENABLED  # type: ignore[arg-type]
+
+
+def test_a_stalled_drive_stops_following(sim: PtySimulator, host: Host) -> None:
+    host.start(rate_hz=200, watchdog_ms=500)
+    home = (0.0,) * 6
+    settle(host, home, 20)
+    sim.faults.stall(2)
+    settle(host, TARGET, 120)
+    tail = host.follow(TARGET, 10)
+    stuck = (TARGET[0], TARGET[1], 0.0, *TARGET[3:])
+    assert_at(tail, stuck)
+    assert all(s.fault == FaultCode.NONE for s in tail)  # the firmware cannot tell; the host must
+    sim.faults.unstall(2)
+    settle(host, TARGET, 100)
+    assert_at(host.follow(TARGET, 10), TARGET)
+
+
+def test_disabled_drives_hold_their_angles(sim: PtySimulator, host: Host) -> None:
+    host.start(rate_hz=200, watchdog_ms=100)
+    settle(host, TARGET, 120)
+    host.send(Disable())
+    host.next_state(lambda s: not s.enabled, "STATE disabled")
+    seq = host.send(Setpoint((0.0,) * 6))
+    assert host.nak_for(seq).reason == NakReason.NOT_ENABLED
+    held = [host.next_state() for _ in range(60)]  # 300 ms: longer than the watchdog, which must stay quiet
+    assert_at(held, TARGET)
+    assert not any(s.enabled or s.watchdog_tripped for s in held)
+
+
+def test_silent_device_keeps_running(sim: PtySimulator, host: Host) -> None:
+    host.start(rate_hz=200, watchdog_ms=1000)
+    sim.faults.silent = True
+    sent = sim.stats().states_sent
+    host.send(Disable())  # still obeyed while it says nothing
+    deadline = time.monotonic() + WAIT_S
+    while sim.stats().mcu.states < sim.stats().mcu.states + 0 and time.monotonic() < deadline:
+        pass
+    start_states = sim.stats().mcu.states
+    while sim.stats().mcu.states < start_states + 20:
+        assert time.monotonic() < deadline, "the device timer stopped while silent"
+        time.sleep(0.01)
+    assert sim.stats().states_sent <= sent + 1  # at most one already on its way
+    sim.faults.silent = False
+    state = host.next_state(lambda s: not s.enabled, "STATE after silence")
+    assert not state.enabled
+
+
+def test_fixed_rate_override_and_stop_joins(sim: PtySimulator) -> None:
+    with PtySimulator(rate_hz=50, seed=2) as fixed, Host(fixed.port) as h:
+        h.start(rate_hz=1000, watchdog_ms=1000, enable=False)
+        stamps = [h.next_state().mcu_time_us for _ in range(5)]
+        gaps = np.diff(stamps)
+        # The device timer runs at 50 Hz (20 ms), not at the 1 kHz CONFIG asked for.
+        assert np.all(gaps >= 20_000 - 1)
+    assert not fixed.running
