@@ -10,12 +10,10 @@ from __future__ import annotations
 import json
 import math
 import socket
+import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable
-
-import zenoh
 
 from kinematics import Pose
 from service.bus import StateBus, open_session, zenoh_config
@@ -25,6 +23,22 @@ from service.views import state_dict
 CALLS = 20_000
 REPEATS = 5
 WAIT_S = 20.0
+# Counts samples on argv[2] from the endpoint argv[1] until its stdin closes, then prints the count.
+SUBSCRIBER = """
+import sys, threading
+from service.bus import open_session, zenoh_config
+n = 0
+lock = threading.Lock()
+def count(_):
+    global n
+    with lock:
+        n += 1
+s = open_session(zenoh_config(listen=(), connect=(sys.argv[1],)))
+s.declare_subscriber(sys.argv[2], count)
+sys.stdin.read()
+s.close()
+print(n)
+"""
 
 
 def free_port() -> int:
@@ -64,20 +78,16 @@ def main() -> int:
 
     ep = f"tcp/127.0.0.1:{free_port()}"
     pub_session = open_session(zenoh_config(listen=(ep,)))
-    sub_session: zenoh.Session | None = None
-    received = 0
-    lock = threading.Lock()
-
-    def count(_: zenoh.Sample) -> None:
-        nonlocal received
-        with lock:
-            received += 1
-
+    subscriber: subprocess.Popen[str] | None = None
     try:
         with StateBus(pub_session, "bench") as bus:
             results["publish_state, no subscriber"] = per_call(lambda: bus.publish_state(snap))
-            sub_session = open_session(zenoh_config(listen=(), connect=(ep,)))
-            sub_session.declare_subscriber(bus.state_key, count)
+            # The subscriber lives in its own process, as a real watcher would: in this one its callbacks
+            # would compete for the GIL and inflate the publisher's numbers.
+            subscriber = subprocess.Popen(
+                [sys.executable, "-c", SUBSCRIBER, ep, bus.state_key],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+            )
             deadline = time.monotonic() + WAIT_S
             while not bus.has_subscribers and time.monotonic() < deadline:
                 time.sleep(0.01)
@@ -89,9 +99,13 @@ def main() -> int:
             results["publish_state, decimation=10, 1 sub"] = per_call(lambda: bus10.publish_state(snap))
         published = bus.stats.states_published + bus10.stats.states_published
         errors = bus.stats.publish_errors + bus10.stats.publish_errors
+        time.sleep(1.0)  # let the last samples land before asking for the count
+        out, _ = subscriber.communicate("", timeout=WAIT_S)
+        received = int(out.split()[-1])
     finally:
-        if sub_session is not None:
-            sub_session.close()
+        if subscriber is not None and subscriber.poll() is None:
+            subscriber.kill()
+            subscriber.communicate()
         pub_session.close()
 
     base = results["json.dumps(compact dict)  [baseline]"]

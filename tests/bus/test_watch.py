@@ -6,6 +6,9 @@ import argparse
 import io
 import itertools
 import json
+import signal
+import subprocess
+import sys
 import threading
 from collections.abc import Callable, Iterator
 
@@ -157,3 +160,32 @@ def test_watch_refuses_bad_arguments(
 ) -> None:
     assert run(parse(["watch", *argv])) == 2
     assert message in capsys.readouterr().err
+
+
+WATCH_MAIN = """
+import argparse, sys
+from service.bus import add_parser
+p = argparse.ArgumentParser(prog="hexapod")
+add_parser(p.add_subparsers(dest="command", required=True))
+args = p.parse_args(sys.argv[1:])
+sys.exit(args.func(args))
+"""
+
+
+def test_ctrl_c_ends_watch_cleanly(daemon: str) -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-c", WATCH_MAIN, "watch", "--robot", "alpha", "--connect", daemon],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()  # blocks until the watcher is really following the stream
+        assert " alpha " in first
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
