@@ -57,12 +57,15 @@ class FramingError(RemoteProtocolError):
 
 
 class CRCError(RemoteProtocolError):
-    """The frame's CRC-16 (binary) or ``*XX`` checksum (text) does not match its contents."""
+    """The frame's CRC-16 (binary) or ``*XX`` checksum (text) does not match (``received`` -1: missing)."""
 
     def __init__(self, expected: int, received: int) -> None:
         self.expected = expected
         self.received = received
-        super().__init__(f"checksum mismatch: computed 0x{expected:04X}, frame carries 0x{received:04X}")
+        if received < 0:
+            super().__init__(f"checksum missing (computed 0x{expected:04X}) and required")
+        else:
+            super().__init__(f"checksum mismatch: computed 0x{expected:04X}, frame carries 0x{received:04X}")
 
 
 class UnknownMessageType(RemoteProtocolError):

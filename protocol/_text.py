@@ -180,10 +180,8 @@ def _parse_nak(f: Sequence[str]) -> Message:
     refused = _TYPE_OF_TAG.get(f[0])
     if refused is None:
         refused = 0 if f[0] == "?" else _int("Nak", "refused_type", f[0], 0, 255)
-    if f[2] in NakReason.__members__:
-        reason = NakReason[f[2]]
-    else:
-        reason = NakReason(_int("Nak", "reason", f[2], 1, 255))
+    named = NakReason.__members__.get(f[2])
+    reason = named if named is not None else NakReason(_int("Nak", "reason", f[2], 1, 255))
     return Nak(refused, _int("Nak", "refused_seq", f[1], 0, 0xFFFF), reason)
 
 
@@ -204,12 +202,12 @@ _PARSERS: dict[str, tuple[int, Callable[[Sequence[str]], Message]]] = {
 }
 
 
-def decode_line(line: bytes) -> Frame:
+def decode_line(line: bytes, require_checksum: bool = False) -> Frame:
     """Decode one text line (terminator removed), strictly.
 
     Raises:
         FramingError: not printable ASCII, or a malformed ``#SEQ`` / ``*XX``.
-        CRCError: the ``*XX`` checksum does not match.
+        CRCError: the ``*XX`` checksum does not match, or is missing while ``require_checksum``.
         UnknownMessageType: unknown tag.
         PayloadSizeError: wrong number of fields for the tag.
         PayloadError: a field does not parse or is out of its wire range.
@@ -229,6 +227,8 @@ def decode_line(line: bytes) -> Frame:
         if expected != received:
             raise CRCError(expected, received)
         line = line[:star]
+    elif require_checksum:
+        raise CRCError(text_checksum(line), -1)
     words = line.decode("ascii").split()
     if not words:
         raise FramingError("checksum without a message")
@@ -257,12 +257,18 @@ def decode_line(line: bytes) -> Frame:
 class TextDecoder(_DecoderBase):
     """Text decoder with the binary :class:`~protocol.Decoder`'s interface and counters.
 
-    Lines end at LF or CR; blank lines are idle. A line that fails is counted by cause and dropped,
-    so a garbled line costs that line only.
+    Lines end at LF or CR; blank lines are idle. A line that fails is counted by cause and dropped.
+    The checksum is optional, for humans typing; a link to firmware that always sends it should pass
+    ``require_checksum=True``: otherwise a byte corrupted into CR/LF can cut a line into a shorter one
+    that still parses.
     """
 
     _DELIMITER = 0x0A
     _MAX_FRAME = MAX_LINE
+
+    def __init__(self, require_checksum: bool = False) -> None:
+        super().__init__()
+        self.require_checksum = require_checksum
 
     def feed(self, data: bytes) -> None:
         """Append received bytes (CR is treated as LF, so CR, LF and CR LF all end a line)."""
@@ -272,4 +278,4 @@ class TextDecoder(_DecoderBase):
         return not chunk.strip()
 
     def _decode(self, chunk: bytes) -> Frame:
-        return decode_line(chunk)
+        return decode_line(chunk, self.require_checksum)

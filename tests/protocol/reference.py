@@ -23,7 +23,7 @@ def cobs_encode_naive(data: bytes) -> bytes:
     out = bytearray([0])
     code_at = 0
     code = 1
-    for byte in data:
+    for i, byte in enumerate(data):
         if byte == 0:
             out[code_at] = code
             code_at = len(out)
@@ -32,7 +32,8 @@ def cobs_encode_naive(data: bytes) -> bytes:
         else:
             out.append(byte)
             code += 1
-            if code == 0xFF:
+            # A full block ends here; a new one starts only if more data follows (canonical form).
+            if code == 0xFF and i + 1 < len(data):
                 out[code_at] = code
                 code_at = len(out)
                 out.append(0)

@@ -1,0 +1,166 @@
+"""The spec's golden examples, parsed out of docs/protocol.md, checked against protocol/ and the naive reference."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import re
+from binascii import crc_hqx
+from pathlib import Path
+
+import pytest
+
+import protocol
+from protocol import (
+    MESSAGE_TYPES,
+    Decoder,
+    Encoder,
+    Message,
+    TextDecoder,
+    TextEncoder,
+    cobs_decode,
+    cobs_encode,
+    decode_frame,
+)
+from tests.protocol.reference import (
+    TYPE_BYTES,
+    cobs_decode_naive,
+    cobs_encode_naive,
+    raw_frame_naive,
+    text_line_naive,
+    wire_frame_naive,
+)
+from tests.protocol.strategies import assert_same_message
+
+SPEC = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
+
+
+def _deg(*degrees: float) -> tuple[float, ...]:
+    return tuple(math.radians(d) for d in degrees)
+
+
+_NAMESPACE = {name: getattr(protocol, name) for name in protocol.__all__} | {"deg": _deg, "__builtins__": {}}
+
+
+def _message(expr: str) -> Message:
+    message: Message = eval(expr, _NAMESPACE)  # the spec's own constructor text, names limited to protocol's
+    return message
+
+
+def _table(name: str) -> list[list[str]]:
+    text = SPEC.read_text(encoding="utf-8")
+    match = re.search(rf"<!-- golden:{name} -->\n(.*?)<!-- /golden:{name} -->", text, re.S)
+    assert match, f"docs/protocol.md has no golden:{name} table"
+    rows = [line for line in match.group(1).splitlines() if line.startswith("|")][2:]
+    table = [[cell.strip().strip("`") for cell in row.strip("|").split("|")] for row in rows]
+    assert table, f"golden:{name} table is empty"
+    return table
+
+
+def _unescape(line: str) -> bytes:
+    return line.replace("\\r", "\r").replace("\\n", "\n").encode("ascii")
+
+
+def _fields(message: Message) -> dict[str, object]:
+    return {f.name: getattr(message, f.name) for f in dataclasses.fields(message)}
+
+
+BINARY = _table("binary")
+TEXT = _table("text")
+TYPED = _table("text-typed")
+
+
+def test_crc_is_ccitt_false_as_the_spec_states() -> None:
+    # The published check value of CRC-16/CCITT-FALSE; independent of this project.
+    assert crc_hqx(b"123456789", protocol.CRC_INIT) == 0x29B1
+    assert protocol.CRC_POLY == 0x1021
+
+
+# Examples from Cheshire & Baker's paper / the Wikipedia COBS article, not from our code.
+COBS_VECTORS = [
+    ("00", "01 01"),
+    ("00 00", "01 01 01"),
+    ("00 11 00", "01 02 11 01"),
+    ("11 22 00 33", "03 11 22 02 33"),
+    ("11 22 33 44", "05 11 22 33 44"),
+    ("11 00 00 00", "02 11 01 01 01"),
+    (bytes(range(1, 255)).hex(), "ff " + bytes(range(1, 255)).hex()),
+    ("00 " + bytes(range(1, 255)).hex(), "01 ff " + bytes(range(1, 255)).hex()),
+    (bytes(range(1, 256)).hex(), "ff " + bytes(range(1, 255)).hex() + " 02 ff"),
+    (bytes(range(2, 256)).hex() + " 00", "ff " + bytes(range(2, 256)).hex() + " 01 01"),
+    (bytes(range(3, 256)).hex() + " 00 01", "fe " + bytes(range(3, 256)).hex() + " 02 01"),
+]
+
+
+@pytest.mark.parametrize(("plain", "encoded"), COBS_VECTORS)
+def test_cobs_published_vectors(plain: str, encoded: str) -> None:
+    data, wire = bytes.fromhex(plain), bytes.fromhex(encoded)
+    assert cobs_encode(data) == wire
+    assert cobs_decode(wire) == data
+    assert cobs_encode_naive(data) == wire
+    assert cobs_decode_naive(wire) == data
+
+
+def test_golden_tables_cover_every_message_type() -> None:
+    for table, column in ((BINARY, 0), (TEXT, 0)):
+        covered = {type(_message(row[column])) for row in table}
+        assert covered == set(MESSAGE_TYPES.values())
+    assert {name: cls.TYPE for cls in MESSAGE_TYPES.values() for name in [cls.__name__]} == TYPE_BYTES
+
+
+@pytest.mark.parametrize("row", BINARY, ids=[row[0].split("(")[0] + "-" + row[1] for row in BINARY])
+def test_binary_golden(row: list[str]) -> None:
+    expr, seq_text, raw_hex, wire_hex = row
+    message, seq = _message(expr), int(seq_text)
+    raw, wire = bytes.fromhex(raw_hex), bytes.fromhex(wire_hex)
+    # The spec agrees with the independent reference, and protocol/ agrees with the spec.
+    assert raw_frame_naive(type(message).__name__, _fields(message), seq) == raw
+    assert wire_frame_naive(type(message).__name__, _fields(message), seq) == wire
+    assert Encoder().encode(message, seq) == wire
+    assert cobs_decode(wire[:-1]) == raw
+    frame = decode_frame(wire[:-1])
+    assert frame.seq == seq
+    assert_same_message(frame.message, message)
+    decoder = Decoder()
+    decoder.feed(wire)
+    assert [f.seq for f in decoder] == [seq]
+
+
+@pytest.mark.parametrize("row", TEXT, ids=[row[0].split("(")[0] + "-" + row[1] for row in TEXT])
+def test_text_golden(row: list[str]) -> None:
+    expr, seq_text, line_text = row
+    message, seq, line = _message(expr), int(seq_text), _unescape(line_text)
+    body = line_text.rsplit("*", 1)[0]
+    assert text_line_naive(body) == line
+    assert TextEncoder().encode(message, seq) == line
+    decoder = TextDecoder(require_checksum=True)
+    decoder.feed(line)
+    frames = list(decoder)
+    assert [f.seq for f in frames] == [seq]
+    assert_same_message(frames[0].message, message)
+
+
+@pytest.mark.parametrize("row", TYPED, ids=[row[0] for row in TYPED])
+def test_text_typed_by_a_human(row: list[str]) -> None:
+    line_text, expr, seq_text = row
+    decoder = TextDecoder()
+    decoder.feed(_unescape(line_text))
+    frames = list(decoder)
+    assert [f.seq for f in frames] == [int(seq_text)]
+    assert_same_message(frames[0].message, _message(expr))
+    assert decoder.stats.errors == 0
+
+
+def test_spec_frame_sizes_match_the_encoder() -> None:
+    # The message table's "frame on the wire" column, and the bandwidth section's 27 / 19 bytes.
+    text = SPEC.read_text(encoding="utf-8")
+    rows = re.findall(r"^\| (0x1[0-9A-F]) \| (\w+) \| [^|]+ \| (\d+) \| (\d+) \|$", text, re.M)
+    assert len(rows) == len(MESSAGE_TYPES)
+    for type_hex, _name, payload, on_wire in rows:
+        cls = MESSAGE_TYPES[int(type_hex, 16)]
+        assert int(payload) == cls.SIZE
+        assert int(on_wire) == cls.SIZE + 3 + 2 + 1 + 1
+    wire_sizes = {name.upper(): int(n) for name, n in re.findall(r"\| 0x1[0-9A-F] \| (\w+) \| .*? \| (\d+) \|$",
+                                                                  text, re.M)}
+    assert "**27 bytes**" in text and wire_sizes["STATE"] == 27
+    assert "**19 bytes**" in text and wire_sizes["SETPOINT"] == 19
