@@ -29,6 +29,7 @@ SETTINGS = ControllerSettings(rate_hz=100, stale_periods=25, watchdog_ms=1000)
 
 @dataclass
 class Daemon:
+    sim: PtySimulator
     controller: Controller
     app: FastAPI
     url: str
@@ -68,7 +69,7 @@ async def running_daemon(token: str | None) -> AsyncIterator[Daemon]:
             await wait_for(connected, timeout=CONNECT_TIMEOUT_S, what="controller connected to the simulator")
             app = create_app(controller, token=token)
             async with serve(app) as url, httpx.AsyncClient(base_url=url, timeout=20.0) as client:
-                yield Daemon(controller=controller, app=app, url=url, client=client, token=token)
+                yield Daemon(sim=sim, controller=controller, app=app, url=url, client=client, token=token)
         finally:
             await controller.close()
     finally:

@@ -88,7 +88,7 @@ async def test_goal_arrives_within_tolerance(daemon: Daemon) -> None:
     assert state["goal"] is None or state["goal"]["id"] == accepted["id"]
 
     async def arrived() -> bool:
-        return pose_close((await measured_pose(daemon.client))["pose"], goal)
+        return bool(pose_close((await measured_pose(daemon.client))["pose"], goal))
 
     await wait_for(arrived, timeout=30.0, what="measured pose within 0.5 mm / 0.1° of the goal")
     state = (await daemon.client.get("/v1/state")).json()
