@@ -23,8 +23,7 @@ from typing import Any, Self
 
 import numpy.typing as npt
 
-import protocol
-from protocol import Message, Nak, State
+from protocol import Decoder, DecoderStats, Encoder, Message, Nak, State, TextDecoder, TextEncoder, codec
 from service.calibration import Calibration
 from service.sim.device import RATE_RANGE_HZ, MCUCounters, SimulatedMCU
 from service.sim.faults import FaultInjector, LineStats
@@ -90,7 +89,7 @@ class SimStats:
     tx_discarded_bytes: int
     late_ticks: int
     connections: int
-    decoder: Any
+    decoder: DecoderStats
     rx_line: LineStats
     tx_line: LineStats
     mcu: MCUCounters
@@ -347,13 +346,8 @@ class _Simulator:
             self._send([refusal.nak()])
 
 
-def _make_codec(name: str) -> tuple[Any, Any]:
-    factory = getattr(protocol, "codec", None)  # TEMP until protocol.codec lands
-    if factory is not None:
-        return factory(name)  # type: ignore[no-any-return]
-    if name == "binary":
-        return protocol.Decoder(), protocol.Encoder()
-    raise ValueError(f"unknown codec {name!r}")
+def _make_codec(name: str) -> tuple[Decoder | TextDecoder, Encoder | TextEncoder]:
+    return codec(name)
 
 
 class PtySimulator(_Simulator):
