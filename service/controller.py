@@ -130,6 +130,7 @@ class Controller:
         self._hello: asyncio.Future[HelloReply] | None = None
         self._first_state: asyncio.Future[State] | None = None
         self._enabled_ack: asyncio.Future[None] | None = None
+        self._cleared_ack: asyncio.Future[None] | None = None
         self._stale_timer: asyncio.TimerHandle | None = None
         self._dead_timer: asyncio.TimerHandle | None = None
         self._reconnects = 0
@@ -158,6 +159,9 @@ class Controller:
         self._trajectory: Trajectory | None = None
         self._traj_t0 = 0.0
         self._goal: tuple[str, Pose] | None = None
+        self._pending: tuple[Trajectory, float] | None = None  # (trajectory, MCU time it takes over)
+        self._plan_time = 0.01
+        self._goal_lock = asyncio.Lock()
         self._over_error_since: float | None = None
 
         self._state_listeners: list[Callable[[StateSnapshot], None]] = []
@@ -246,7 +250,7 @@ class Controller:
         self, pose: Pose, *, duration: float | None = None, relative: bool = False
     ) -> GoalAccepted:
         async def go() -> GoalAccepted:
-            return self._submit_goal(pose, duration, relative)
+            return await self._submit_goal(pose, duration, relative)
 
         return await self._on_core(go)
 
@@ -290,6 +294,7 @@ class Controller:
         self._cmd_joints = joints
         self._cmd_angles = angles
         self._trajectory = None
+        self._pending = None
         self._goal = None
         self._over_error_since = None
         assert self._loop is not None
@@ -316,6 +321,7 @@ class Controller:
         if self._mode not in (Mode.ENABLED, Mode.MOVING):
             raise self._not_enabled_error()
         if self._mode is Mode.MOVING and self._cmd_pose is not None:
+            self._pending = None
             self._trajectory = stop_trajectory(self._cmd_pose, self._cmd_twist, self.limits)
             self._traj_t0 = self._cmd_time
             self._finish_goal("stopped")
@@ -324,32 +330,66 @@ class Controller:
         if self._mode is not Mode.FAULT:
             return
         link = self._link
-        if link is not None and link.is_open:
-            link.send(ClearFault())
-            link.send(Disable())
-            self._fault = None
-            self._set_mode(Mode.DISABLED, "fault cleared by request")
-        else:
+        if link is None or not link.is_open:
             self._fault = None
             self._set_mode(Mode.DISCONNECTED, "fault cleared; link down")
+            return
+        assert self._loop is not None
+        self._cleared_ack = self._loop.create_future()
+        link.send(Disable())
+        link.send(ClearFault())
+        try:
+            # STATE frames already on their way still carry the old fault bits: wait for one that does not.
+            await asyncio.wait_for(asyncio.shield(self._cleared_ack), self.settings.handshake_timeout)
+        except TimeoutError as exc:
+            raise ControllerError("the MCU did not clear its fault; is the cause still there?") from exc
+        finally:
+            self._cleared_ack = None
+        self._fault = None
+        self._set_mode(Mode.DISABLED, "fault cleared by request")
 
-    def _submit_goal(self, pose: Pose, duration: float | None, relative: bool) -> GoalAccepted:
-        if self._mode not in (Mode.ENABLED, Mode.MOVING) or self._cmd_pose is None:
-            raise self._not_enabled_error()
-        target = compose_relative(self._goal[1] if self._goal else self._cmd_pose, pose.xyzrpy()) if relative else pose
-        trajectory = plan(
-            self.geometry, self._cmd_pose, target, self.limits, start_twist=self._cmd_twist, duration=duration
-        )
-        goal_id = uuid.uuid4().hex[:12]
-        if self._goal is not None:
-            self._emit(EventKind.GOAL_REPLACED, id=self._goal[0], by=goal_id)
-        # The new path starts at the last commanded pose and velocity at the last command tick: no jump.
-        self._trajectory = trajectory
-        self._traj_t0 = self._cmd_time
-        self._goal = (goal_id, target)
-        self._emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=trajectory.duration)
-        self._set_mode(Mode.MOVING, f"goal {goal_id}")
-        return GoalAccepted(goal_id, trajectory.duration)
+    async def _submit_goal(self, pose: Pose, duration: float | None, relative: bool) -> GoalAccepted:
+        # Checking a whole path takes milliseconds to tens of milliseconds: far longer than a tick, and it must not
+        # hold up the SETPOINTs (the MCU's watchdog is waiting). So the plan is made in a worker thread, starting
+        # from where the current trajectory *will be* at a switch time a little ahead; the old trajectory runs on
+        # until then, and the new one takes over at exactly that pose and velocity.
+        async with self._goal_lock:
+            for _attempt in range(5):
+                if self._mode not in (Mode.ENABLED, Mode.MOVING) or self._cmd_pose is None:
+                    raise self._not_enabled_error()
+                base = self._goal[1] if self._goal else self._cmd_pose
+                target = compose_relative(base, pose.xyzrpy()) if relative else pose
+                old = self._trajectory
+                if old is None:
+                    switch_at = None
+                    start_pose, start_twist = self._cmd_pose, Twist.zero()
+                else:
+                    switch_at = self._cmd_time + max(0.02, 3.0 * self._plan_time)
+                    sample = old.sample(switch_at - self._traj_t0)
+                    start_pose, start_twist = sample.pose, sample.twist
+                started = time.perf_counter()
+                trajectory = await asyncio.to_thread(
+                    plan, self.geometry, start_pose, target, self.limits, start_twist=start_twist, duration=duration
+                )
+                self._plan_time = time.perf_counter() - started
+                if self._mode not in (Mode.ENABLED, Mode.MOVING):
+                    raise self._not_enabled_error()
+                if self._trajectory is not old or (switch_at is not None and self._cmd_time >= switch_at):
+                    continue  # the world moved on while we planned (a stop, or planning overran): plan again
+                break
+            else:
+                raise ControllerError("could not plan the goal in time (the control loop kept moving); try again")
+            goal_id = uuid.uuid4().hex[:12]
+            if self._goal is not None:
+                self._emit(EventKind.GOAL_REPLACED, id=self._goal[0], by=goal_id)
+            if switch_at is None:
+                self._trajectory, self._traj_t0 = trajectory, self._cmd_time
+            else:
+                self._pending = (trajectory, switch_at)
+            self._goal = (goal_id, target)
+            self._emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=trajectory.duration)
+            self._set_mode(Mode.MOVING, f"goal {goal_id}")
+            return GoalAccepted(goal_id, trajectory.duration)
 
     def _not_enabled_error(self) -> ControllerError:
         if self._mode is Mode.FAULT:
@@ -453,6 +493,7 @@ class Controller:
         self._measured = None
         self._cmd_pose = None
         self._trajectory = None
+        self._pending = None
         if self._goal is not None:
             self._finish_goal("link lost")
         self._refresh_snapshot()
@@ -576,12 +617,15 @@ class Controller:
             return
         t = self._mcu_clock
         pose = self._cmd_pose
+        if self._pending is not None and t >= self._pending[1]:
+            self._trajectory, self._traj_t0 = self._pending
+            self._pending = None
         trajectory = self._trajectory
         if trajectory is not None:
             sample = trajectory.sample(t - self._traj_t0)
             pose = sample.pose
             self._cmd_twist = sample.twist
-            if sample.done:
+            if sample.done and self._pending is None:
                 self._trajectory = None
                 self._cmd_twist = Twist.zero()
                 if self._goal is not None:
@@ -625,6 +669,9 @@ class Controller:
 
     def _check_mcu(self, state: State) -> None:
         if self._mode is Mode.FAULT:
+            clean = not state.watchdog_tripped and state.fault is FaultCode.NONE
+            if clean and self._cleared_ack is not None and not self._cleared_ack.done():
+                self._cleared_ack.set_result(None)
             return
         if state.watchdog_tripped or state.fault is not FaultCode.NONE:
             code = "mcu_watchdog" if state.watchdog_tripped else f"mcu_{state.fault.name.lower()}"
@@ -663,6 +710,7 @@ class Controller:
             with contextlib.suppress(LinkError):
                 link.send(Disable())
         self._trajectory = None
+        self._pending = None
 
     def _enter_fault(self, code: str, message: str) -> None:
         if self._mode is Mode.FAULT:
@@ -690,6 +738,7 @@ class Controller:
         if mode in (Mode.DISABLED, Mode.DISCONNECTED, Mode.FAULT):
             self._cmd_pose = None if mode is not Mode.FAULT else self._cmd_pose
             self._trajectory = None
+            self._pending = None
         log.info("mode %s -> %s (%s)", previous.value, mode.value, reason)
         self._emit(EventKind.MODE, mode=mode.value, previous=previous.value, reason=reason)
         self._refresh_snapshot()
