@@ -73,14 +73,14 @@ def _angle_text(count: int) -> str:
 
 
 def _fields_of(message: Message) -> list[str]:
-    message.pack()  # same range checks and EncodeError as binary mode: text carries nothing binary cannot
+    payload = message.pack()  # same range checks and EncodeError as binary mode: text carries nothing binary cannot
     match message:
         case Hello(major, minor):
             return [str(major), str(minor)]
         case Config(rate_hz, watchdog_ms):
             return [str(rate_hz), str(watchdog_ms)]
         case Setpoint():
-            return [_angle_text(q) for q in _ANGLES.unpack(message.pack())]
+            return [_angle_text(q) for q in _ANGLES.unpack(payload)]
         case HelloReply(major, minor, firmware, adc_bits, channels):
             return [str(major), str(minor), ".".join(map(str, firmware)), str(adc_bits), str(channels)]
         case State(mcu_time_us, last_seq, adc, enabled, watchdog_tripped, fault):
