@@ -97,6 +97,9 @@ def state_dict(s: StateSnapshot, *, full: bool = True) -> dict[str, Any]:
     out: dict[str, Any] = {
         "robot": s.robot,
         "stamp": s.stamp,
+        # The MCU clock is what the commanded poses are sampled on: a subscriber differentiating them
+        # needs it, host stamps carry the host's scheduling jitter.
+        "mcu_time_us": s.mcu_time_us,
         "sequence": s.sequence,
         "mode": s.mode.value,
         "measured": reading_dict(s.measured),
@@ -106,7 +109,6 @@ def state_dict(s: StateSnapshot, *, full: bool = True) -> dict[str, Any]:
     if not full:
         return out
     out.update(
-        mcu_time_us=s.mcu_time_us,
         link=_link_dict(s.link),
         loop=_loop_dict(s.loop),
         goal=None

@@ -165,6 +165,10 @@ class LoopOut(BaseModel):
     compute_p50_us: float = Field(description="Median per-tick compute time [µs]")
     compute_p99_us: float = Field(description="99th-percentile per-tick compute time [µs]")
     compute_max_us: float = Field(description="Largest per-tick compute time in the window [µs]")
+    missed: int = Field(description="STATE frames that never arrived (gaps in the MCU timestamps) [count]")
+    latency_p50_us: float = Field(description="Median response latency, STATE received → SETPOINT written [µs]")
+    latency_p99_us: float = Field(description="99th-percentile response latency [µs]")
+    latency_max_us: float = Field(description="Largest response latency in the window [µs]")
 
 
 class GoalOut(BaseModel):

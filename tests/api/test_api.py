@@ -12,6 +12,7 @@ from typing import Any
 import httpx
 import pytest
 
+from service.views import state_dict
 from tests.api.conftest import Daemon, wait_for
 
 HOME_Z_RANGE_MM = (140.0, 170.0)  # the bench robot: home height ≈ 153 mm
@@ -60,6 +61,23 @@ async def test_state_reports_link_loop_and_measurement(daemon: Daemon) -> None:
     z = s["measured"]["pose"]["z"]
     assert HOME_Z_RANGE_MM[0] < z < HOME_Z_RANGE_MM[1], "measured pose must be in mm, near the home height"
     assert len(s["measured"]["drive_angles"]) == 6
+
+
+async def test_state_response_carries_every_field_the_controller_reports(daemon: Daemon) -> None:
+    # The response model filters silently: a field added to the views but not to the schema would vanish.
+    def keys(d: object, prefix: str = "") -> set[str]:
+        if not isinstance(d, dict):
+            return set()
+        out = set()
+        for k, v in d.items():
+            out.add(prefix + k)
+            out |= keys(v, prefix + k + ".")
+        return out
+
+    expected = keys(state_dict(daemon.controller.snapshot()))
+    r = await daemon.client.get("/v1/state")
+    assert expected - keys(r.json()) == set()
+    assert {"loop.missed", "loop.latency_p99_us", "mcu_time_us"} <= keys(r.json())
 
 
 async def test_healthz_and_geometry(daemon: Daemon) -> None:

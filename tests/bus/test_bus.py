@@ -55,7 +55,7 @@ def test_state_sample_has_the_documented_fields_in_mm_and_degrees(
         [(key, d)] = got.take(1)
 
     assert key == "hexapod/alpha/state"
-    assert set(d) == {"robot", "stamp", "sequence", "mode", "measured", "commanded", "tracking_error"}
+    assert set(d) == {"robot", "stamp", "mcu_time_us", "sequence", "mode", "measured", "commanded", "tracking_error"}
     assert (d["robot"], d["sequence"], d["mode"]) == ("alpha", 41, "moving")
     assert d["stamp"] == pytest.approx(1_700_000_000.082)
     assert_pose(d["measured"]["pose"], MEASURED_XYZRPY)
