@@ -7,8 +7,8 @@ from ._errors import ForwardKinematicsDiverged, GeometryError, KinematicsError, 
 from ._forward import FKSolution, crank_tips, forward
 from ._geometry import ARMS, Geometry
 from ._inverse import IKSolution, inverse, inverse_batch
-from ._jacobian import condition_number, jacobian
-from ._pose import Pose, rotation_from_rpy
+from ._jacobian import condition_number, condition_numbers, jacobian
+from ._pose import Pose, rotation_from_rpy, rotations_from_rpy
 
 __all__ = [
     "ARMS",
@@ -22,10 +22,12 @@ __all__ = [
     "PoseError",
     "UnreachablePose",
     "condition_number",
+    "condition_numbers",
     "crank_tips",
     "forward",
     "inverse",
     "inverse_batch",
     "jacobian",
     "rotation_from_rpy",
+    "rotations_from_rpy",
 ]

@@ -81,7 +81,8 @@ class Geometry:
     platform_joints : ndarray, shape (6, 3)
         p_i in the platform frame, metres (derived).
     home : Pose
-        The pose with every crank level (all θ_i1 = 0) (derived).
+        The pose with every crank level (all θ_i1 = 0) (derived): above the drives for crank_branch −1,
+        below them (a hanging platform) for +1; for mixed branches, on the side of the majority.
     """
 
     base_radius: FloatArray
@@ -159,15 +160,19 @@ class Geometry:
     def _level_cranks_pose(self) -> Pose:
         from ._forward import forward  # forward() needs a built Geometry; this is the only cycle
 
-        # Seed straight above the base centre at the mean height where each rod, hanging from a
-        # level crank's tip, meets its platform joint with the platform level.
+        # Seed straight above (or, for a robot assembled on the +1 branch, below) the base centre at the
+        # mean height where each rod from a level crank's tip meets its platform joint with the platform
+        # level. The side matters: with every crank level, the platform above the drives is the −1
+        # branch's assembly and its mirror image below is the +1 branch's, so only one of the two is a
+        # pose whose inverse kinematics give level cranks back.
+        side = 1.0 if int(self.crank_branch.sum()) <= 0 else -1.0
         tips = self.drive_positions + self.crank_length[:, None] * self.crank_u
         horizontal = np.hypot(*(self.platform_joints[:, :2] - tips[:, :2]).T)
         if np.any(horizontal >= self.rod_length):
             arm = int(np.argmax(horizontal >= self.rod_length))
             raise GeometryError(f"rod_length: arm {arm}'s rod cannot reach its platform joint with the cranks "
                                 "level; this geometry has no home pose", "rod_length")
-        height = float(np.mean(self.base_height + np.sqrt(self.rod_length**2 - horizontal**2)))
+        height = float(np.mean(self.base_height + side * np.sqrt(self.rod_length**2 - horizontal**2)))
         seed = Pose.from_xyzrpy(0.0, 0.0, height, 0.0, 0.0, 0.0)
         try:
             return forward(self, np.zeros(ARMS), seed, max_distance=0.5, max_angle=math.pi / 2).pose

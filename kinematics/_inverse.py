@@ -15,11 +15,10 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from ._errors import PoseError, UnreachablePose
 from ._geometry import ARMS, Geometry
-from ._pose import Pose
+from ._pose import Pose, rotations_from_rpy
 from ._types import BoolArray, FloatArray
 
 __all__ = ["IKSolution", "inverse", "inverse_batch"]
@@ -254,7 +253,7 @@ def inverse_batch(geometry: Geometry, xyzrpy: Any) -> tuple[FloatArray, BoolArra
         raise PoseError(f"xyzrpy must have shape (N, 6), got {poses.shape}")
     if not np.all(np.isfinite(poses)):
         raise PoseError("xyzrpy must be finite")
-    rotations = Rotation.from_euler("xyz", poses[:, 3:]).as_matrix() if len(poses) else np.empty((0, 3, 3))
+    rotations = rotations_from_rpy(poses[:, 3:])
     joints_base = np.einsum("nij,kj->nki", rotations, geometry.platform_joints) + poses[:, None, :3]
     a, b, c = _crank_plane(geometry, joints_base)
     with np.errstate(invalid="ignore", divide="ignore"):

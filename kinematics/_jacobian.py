@@ -2,15 +2,33 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
+from ._errors import PoseError
 from ._forward import crank_tips
-from ._geometry import Geometry
-from ._inverse import inverse
-from ._pose import Pose
-from ._types import FloatArray
+from ._geometry import ARMS, Geometry
+from ._inverse import inverse, inverse_batch
+from ._pose import Pose, rotations_from_rpy
+from ._types import BoolArray, FloatArray
 
-__all__ = ["condition_number", "jacobian"]
+__all__ = ["condition_number", "condition_numbers", "jacobian"]
+
+
+def _jacobians(geometry: Geometry, rotations: FloatArray, positions: FloatArray, theta: FloatArray) -> FloatArray:
+    """Row i of each (6, 6): ``[n_iᵀ, (M p_i × n_i)ᵀ] / (n_i · t_i)``, for stacks (N, 3, 3), (N, 3), (N, 6)."""
+    tips = crank_tips(geometry, theta)  # (N, 6, 3)
+    arms = np.einsum("nij,kj->nki", rotations, geometry.platform_joints)  # M p_i, (N, 6, 3)
+    rel = arms + positions[:, None, :] - tips
+    l1 = geometry.crank_length
+    tangent = (-l1 * np.sin(theta))[..., None] * geometry.crank_u
+    tangent[..., 2] = l1 * np.cos(theta)
+    along = np.einsum("nij,nij->ni", rel, tangent)
+    rows = np.concatenate((rel, np.cross(arms, rel)), axis=-1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        result: FloatArray = rows / along[..., None]
+    return result
 
 
 def jacobian(geometry: Geometry, pose: Pose) -> FloatArray:
@@ -39,16 +57,18 @@ def jacobian(geometry: Geometry, pose: Pose) -> FloatArray:
         If the pose is unreachable (see :func:`kinematics.inverse`).
     """
     theta = inverse(geometry, pose).drive_angles
-    tips = crank_tips(geometry, theta)
-    arms = geometry.platform_joints @ pose.rotation.T
-    rel = arms + pose.position - tips
-    l1 = geometry.crank_length
-    tangent = (-l1 * np.sin(theta))[:, None] * geometry.crank_u
-    tangent[:, 2] = l1 * np.cos(theta)
-    along = np.einsum("ij,ij->i", rel, tangent)
-    rows = np.hstack((rel, np.cross(arms, rel)))
+    result: FloatArray = _jacobians(geometry, pose.rotation[None], pose.position[None], theta[None])[0]
+    return result
+
+
+def _conditions(geometry: Geometry, matrices: FloatArray) -> FloatArray:
+    """2-norm condition numbers of a stack (N, 6, 6) after scaling ω to joint speed; inf where not finite."""
+    finite: BoolArray = np.isfinite(matrices).all(axis=(1, 2))
+    scaled = np.where(finite[:, None, None], matrices, 0.0)
+    scaled[:, :, 3:] /= float(np.mean(geometry.platform_radius))
+    singular = np.linalg.svd(scaled, compute_uv=False)  # (N, 6), descending
     with np.errstate(divide="ignore", invalid="ignore"):
-        result: FloatArray = rows / along[:, None]
+        result: FloatArray = np.where(finite & (singular[:, -1] > 0.0), singular[:, 0] / singular[:, -1], np.inf)
     return result
 
 
@@ -69,8 +89,48 @@ def condition_number(geometry: Geometry, pose: Pose) -> float:
     UnreachablePose
         If the pose is unreachable.
     """
-    matrix = jacobian(geometry, pose).copy()
-    if not np.isfinite(matrix).all():
-        return float("inf")
-    matrix[:, 3:] /= float(np.mean(geometry.platform_radius))
-    return float(np.linalg.cond(matrix))
+    return float(_conditions(geometry, jacobian(geometry, pose)[None])[0])
+
+
+def condition_numbers(geometry: Geometry, xyzrpy: Any, joints: Any = None) -> FloatArray:
+    """:func:`condition_number` of many poses at once, fully vectorised.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    xyzrpy : array_like, shape (N, 6)
+        Poses as [x, y, z, roll, pitch, yaw], metres and radians, in U0.
+    joints : array_like, shape (N, 6, 3), optional
+        The poses' joints as returned by :func:`inverse_batch`, when the caller already has them; only
+        ``joints[..., 0]`` (the drive angles) is used. Computed with :func:`inverse_batch` if omitted.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        Condition numbers (≥ 1); ``inf`` where the Jacobian is singular or infinite, NaN where an arm
+        cannot reach. A pose that reaches but passes a drive limit still gets its number: ask
+        :func:`inverse_batch` for reachability.
+
+    Raises
+    ------
+    PoseError
+        If ``xyzrpy`` does not have shape (N, 6) or is not finite, or ``joints`` does not match it.
+    """
+    poses = np.asarray(xyzrpy, dtype=np.float64)
+    if poses.ndim != 2 or poses.shape[1] != 6:
+        raise PoseError(f"xyzrpy must have shape (N, 6), got {poses.shape}")
+    if joints is None:
+        joint_array, _ = inverse_batch(geometry, poses)
+    else:
+        joint_array = np.asarray(joints, dtype=np.float64)
+        if joint_array.shape != (len(poses), ARMS, 3):
+            raise PoseError(f"joints must have shape ({len(poses)}, {ARMS}, 3), got {joint_array.shape}")
+    if not np.all(np.isfinite(poses)):
+        raise PoseError("xyzrpy must be finite")
+    theta = joint_array[..., 0]
+    reaches = np.isfinite(theta).all(axis=1)
+    result = np.full(len(poses), np.nan)
+    if reaches.any():
+        rotations = rotations_from_rpy(poses[reaches, 3:])
+        result[reaches] = _conditions(geometry, _jacobians(geometry, rotations, poses[reaches, :3], theta[reaches]))
+    return result

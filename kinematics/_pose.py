@@ -12,7 +12,7 @@ from scipy.spatial.transform import Rotation
 from ._errors import PoseError
 from ._types import FloatArray
 
-__all__ = ["Pose", "rotation_from_rpy"]
+__all__ = ["Pose", "rotation_from_rpy", "rotations_from_rpy"]
 
 
 def _rotation_entries(roll: float, pitch: float, yaw: float) -> list[float]:
@@ -43,6 +43,31 @@ def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
         Maps platform-frame coordinates to base-frame coordinates.
     """
     return np.array(_rotation_entries(roll, pitch, yaw)).reshape(3, 3)
+
+
+def rotations_from_rpy(rpy: Any) -> FloatArray:
+    """Rotation matrices R = Rz(yaw) · Ry(pitch) · Rx(roll) for a stack of angles, vectorised.
+
+    Parameters
+    ----------
+    rpy : array_like, shape (N, 3)
+        Roll, pitch, yaw in radians.
+
+    Returns
+    -------
+    ndarray, shape (N, 3, 3)
+        Each maps platform-frame coordinates to base-frame coordinates.
+    """
+    angles = np.asarray(rpy, dtype=np.float64)
+    cos, sin = np.cos(angles), np.sin(angles)
+    cr, cp, cy = cos.T
+    sr, sp, sy = sin.T
+    rotations: FloatArray = np.stack((
+        cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+        sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+        -sp, cp * sr, cp * cr,
+    ), axis=-1).reshape(-1, 3, 3)
+    return rotations
 
 
 def _vector(value: Any, shape: tuple[int, ...], name: str) -> FloatArray:

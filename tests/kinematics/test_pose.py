@@ -1,0 +1,77 @@
+"""Pose conversions against scipy's Rotation (R = Rz(yaw)·Ry(pitch)·Rx(roll), quaternions scalar-last)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from kinematics import Pose, PoseError, rotation_from_rpy
+
+angles = st.tuples(st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5), st.floats(-math.pi, math.pi))
+positions = st.tuples(*(st.floats(-1.0, 1.0),) * 3)
+
+
+@given(angles)
+def test_rotation_is_extrinsic_xyz(rpy: tuple[float, float, float]) -> None:
+    expected = Rotation.from_euler("xyz", rpy).as_matrix()
+    np.testing.assert_allclose(rotation_from_rpy(*rpy), expected, atol=1e-14)
+    np.testing.assert_allclose(Pose.from_xyzrpy(0, 0, 0, *rpy).rotation, expected, atol=1e-14)
+    # Extrinsic x-y-z is Rz · Ry · Rx composed left to right.
+    composed = (Rotation.from_euler("z", rpy[2]) * Rotation.from_euler("y", rpy[1])
+                * Rotation.from_euler("x", rpy[0])).as_matrix()
+    np.testing.assert_allclose(rotation_from_rpy(*rpy), composed, atol=1e-14)
+
+
+@given(positions, angles)
+def test_quaternion_round_trip_against_scipy(position: tuple[float, ...], rpy: tuple[float, ...]) -> None:
+    pose = Pose.from_xyzrpy(*position, *rpy)
+    quat = pose.quaternion()
+    expected = Rotation.from_euler("xyz", rpy).as_quat()
+    expected = expected if expected[3] >= 0 else -expected
+    np.testing.assert_allclose(quat, expected, atol=1e-12)
+    again = Pose.from_quaternion(position, quat)
+    np.testing.assert_allclose(again.rotation, pose.rotation, atol=1e-12)
+    np.testing.assert_array_equal(again.position, pose.position)
+
+
+@given(positions, angles)
+def test_matrix_round_trip_against_scipy(position: tuple[float, ...], rpy: tuple[float, ...]) -> None:
+    pose = Pose.from_xyzrpy(*position, *rpy)
+    transform = pose.matrix()
+    np.testing.assert_allclose(transform[:3, :3], Rotation.from_euler("xyz", rpy).as_matrix(), atol=1e-14)
+    np.testing.assert_array_equal(transform[:3, 3], position)
+    np.testing.assert_array_equal(transform[3], [0, 0, 0, 1])
+    again = Pose.from_matrix(transform)
+    np.testing.assert_allclose(again.xyzrpy(), pose.xyzrpy(), atol=1e-9)
+
+
+def test_xyzrpy_and_views(geometry: object) -> None:
+    pose = Pose.from_xyzrpy(0.01, -0.02, 0.15, 0.1, -0.2, 0.3)
+    np.testing.assert_array_equal(pose.xyzrpy(), [0.01, -0.02, 0.15, 0.1, -0.2, 0.3])
+    assert pose.position.shape == (3,) and pose.rotation.shape == (3, 3)
+    with pytest.raises(ValueError):
+        pose.position[0] = 1.0
+    assert pose == Pose(np.array([0.01, -0.02, 0.15]), np.array([0.1, -0.2, 0.3]))
+    assert "x=10.000 mm" in repr(pose) and "yaw=17.189°" in repr(pose)
+
+
+@pytest.mark.parametrize(
+    ("build", "words"),
+    [
+        (lambda: Pose.from_xyzrpy(0, 0, math.nan, 0, 0, 0), "finite"),
+        (lambda: Pose.from_xyzrpy(0, 0, "z", 0, 0, 0), "numbers"),
+        (lambda: Pose.from_quaternion([0, 0, 0], [0, 0, 0, 2]), "unit norm"),
+        (lambda: Pose.from_rotation_matrix([0, 0, 0], np.diag([1.0, 1.0, -1.0])), "proper rotation"),
+        (lambda: Pose.from_rotation_matrix([0, 0], np.eye(3)), "shape"),
+        (lambda: Pose.from_matrix(np.ones((4, 4))), "last row"),
+    ],
+    ids=["nan", "text", "quaternion-norm", "reflection", "position-shape", "transform-row"],
+)
+def test_bad_poses_are_refused(build: object, words: str) -> None:
+    with pytest.raises(PoseError, match=words):
+        build()  # type: ignore[operator]
