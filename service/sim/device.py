@@ -1,21 +1,24 @@
 """The simulated STM32's firmware logic, with no I/O: handshake, configuration, enable, watchdog and faults.
 
 `SimulatedMCU` is driven from outside: `handle(frame)` for each frame the host sent (returns the replies),
-`step(dt)` to let simulated time pass, `state()` for the STATE its timer sends. The I/O runners in
-`service.sim.runner` call these from one thread at the configured rate; tests can call them directly with
-simulated time.
+`step(dt)` to let simulated time pass, `state()` for one tick of its timer (returns the STATE it sends). The
+I/O runners in `service.sim.runner` call these from one thread at the configured rate; tests can call them
+directly with simulated time.
 
-Semantics (docs/protocol.md is the reference):
-  * Nothing is sent unprompted until HELLO. HELLO with another major version → NAK VERSION_MISMATCH; with the
-    same major → HELLO reply. Anything else before the handshake → NAK HELLO_REQUIRED. HELLO again is answered
-    again and changes nothing else (a host that reconnects must not disturb a running device).
-  * CONFIG (rate_hz in [1, 5000], watchdog_ms in [1, 60000], else NAK OUT_OF_RANGE) starts STATE at rate_hz.
+Semantics (docs/protocol.md section 4 is the reference; this implements it):
+  * Nothing is sent unprompted until HELLO. Every HELLO is answered with a HELLO reply carrying our versions and
+    starts a new session: drives off, configuration and pending SETPOINT forgotten, STATE stops; a latched
+    fault stays. Same major → SYNCED; another major → UNSYNCED (the host reads our version and refuses).
+    Anything else before the handshake → NAK HELLO_REQUIRED.
+  * CONFIG (1 ≤ rate_hz ≤ 1000, 10 ≤ watchdog_ms ≤ 10000, watchdog at least two periods; else NAK OUT_OF_RANGE
+    and the old configuration stays) starts STATE at rate_hz.
   * ENABLE: NAK NOT_CONFIGURED before CONFIG, NAK FAULT_LATCHED while a fault is latched; otherwise the drives
-    power up holding where they are and the watchdog starts counting.
-  * SETPOINT: NAK NOT_ENABLED while disabled, NAK OUT_OF_RANGE if an angle is beyond ±95°; otherwise the
-    drives target it, its seq becomes `last_setpoint_seq`, and the watchdog is fed.
+    power up holding where they are and the watchdog starts counting. ENABLE while enabled changes nothing.
+  * SETPOINT: NAK NOT_CONFIGURED before CONFIG, NOT_ENABLED while disabled, OUT_OF_RANGE if an angle is
+    beyond ±95°; otherwise it feeds the watchdog at once and becomes the target at the next tick (a newer one
+    received before that tick supersedes it), when its seq becomes `last_setpoint_seq`.
   * Watchdog: enabled and no valid SETPOINT for watchdog_ms → drives off, fault WATCHDOG latched.
-  * DISABLE always works. CLEAR_FAULT clears the latch; the drives stay off.
+  * DISABLE always works (after the handshake). CLEAR_FAULT clears the latch; the drives stay off.
 Commands that succeed have no reply: their effect shows in the next STATE.
 """
 
@@ -52,8 +55,10 @@ __all__ = ["FIRMWARE_VERSION", "MCUCounters", "SimulatedMCU"]
 
 FIRMWARE_VERSION = (0, 1, 0)
 CHANNELS = 6
-RATE_RANGE_HZ = (1, 5000)
-WATCHDOG_RANGE_MS = (1, 60000)
+RATE_RANGE_HZ = (1, 1000)
+WATCHDOG_RANGE_MS = (10, 10000)
+# The watchdog must span at least two tick periods (watchdog_ms * rate_hz >= 2000), or one late SETPOINT trips it.
+MIN_WATCHDOG_PERIODS = 2
 # STATE.mcu_time_us is a free-running 32-bit µs counter, as on the STM32's TIM2; it wraps after ~71 min.
 _TIME_MASK_US = (1 << 32) - 1
 
@@ -113,6 +118,16 @@ class SimulatedMCU:
         self._fault = FaultCode.NONE
         self._last_setpoint_seq = 0
         self._last_feed_ns = 0
+        self._pending: tuple[npt.NDArray[np.float64], int] | None = None
+        self.servos.power(False)
+
+    def _drop_session(self) -> None:
+        """What HELLO does: drives off, no configuration, nothing pending; the fault latch and clock stay."""
+        self._handshaken = False
+        self._rate_hz = None
+        self._enabled = False
+        self._pending = None
+        self._last_setpoint_seq = 0
         self.servos.power(False)
 
     # --- what the runner and tests read ---------------------------------------------------------------
@@ -195,6 +210,7 @@ class SimulatedMCU:
 
     def _trip_watchdog(self) -> None:
         self._enabled = False
+        self._pending = None
         self._fault = FaultCode.WATCHDOG
         self._trips += 1
         self.servos.power(False)
@@ -202,9 +218,13 @@ class SimulatedMCU:
     # --- messages ---------------------------------------------------------------------------------------
 
     def state(self) -> State:
-        """The STATE the timer sends now: one ADC conversion of the six pots and the status bits."""
+        """One tick of the MCU's timer: sample the pots, apply the newest SETPOINT, return the STATE to send."""
         self._states += 1
         a = self.pots.read(self.servos.angles)
+        if self._pending is not None:
+            targets, self._last_setpoint_seq = self._pending
+            self._pending = None
+            self.servos.set_targets(targets)
         return State(
             mcu_time_us=self.time_us & _TIME_MASK_US,
             last_setpoint_seq=self._last_setpoint_seq,
@@ -224,9 +244,9 @@ class SimulatedMCU:
     def _dispatch(self, frame: Frame) -> list[Message]:
         message = frame.message
         if isinstance(message, Hello):
-            if message.major != PROTOCOL_VERSION[0]:
-                return [self._nak(frame, NakReason.VERSION_MISMATCH)]
-            self._handshaken = True
+            self._drop_session()
+            # Another major gets our version too (the layout is frozen), so its host can say why it refuses.
+            self._handshaken = message.major == PROTOCOL_VERSION[0]
             major, minor = PROTOCOL_VERSION
             return [HelloReply(major, minor, FIRMWARE_VERSION, self.calibration.adc_bits, CHANNELS)]
         if not isinstance(message, Config | Enable | Disable | Setpoint | ClearFault):
@@ -240,6 +260,7 @@ class SimulatedMCU:
             return self._enable(frame)
         if isinstance(message, Disable):
             self._enabled = False
+            self._pending = None
             self.servos.power(False)
             return []
         if isinstance(message, Setpoint):
@@ -251,6 +272,8 @@ class SimulatedMCU:
         if not RATE_RANGE_HZ[0] <= message.rate_hz <= RATE_RANGE_HZ[1]:
             return [self._nak(frame, NakReason.OUT_OF_RANGE)]
         if not WATCHDOG_RANGE_MS[0] <= message.watchdog_ms <= WATCHDOG_RANGE_MS[1]:
+            return [self._nak(frame, NakReason.OUT_OF_RANGE)]
+        if message.watchdog_ms * message.rate_hz < MIN_WATCHDOG_PERIODS * 1000:
             return [self._nak(frame, NakReason.OUT_OF_RANGE)]
         self._rate_hz = int(message.rate_hz)
         self._watchdog_ns = int(message.watchdog_ms) * 1_000_000
@@ -265,18 +288,19 @@ class SimulatedMCU:
         if not self._enabled:
             self._enabled = True
             self.servos.power(True)
-        self._last_feed_ns = self._time_ns
+            self._last_feed_ns = self._time_ns
         return []
 
     def _setpoint(self, frame: Frame, angles: Sequence[float]) -> list[Message]:
+        if self._rate_hz is None:
+            return [self._nak(frame, NakReason.NOT_CONFIGURED)]
         if not self._enabled:
             return [self._nak(frame, NakReason.NOT_ENABLED)]
         limit = self.servos.params.limit
         # A hair of slack: the wire quantises angles, and ±95° exactly must stay legal after the round trip.
         if len(angles) != CHANNELS or any(not abs(a) <= limit + 1e-9 for a in angles):
             return [self._nak(frame, NakReason.OUT_OF_RANGE)]
-        self.servos.set_targets(np.asarray(angles, dtype=np.float64))
-        self._last_setpoint_seq = frame.seq
+        self._pending = (np.asarray(angles, dtype=np.float64), frame.seq)
         self._last_feed_ns = self._time_ns
         self._setpoints += 1
         return []

@@ -417,7 +417,7 @@ class TcpSimulator(_Simulator):
 
     One client at a time; a second one is accepted and closed at once. When the client goes away the
     device keeps its state (enabled drives trip the watchdog, as on a real MCU whose host vanished);
-    the next client must send HELLO only if the device was reset meanwhile, but a HELLO is always welcome.
+    a client that sends HELLO starts a new session (drives off, CONFIG needed again), as on the real MCU.
 
     Args:
         host: interface to listen on (keep it 127.0.0.1 in tests).

@@ -47,6 +47,10 @@ class Bench:
     def ok(self, message: Message) -> None:
         assert self.send(message) == []
 
+    def tick(self) -> State:
+        """One timer tick: the newest SETPOINT received becomes the target."""
+        return self.mcu.state()
+
     def ready(self, rate_hz: int = 1000, watchdog_ms: int = 50) -> None:
         assert isinstance(self.send(Hello(1, 0))[0], HelloReply)
         self.ok(Config(rate_hz, watchdog_ms))
@@ -66,11 +70,32 @@ def test_hello_reply_states_versions_and_hardware() -> None:
 
 
 @pytest.mark.parametrize("major", [0, 2, 15])
-def test_hello_with_another_major_is_refused(major: int) -> None:
+def test_hello_with_another_major_gets_our_version_and_no_session(major: int) -> None:
     b = Bench()
-    assert b.nak(Hello(major, 0)) == NakReason.VERSION_MISMATCH
+    # The host learns our version and is the one that refuses, naming both (protocol.check_hello_reply).
+    assert b.send(Hello(major, 0)) == [HelloReply(1, 0, FIRMWARE_VERSION, 12, 6)]
     assert not b.mcu.handshaken
     assert b.nak(Config(100, 100)) == NakReason.HELLO_REQUIRED
+    # A running session is closed by it too: a host of another major must not inherit enabled drives.
+    b.ready()
+    b.send(Hello(major, 0))
+    assert not b.mcu.enabled and b.mcu.rate_hz is None
+
+
+def test_hello_again_starts_a_new_session_but_keeps_the_fault() -> None:
+    b = Bench()
+    b.ready(watchdog_ms=50)
+    b.ok(Setpoint(angles(1, 2, 3, 4, 5, 6)))
+    b.tick()
+    assert b.send(Hello(1, 0)) == [HelloReply(1, 0, FIRMWARE_VERSION, 12, 6)]
+    assert b.mcu.handshaken and not b.mcu.enabled and b.mcu.rate_hz is None
+    assert b.nak(Enable()) == NakReason.NOT_CONFIGURED
+    b.ok(Config(100, 100))
+    assert b.tick().last_setpoint_seq == 0
+    b.ok(Enable())
+    b.mcu.step(0.2)  # trips
+    b.send(Hello(1, 0))
+    assert b.mcu.fault == FaultCode.WATCHDOG  # only CLEAR_FAULT clears it
 
 
 @pytest.mark.parametrize(
@@ -89,10 +114,11 @@ def test_mcu_to_host_messages_sent_to_the_mcu_are_unknown_types() -> None:
 
 
 @pytest.mark.parametrize(("rate", "watchdog", "ok"), [
-    (1, 1, True), (5000, 60000, True),
-    (0, 100, False), (5001, 100, False), (100, 0, False), (100, 60001, False),
+    (1, 2000, True), (1000, 10, True), (1000, 2000, True), (200, 10, True), (100, 20, True), (1, 10000, True),
+    (0, 100, False), (1001, 100, False), (100, 9, False), (100, 10001, False), (100, 19, False), (1, 1999, False),
 ])
-def test_config_ranges(rate: int, watchdog: int, ok: bool) -> None:
+def test_config_ranges_are_the_specs(rate: int, watchdog: int, ok: bool) -> None:
+    # docs/protocol.md: 1 ≤ rate_hz ≤ 1000, 10 ≤ watchdog_ms ≤ 10000, watchdog_ms · rate_hz ≥ 2000.
     b = Bench()
     b.send(Hello(1, 0))
     if ok:
@@ -103,10 +129,19 @@ def test_config_ranges(rate: int, watchdog: int, ok: bool) -> None:
         assert b.mcu.rate_hz is None
 
 
+def test_a_refused_config_keeps_the_previous_one() -> None:
+    b = Bench()
+    b.send(Hello(1, 0))
+    b.ok(Config(250, 100))
+    assert b.nak(Config(5000, 100)) == NakReason.OUT_OF_RANGE
+    assert b.mcu.rate_hz == 250
+
+
 def test_enable_needs_config_and_setpoint_needs_enable() -> None:
     b = Bench()
     b.send(Hello(1, 0))
     assert b.nak(Enable()) == NakReason.NOT_CONFIGURED
+    assert b.nak(Setpoint(angles(1, 1, 1, 1, 1, 1))) == NakReason.NOT_CONFIGURED
     b.ok(Config(100, 100))
     assert b.nak(Setpoint(angles(1, 1, 1, 1, 1, 1))) == NakReason.NOT_ENABLED
     b.ok(Enable())
@@ -139,14 +174,51 @@ def test_drives_follow_the_newest_setpoint_and_adc_matches_calibration() -> None
     b = Bench(calibration=cal, noise_counts=0.0)
     b.ready(watchdog_ms=1000)
     b.ok(Setpoint(angles(50, 50, 50, 50, 50, 50)))
+    b.tick()
     b.mcu.step(0.01)
     target = angles(10, -20, 30, -40, 50, -60)
     b.ok(Setpoint(target))
     for _ in range(60):
+        b.tick()
         b.mcu.step(0.01)
         b.ok(Setpoint(target))  # keep the watchdog fed
     adc = np.array(b.mcu.state().adc)
     np.testing.assert_array_equal(adc, cal.counts_from_angles(np.array(target)))
+
+
+def test_a_setpoint_becomes_the_target_at_the_next_tick_and_the_newest_wins() -> None:
+    b = Bench(noise_counts=0.0)
+    b.ready(watchdog_ms=1000)
+    b.ok(Setpoint(angles(30, 30, 30, 30, 30, 30)))
+    b.ok(Setpoint(angles(-20, -20, -20, -20, -20, -20)))
+    newest = b.seq
+    b.mcu.step(0.05)
+    np.testing.assert_array_equal(b.mcu.angles, np.zeros(6))  # received, not yet applied: still holding
+    before = b.tick()
+    assert before.last_setpoint_seq == newest  # applied at this tick; the older one was superseded
+    np.testing.assert_array_equal(before.adc, Calibration.default().counts_from_angles(np.zeros(6)))  # sampled first
+    b.mcu.step(0.5)
+    np.testing.assert_allclose(b.mcu.angles, angles(-20, -20, -20, -20, -20, -20), atol=1e-4)
+
+
+def test_disable_drops_a_setpoint_not_yet_applied() -> None:
+    b = Bench(noise_counts=0.0)
+    b.ready(watchdog_ms=1000)
+    b.ok(Setpoint(angles(30, 30, 30, 30, 30, 30)))
+    b.ok(Disable())
+    b.ok(Enable())
+    assert b.tick().last_setpoint_seq == 0
+    b.mcu.step(0.5)
+    np.testing.assert_array_equal(b.mcu.angles, np.zeros(6))
+
+
+def test_enable_while_enabled_does_not_feed_the_watchdog() -> None:
+    b = Bench()
+    b.ready(watchdog_ms=50)
+    b.mcu.step(0.030)
+    b.ok(Enable())
+    b.mcu.step(0.021)
+    assert b.mcu.fault == FaultCode.WATCHDOG
 
 
 def test_mcu_clock_counts_simulated_microseconds() -> None:
@@ -184,6 +256,7 @@ def test_drives_stop_where_the_watchdog_caught_them() -> None:
     b = Bench(noise_counts=0.0)
     b.ready(watchdog_ms=40)
     b.ok(Setpoint(angles(90, 90, 90, 90, 90, 90)))
+    b.tick()
     b.mcu.step(0.040)  # trips at exactly 40 ms, mid-move
     caught = b.mcu.angles
     assert 0.0 < caught[0] < math.radians(90)
@@ -209,6 +282,7 @@ def test_disable_always_works_and_drives_hold() -> None:
     b = Bench(noise_counts=0.0)
     b.ready(watchdog_ms=1000)
     b.ok(Setpoint(angles(40, 40, 40, 40, 40, 40)))
+    b.tick()
     b.mcu.step(0.05)
     b.ok(Disable())
     held = b.mcu.angles
@@ -222,6 +296,7 @@ def test_reset_loses_everything_but_where_the_cranks_are() -> None:
     b = Bench(noise_counts=0.0)
     b.ready(watchdog_ms=1000)
     b.ok(Setpoint(angles(30, 30, 30, 30, 30, 30)))
+    b.tick()
     b.mcu.step(0.5)
     where = b.mcu.angles
     b.mcu.reset()
@@ -235,6 +310,7 @@ def test_stalled_drive_ignores_setpoints() -> None:
     b.ready(watchdog_ms=1000)
     b.mcu.stall(4)
     b.ok(Setpoint(angles(20, 20, 20, 20, 20, 20)))
+    b.tick()
     b.mcu.step(0.5)
     np.testing.assert_allclose(b.mcu.angles, angles(20, 20, 20, 20, 0, 20), atol=1e-4)
     with pytest.raises(ValueError, match="drive"):

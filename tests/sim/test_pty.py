@@ -20,10 +20,11 @@ from protocol import (
     FaultCode,
     Hello,
     HelloReply,
-    Nak,
     NakReason,
     Setpoint,
     State,
+    VersionMismatch,
+    check_hello_reply,
     cobs_encode,
 )
 from service.calibration import Calibration
@@ -115,18 +116,24 @@ def test_watchdog_trips_when_the_host_goes_silent_and_clear_fault_recovers(sim: 
     assert sim.stats().mcu.watchdog_trips == 1
 
 
-def test_version_mismatch_is_refused(sim: PtySimulator, host: Host) -> None:
-    seq = host.send(Hello(2, 0))
-    nak = host.nak_for(seq)
-    assert nak.reason == NakReason.VERSION_MISMATCH and nak.refused_type == Hello.TYPE
-    # A peer of another major frames its HELLO with its own major in the type byte; still told why.
+def test_version_mismatch_is_refused_by_the_host_naming_both_versions(sim: PtySimulator, host: Host) -> None:
+    host.send(Hello(2, 0))
+    reply = host.wait_for(lambda m: isinstance(m, HelloReply), "HELLO reply to a v2 HELLO").message
+    assert isinstance(reply, HelloReply)
+    with pytest.raises(VersionMismatch, match=r"2\.0.*1\.0"):
+        check_hello_reply(reply, local=(2, 0))
+    # A peer of another major frames its HELLO with its own major in the type byte; still told our version.
     raw = struct.pack("<BHBB", 0x21, 77, 2, 0)
     host.send_raw(cobs_encode(raw + struct.pack("<H", crc_hqx(raw, CRC_INIT))) + b"\x00")
-    nak = host.nak_for(77)
-    # (refused_type names the message the MCU understood, HELLO: a Frame does not keep the raw type byte.)
-    assert nak.reason == NakReason.VERSION_MISMATCH and nak.refused_type == Hello.TYPE
+    frame = host.wait_for(lambda m: isinstance(m, HelloReply), "HELLO reply to a 0x21 HELLO")
+    assert frame.message == HelloReply(1, 0, (0, 1, 0), 12, 6)
     # And the session is still closed.
     assert host.nak_for(host.send(Config(100, 100))).reason == NakReason.HELLO_REQUIRED
+    # Any other frame of another major is refused as such.
+    raw = struct.pack("<BH", 0x22, 78) + bytes(4)
+    host.send_raw(cobs_encode(raw + struct.pack("<H", crc_hqx(raw, CRC_INIT))) + b"\x00")
+    nak = host.nak_for(78)
+    assert nak.reason == NakReason.VERSION_MISMATCH and nak.refused_type == 0x22
 
 
 def test_corrupted_bytes_cost_at_most_the_frame_they_hit(sim: PtySimulator, host: Host) -> None:
