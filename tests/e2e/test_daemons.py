@@ -1,0 +1,271 @@
+"""Whole daemons, as users run them: `hexapod serve` processes on the built-in simulator, driven over their REST API
+and watched over Zenoh by a subscriber of our own (loopback, multicast scouting off, explicit endpoints).
+
+The motion checks use only what a subscriber receives: the commanded poses of the state samples, differentiated on
+the MCU clock they are sampled on (`mcu_time_us`), and compared with the configured limits.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zenoh
+from scipy.spatial.transform import Rotation
+
+from service.bus import open_session, zenoh_config
+from tests.bus.conftest import endpoint, free_port
+
+START_TIMEOUT_S = 60.0  # a 2-core CI box importing scipy, zenoh and fastapi twice at once is slow
+# The daemon's default limits (service.trajectory.MotionLimits), in the units the samples carry.
+LINEAR_SPEED_MM_S = 100.0
+ANGULAR_SPEED_DEG_S = 90.0
+DRIVE_SPEED_DEG_S = 300.0
+# A sample's commanded pose is exact; the slack covers the 0.01° SETPOINT quantisation of drive angles only.
+SPEED_SLACK = 1.02
+RATE_HZ = 200  # two daemons and the test share two cores: a slower loop keeps "machine busy" from faulting
+
+
+@dataclass
+class Served:
+    robot: str
+    proc: subprocess.Popen[bytes]
+    http: str
+    zenoh: str
+    log: Path
+
+    def request(self, method: str, path: str, body: dict[str, Any] | None = None) -> tuple[int, Any]:
+        data = None if body is None else json.dumps(body).encode()
+        req = urllib.request.Request(self.http + path, data=data, method=method,
+                                     headers={"Content-Type": "application/json"})
+        try:
+            with urllib.request.urlopen(req, timeout=20) as resp:
+                return resp.status, json.loads(resp.read())
+        except urllib.error.HTTPError as exc:
+            return exc.code, json.loads(exc.read())
+
+    def logs(self) -> str:
+        return self.log.read_text(errors="replace")
+
+
+def serve(tmp_path: Path, robot: str, *, connect: str | None = None) -> Served:
+    http_port, zenoh_port = free_port(), free_port()
+    log = tmp_path / f"{robot}.log"
+    argv = [sys.executable, "-m", "service.cli", "serve", "--robot", robot, "--rate", str(RATE_HZ),
+            "--http", f"127.0.0.1:{http_port}", "--zenoh-listen", endpoint(zenoh_port)]
+    if connect is not None:
+        argv += ["--zenoh-connect", connect]
+    with log.open("wb") as stream:
+        proc = subprocess.Popen(argv, stdout=stream, stderr=subprocess.STDOUT)
+    served = Served(robot, proc, f"http://127.0.0.1:{http_port}", endpoint(zenoh_port), log)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while True:
+        if proc.poll() is not None:
+            pytest.fail(f"hexapod serve ({robot}) exited with {proc.returncode}:\n{served.logs()}")
+        try:
+            status, state = served.request("GET", "/v1/state")
+            if status == 200 and state["mode"] == "disabled" and state["measured"] is not None:
+                return served
+        except (urllib.error.URLError, ConnectionError):
+            pass
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"hexapod serve ({robot}) not ready after {START_TIMEOUT_S} s:\n{served.logs()}")
+        time.sleep(0.1)
+
+
+def stop(served: Served) -> None:
+    if served.proc.poll() is None:
+        served.proc.terminate()
+        try:
+            served.proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            served.proc.kill()
+            served.proc.wait()
+
+
+@dataclass
+class Subscriber:
+    """Every state sample and event on `keys`, as (key, payload) in arrival order."""
+
+    session: zenoh.Session
+    samples: queue.Queue[tuple[str, dict[str, Any]]] = field(default_factory=queue.Queue)
+
+    def follow(self, key: str) -> None:
+        def put(sample: zenoh.Sample) -> None:
+            self.samples.put((str(sample.key_expr), json.loads(sample.payload.to_bytes())))
+
+        self.session.declare_subscriber(key, put)
+
+    def take_until(self, done: Any, *, timeout: float, what: str) -> list[tuple[str, dict[str, Any]]]:
+        got: list[tuple[str, dict[str, Any]]] = []
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                pytest.fail(f"timed out after {timeout} s waiting for {what} ({len(got)} samples seen)")
+            try:
+                item = self.samples.get(timeout=min(left, 0.5))
+            except queue.Empty:
+                continue
+            got.append(item)
+            if done(*item):
+                return got
+
+
+@pytest.fixture
+def subscriber() -> Iterator[Any]:
+    sessions: list[zenoh.Session] = []
+
+    def connect(ep: str) -> Subscriber:
+        session = open_session(zenoh_config(listen=(), connect=(ep,), multicast_scouting=False))
+        sessions.append(session)
+        return Subscriber(session)
+
+    yield connect
+    for session in sessions:
+        session.close()  # type: ignore[no-untyped-call]
+
+
+@pytest.fixture
+def daemons(tmp_path: Path) -> Iterator[list[Served]]:
+    running: list[Served] = []
+    yield running
+    for served in running:
+        stop(served)
+
+
+def xyzrpy(pose: dict[str, float]) -> np.ndarray:
+    return np.array([pose[k] for k in ("x", "y", "z", "roll", "pitch", "yaw")])
+
+
+def mean_pose(served: Served, count: int = 20) -> np.ndarray:
+    """The measured pose averaged over `count` readings: the simulated potentiometers are noisy."""
+    readings = []
+    for _ in range(count):
+        readings.append(xyzrpy(served.request("GET", "/v1/pose")[1]["pose"]))
+        time.sleep(0.01)
+    return np.mean(readings, axis=0)
+
+
+def offset(base: dict[str, float], **delta: float) -> dict[str, float]:
+    return {k: base[k] + delta.get(k, 0.0) for k in ("x", "y", "z", "roll", "pitch", "yaw")}
+
+
+def test_goal_follows_the_limits_on_zenoh_and_arrives(tmp_path: Path, daemons: list[Served], subscriber: Any) -> None:
+    alpha = serve(tmp_path, "alpha")
+    daemons.append(alpha)
+    sub: Subscriber = subscriber(alpha.zenoh)
+    sub.follow("hexapod/alpha/state")
+    sub.follow("hexapod/alpha/events")
+    sub.take_until(lambda key, d: key.endswith("/state"), timeout=30, what="the first state sample")
+
+    status, _ = alpha.request("POST", "/v1/enable")
+    assert status == 200
+    _, state = alpha.request("GET", "/v1/state")
+    goal = offset(state["commanded"]["pose"], x=12.0, y=-8.0, z=6.0, roll=4.0, pitch=-3.0, yaw=7.0)
+    status, accepted = alpha.request("POST", "/v1/goal", {"pose": goal})
+    assert status == 202, accepted
+
+    def finished(key: str, d: dict[str, Any]) -> bool:
+        return key.endswith("/events") and d["kind"] == "goal_finished" and d["id"] == accepted["id"]
+
+    seen = sub.take_until(finished, timeout=accepted["duration"] + 30, what="goal_finished")
+    kinds = [d["kind"] for key, d in seen if key.endswith("/events")]
+    assert "goal_accepted" in kinds and kinds[-1] == "goal_finished"
+    assert seen[-1][1]["result"] == "arrived"
+
+    # A mode change is published at once, as a second sample of the same tick: keep the last of each tick.
+    by_tick = {d["sequence"]: d for key, d in seen if key.endswith("/state") and d["commanded"] is not None}
+    moving = [by_tick[k] for k in sorted(by_tick)]
+    t = np.array([d["mcu_time_us"] for d in moving], dtype=np.float64) * 1e-6
+    poses = np.stack([xyzrpy(d["commanded"]["pose"]) for d in moving])
+    drives = np.array([d["commanded"]["drive_angles"] for d in moving])
+    dt = np.diff(t)
+    assert np.all(dt > 0), "ticks are in MCU-clock order"
+    assert len(moving) > accepted["duration"] * RATE_HZ * 0.8, "nearly every tick is published"
+    linear = np.linalg.norm(np.diff(poses[:, :3], axis=0), axis=1) / dt
+    rotations = Rotation.from_euler("xyz", poses[:, 3:], degrees=True)  # extrinsic xyz = Rz·Ry·Rx
+    angular = np.degrees((rotations[1:] * rotations[:-1].inv()).magnitude()) / dt
+    drive_rate = np.max(np.abs(np.diff(drives, axis=0)), axis=1) / dt
+    assert linear.max() <= LINEAR_SPEED_MM_S * SPEED_SLACK, f"{linear.max():.1f} mm/s"
+    assert angular.max() <= ANGULAR_SPEED_DEG_S * SPEED_SLACK, f"{angular.max():.1f} deg/s"
+    assert drive_rate.max() <= DRIVE_SPEED_DEG_S * SPEED_SLACK, f"{drive_rate.max():.1f} deg/s"
+    assert linear.max() > 0.5 * LINEAR_SPEED_MM_S, "the move was fast enough to test the limit"
+    # Straight line in position: every commanded point lies on the segment from start to goal.
+    start, end = poses[0, :3], xyzrpy(goal)[:3]
+    direction = (end - start) / np.linalg.norm(end - start)
+    off_line = np.linalg.norm(np.cross(poses[:, :3] - start, direction), axis=1)
+    assert off_line.max() < 0.01, f"{off_line.max():.4f} mm off the straight line"
+
+    # The measured pose (FK of the simulated potentiometers) settles on the goal.
+    deadline = time.monotonic() + 10
+    while True:
+        _, reading = alpha.request("GET", "/v1/pose")
+        error = xyzrpy(reading["pose"]) - xyzrpy(goal)
+        if (np.abs(error[:3]).max() < 0.5 and np.abs(error[3:]).max() < 0.1) or time.monotonic() > deadline:
+            break
+        time.sleep(0.1)
+    assert np.abs(error[:3]).max() < 0.5, f"position error {error[:3]} mm"
+    assert np.abs(error[3:]).max() < 0.1, f"orientation error {error[3:]} deg"
+    assert alpha.request("GET", "/v1/state")[1]["mode"] == "enabled"
+
+
+def test_two_daemons_on_one_zenoh_network_stay_apart(
+    tmp_path: Path, daemons: list[Served], subscriber: Any
+) -> None:
+    alpha = serve(tmp_path, "alpha")
+    daemons.append(alpha)
+    beta = serve(tmp_path, "beta", connect=alpha.zenoh)  # one network: beta's session peers with alpha's
+    daemons.append(beta)
+    sub: Subscriber = subscriber(alpha.zenoh)
+    sub.follow("hexapod/*/state")
+    sub.follow("hexapod/*/events")
+    robots: set[str] = set()
+
+    def both(key: str, d: dict[str, Any]) -> bool:
+        assert key.split("/")[1] == d["robot"], "a sample's key names the robot it came from"
+        robots.add(d["robot"])
+        return robots == {"alpha", "beta"}
+
+    sub.take_until(both, timeout=30, what="samples of both robots")
+
+    # Move beta only; alpha must not hear of it and must not move.
+    assert beta.request("POST", "/v1/enable")[0] == 200
+    before = mean_pose(alpha)
+    _, beta_state = beta.request("GET", "/v1/state")
+    status, accepted = beta.request("POST", "/v1/goal", {"pose": offset(beta_state["commanded"]["pose"], z=5.0)})
+    assert status == 202
+
+    def beta_finished(key: str, d: dict[str, Any]) -> bool:
+        return key == "hexapod/beta/events" and d["kind"] == "goal_finished"
+
+    seen = sub.take_until(beta_finished, timeout=accepted["duration"] + 30, what="beta's goal to finish")
+    for key, d in seen:
+        assert key.split("/")[1] == d["robot"]
+        if d["robot"] == "alpha":
+            assert d.get("kind") not in ("goal_accepted", "goal_finished")
+            if key.endswith("/state"):
+                assert d["mode"] == "disabled" and d["commanded"] is None
+    assert any(key == "hexapod/beta/state" and d["mode"] == "moving" for key, d in seen)
+    assert alpha.request("GET", "/v1/state")[1]["mode"] == "disabled"
+    moved = np.abs(mean_pose(alpha) - before)
+    assert moved[:3].max() < 0.2 and moved[3:].max() < 0.05, f"alpha moved {moved} (mm, deg); beta moved 5 mm"
+
+    # Each daemon's queryable answers for its own robot only.
+    for robot in ("alpha", "beta"):
+        replies = list(sub.session.get(f"hexapod/{robot}/state", timeout=10.0))
+        payloads = [json.loads(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
+        assert payloads and {p["robot"] for p in payloads} == {robot}
+
