@@ -217,12 +217,14 @@ class _DecoderBase:
                 self._discarding = False
                 stats.dropped_bytes += end + 1
                 continue
-            if end == 0 or self._is_idle(chunk):
-                stats.idle_bytes += end + 1
-                continue
+            # Oversize before idle: a long blank text line must count the same whether it arrived in one
+            # piece or in several (then the run is discarded above before its end is seen).
             if end > self._MAX_FRAME:
                 stats.oversize += 1
                 stats.dropped_bytes += end + 1
+                continue
+            if end == 0 or self._is_idle(chunk):
+                stats.idle_bytes += end + 1
                 continue
             try:
                 frame = self._decode(chunk)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import random
 from binascii import crc_hqx
+from itertools import pairwise
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -304,3 +305,71 @@ def test_fuzz_every_valid_frame_after_garbage_is_decoded(
     assert is_subsequence(want, got)
     check_bookkeeping(decoder)
     assert decoder.pending == 0
+
+
+def _feed_in_chunks(decoder: Decoder | TextDecoder, stream: bytes, cuts: list[int]) -> list[Frame]:
+    got: list[Frame] = []
+    edges = sorted({0, len(stream), *(c % (len(stream) + 1) for c in cuts)})
+    for a, b in pairwise(edges):
+        decoder.feed(stream[a:b])
+        got.extend(decoder)
+    return got
+
+
+@pytest.mark.parametrize("name", CODECS)
+@FUZZ
+@given(data=st.binary(max_size=400), cuts=st.lists(st.integers(0, 400), max_size=20))
+def test_fuzz_frames_and_counters_do_not_depend_on_how_bytes_arrive(name: str, data: bytes, cuts: list[int]) -> None:
+    whole = make(name)[0]
+    whole.feed(data)
+    want = list(whole)
+    pieces = make(name)[0]
+    assert _feed_in_chunks(pieces, data, cuts) == want
+    assert pieces.stats == whole.stats
+    assert pieces.pending == whole.pending
+
+
+_NO_DELIMITER = {"binary": b"\x00", "text": b"\r\n"}
+
+
+@pytest.mark.parametrize("name", CODECS)
+@FUZZ
+@given(
+    items=st.lists(st.tuples(messages, st.binary(max_size=200)), min_size=1, max_size=10),
+    cuts=st.lists(st.integers(0, 3000), max_size=30),
+)
+def test_fuzz_counters_are_exact_for_garbage_between_frames(
+    name: str, items: list[tuple[Message, bytes]], cuts: list[int]
+) -> None:
+    # Garbage without a delimiter, then a delimiter: exactly one rejected run (or idle, if it is blank), so
+    # every counter can be predicted from the garbage alone.
+    decoder, encoder, end = make(name)
+    limit = MAX_ENCODED_FRAME if name == "binary" else MAX_LINE
+    junk = [bytes(b for b in g if b not in _NO_DELIMITER[name]) for _, g in items]
+    wires = [encoder.encode(m, seq) for seq, (m, _) in enumerate(items)]
+    stream = b"".join(g + end + w for g, w in zip(junk, wires, strict=True))
+    got = _feed_in_chunks(decoder, stream, cuts)
+    idle = [g for g in junk if not (g.strip() if name == "text" else g) and len(g) <= limit]
+    bad = [g for g in junk if g not in idle]
+    s = decoder.stats
+    assert [f.seq for f in got] == list(range(len(items)))
+    assert s.frames == len(items)
+    assert s.frame_bytes == sum(len(w) for w in wires)
+    assert s.errors == len(bad)
+    assert s.oversize == sum(len(g) > limit for g in bad)
+    assert s.dropped_bytes == sum(len(g) + 1 for g in bad)
+    assert s.idle_bytes == sum(len(g) + 1 for g in idle)
+    assert decoder.pending == 0
+
+
+def test_a_long_blank_text_line_counts_the_same_whole_or_in_pieces() -> None:
+    line = b" " * (MAX_LINE + 50) + b"\n" + TextEncoder().encode(Enable(), 3)
+    whole, pieces = TextDecoder(), TextDecoder()
+    whole.feed(line)
+    assert list(whole) == [Frame(3, Enable())]
+    pieces.feed(line[: MAX_LINE + 10])
+    assert list(pieces) == []
+    pieces.feed(line[MAX_LINE + 10 :])
+    assert list(pieces) == [Frame(3, Enable())]
+    assert whole.stats == pieces.stats
+    assert whole.stats.oversize == 1
