@@ -16,6 +16,8 @@ from protocol import (
     Decoder,
     Encoder,
     Message,
+    Setpoint,
+    State,
     TextDecoder,
     TextEncoder,
     cobs_decode,
@@ -164,3 +166,52 @@ def test_spec_frame_sizes_match_the_encoder() -> None:
                                                                   text, re.M)}
     assert "**27 bytes**" in text and wire_sizes["STATE"] == 27
     assert "**19 bytes**" in text and wire_sizes["SETPOINT"] == 19
+
+
+def _bandwidth_rows() -> dict[int, list[str]]:
+    text = SPEC.read_text(encoding="utf-8")
+    match = re.search(r"<!-- bandwidth -->\n(.*?)<!-- /bandwidth -->", text, re.S)
+    assert match, "docs/protocol.md has no bandwidth table"
+    rows = [line for line in match.group(1).splitlines() if line.startswith("|")][2:]
+    cells = [[c.strip() for c in row.strip("|").split("|")] for row in rows]
+    return {int(c[0]): c for c in cells}
+
+
+def _numbers(cell: str) -> list[float]:
+    return [float(x) for x in re.findall(r"\d+(?:\.\d+)?", cell)]
+
+
+def test_spec_bandwidth_table_is_what_the_encoder_produces() -> None:
+    # Sizes from real frames (fields at their widest: COBS must still add exactly one byte).
+    state = State(0xFFFFFFFF, 0xFFFF, (0xFFFF,) * 6, True, True, protocol.FaultCode(255))  # type: ignore[arg-type]
+    setpoint = Setpoint(tuple(math.radians(d) for d in (-95, 95, 0, 0.01, -327.67, 327.67)))  # type: ignore[arg-type]
+    up, down = len(Encoder().encode(state, 0)), len(Encoder().encode(setpoint, 0))
+    assert (up, down) == (len(Encoder().encode(State(0, 0, (0,) * 6, False, False, protocol.FaultCode.NONE), 0)),
+                          len(Encoder().encode(Setpoint((0.0,) * 6), 0)))  # type: ignore[arg-type]
+    rows = _bandwidth_rows()
+    assert set(rows) == {115_200, 1_000_000}
+    for baud, cells in rows.items():
+        per_s = baud / 10
+        assert _numbers(cells[1]) == [per_s]
+        assert _numbers(cells[2]) == [math.floor(per_s / up)]
+        assert _numbers(cells[3]) == [math.floor(per_s / down)]
+        for cell, rate in ((cells[4], 500), (cells[5], 1000)):
+            shown = _numbers(cell)
+            assert shown == pytest.approx([100 * up * rate / per_s, 100 * down * rate / per_s], abs=0.05)
+            assert ("not possible" in cell) == (up * rate > per_s)
+
+
+def test_spec_text_line_lengths_are_what_the_encoder_produces() -> None:
+    text = SPEC.read_text(encoding="utf-8")
+    encoder = TextEncoder()
+    fault = protocol.FaultCode(255)
+    longest_m = len(encoder.encode(State(0xFFFFFFFF, 0xFFFF, (4095,) * 6, True, True, fault), 0xFFFF))  # type: ignore[arg-type]
+    widest_m = len(encoder.encode(State(0xFFFFFFFF, 0xFFFF, (0xFFFF,) * 6, True, True, fault), 0xFFFF))  # type: ignore[arg-type]
+    longest_s = len(encoder.encode(Setpoint((-math.radians(95),) * 6), 0xFFFF))  # type: ignore[arg-type]
+    widest_s = len(encoder.encode(Setpoint((-math.radians(327.67),) * 6), 0xFFFF))  # type: ignore[arg-type]
+    typical_m = len(encoder.encode(State(123_456_789, 4321, (2098, 1547, 2001, 1506, 1340, 2325), True, False,
+                                         protocol.FaultCode.NONE), 4321))
+    assert f"longest `M` line\nis **{longest_m} bytes** and the longest `S` line **{longest_s}**" in text
+    assert f"allows {widest_m} and {widest_s}" in text
+    assert f"a typical `M` line is\n{typical_m} bytes" in text
+    assert f"11 520 / {longest_m} = **{11_520 // longest_m} Hz**" in text
