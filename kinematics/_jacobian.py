@@ -63,7 +63,7 @@ def jacobian(geometry: Geometry, pose: Pose) -> FloatArray:
 
 def _conditions(geometry: Geometry, matrices: FloatArray) -> FloatArray:
     """2-norm condition numbers of a stack (N, 6, 6) after scaling ω to joint speed; inf where not finite."""
-    finite: BoolArray = np.isfinite(matrices).all(axis=(1, 2))
+    finite: BoolArray = np.all(np.isfinite(matrices), axis=(1, 2))
     scaled = np.where(finite[:, None, None], matrices, 0.0)
     scaled[:, :, 3:] /= float(np.mean(geometry.platform_radius))
     singular = np.linalg.svd(scaled, compute_uv=False)  # (N, 6), descending

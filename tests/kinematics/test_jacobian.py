@@ -1,0 +1,132 @@
+"""The velocity Jacobian against finite differences of the inverse kinematics, and the conditioning measure
+against numpy's condition number of that finite-difference Jacobian."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from kinematics import (
+    Geometry,
+    Pose,
+    PoseError,
+    UnreachablePose,
+    condition_number,
+    condition_numbers,
+    inverse,
+    inverse_batch,
+    jacobian,
+)
+
+from .conftest import random_poses
+
+
+def moved(pose: Pose, twist: np.ndarray, dt: float) -> Pose:
+    """The pose after moving with twist [v, ω] (base frame, ω about the platform origin) for dt."""
+    rotation = Rotation.from_rotvec(twist[3:] * dt).as_matrix() @ pose.rotation
+    return Pose.from_rotation_matrix(pose.position + twist[:3] * dt, rotation)
+
+
+def finite_difference_jacobian(geometry: Geometry, pose: Pose, h: float = 1e-6) -> np.ndarray:
+    columns = []
+    for k in range(6):
+        twist = np.zeros(6)
+        twist[k] = 1.0
+        ahead = inverse(geometry, moved(pose, twist, h)).drive_angles
+        behind = inverse(geometry, moved(pose, twist, -h)).drive_angles
+        columns.append((ahead - behind) / (2.0 * h))
+    return np.column_stack(columns)
+
+
+def scaled_condition(geometry: Geometry, matrix: np.ndarray) -> float:
+    scaled = matrix.copy()
+    scaled[:, 3:] /= float(np.mean(geometry.platform_radius))
+    return float(np.linalg.cond(scaled))
+
+
+def test_jacobian_matches_finite_differences(geometry: Geometry) -> None:
+    rng = np.random.default_rng(21)
+    for xyzrpy in random_poses(rng, 40):
+        pose = Pose.from_xyzrpy(*xyzrpy)
+        analytic = jacobian(geometry, pose)
+        numeric = finite_difference_jacobian(geometry, pose)
+        np.testing.assert_allclose(analytic, numeric, rtol=1e-6, atol=1e-6 * np.abs(numeric).max())
+
+
+def test_jacobian_predicts_drive_motion_along_a_twist(geometry: Geometry) -> None:
+    pose = Pose.from_xyzrpy(0.006, -0.003, 0.150, 0.04, -0.02, 0.07)
+    twist = np.array([0.02, -0.01, 0.03, 0.2, -0.3, 0.1])  # m/s, rad/s
+    dt = 1e-5
+    change = inverse(geometry, moved(pose, twist, dt)).drive_angles - inverse(geometry, pose).drive_angles
+    np.testing.assert_allclose(jacobian(geometry, pose) @ twist * dt, change, rtol=1e-3, atol=1e-12)
+
+
+def test_condition_number_against_numpy(geometry: Geometry) -> None:
+    rng = np.random.default_rng(22)
+    for xyzrpy in random_poses(rng, 20):
+        pose = Pose.from_xyzrpy(*xyzrpy)
+        expected = scaled_condition(geometry, finite_difference_jacobian(geometry, pose))
+        assert condition_number(geometry, pose) == pytest.approx(expected, rel=1e-5)
+    assert 1.0 <= condition_number(geometry, geometry.home) < 20.0
+
+
+def test_condition_number_does_not_depend_on_units(geometry: Geometry) -> None:
+    # The same robot in centimetres instead of millimetres: lengths scale, angles do not.
+    mapping = geometry.to_mapping()
+    for key in ("base_radius", "base_height", "crank_length", "rod_length", "platform_radius"):
+        mapping[key] = [10.0 * v for v in mapping[key]]
+    big = Geometry.from_mapping(mapping)
+    pose = Pose.from_xyzrpy(0.005, 0.002, 0.155, 0.03, 0.01, -0.02)
+    scaled = Pose.from_xyzrpy(0.05, 0.02, 1.55, 0.03, 0.01, -0.02)
+    assert condition_number(big, scaled) == pytest.approx(condition_number(geometry, pose), rel=1e-9)
+
+
+def test_condition_grows_towards_a_singularity(geometry: Geometry) -> None:
+    # Turning the platform about z drags every joint sideways until three rods line up with their cranks
+    # (rod too short beyond 40.2°): near there the drives lose their grip on the platform.
+    yaws = np.radians(np.linspace(24.0, 40.0, 17))
+    z = geometry.home.position[2]
+    values = [condition_number(geometry, Pose.from_xyzrpy(0, 0, z, 0, 0, yaw)) for yaw in yaws]
+    assert all(b > a for a, b in zip(values, values[1:], strict=False))
+    assert values[-1] > 4.0 * values[0]
+    with pytest.raises(UnreachablePose):
+        inverse(geometry, Pose.from_xyzrpy(0, 0, z, 0, 0, math.radians(44.0)))
+
+
+def test_batch_conditioning_matches_numpy_per_pose(geometry: Geometry) -> None:
+    rng = np.random.default_rng(23)
+    poses = random_poses(rng, 60)
+    poses[::9, 2] = 0.20  # rod too short: no number
+    poses[4] = [0.0, 0.0, 0.120, 0.0, 0.0, 0.0]  # past the drive limit, but every arm reaches: a number
+    values = condition_numbers(geometry, poses)
+    joints, _ = inverse_batch(geometry, poses)
+    assert values.shape == (60,)
+    np.testing.assert_array_equal(condition_numbers(geometry, poses, joints), values)
+    for xyzrpy, value in zip(poses, values, strict=True):
+        if xyzrpy[2] == 0.20:
+            assert math.isnan(value)
+            continue
+        pose = Pose.from_xyzrpy(*xyzrpy)
+        if xyzrpy[2] == 0.120:
+            with pytest.raises(UnreachablePose):
+                inverse(geometry, pose)
+            assert value >= 1.0
+            continue
+        assert value == pytest.approx(scaled_condition(geometry, finite_difference_jacobian(geometry, pose)),
+                                      rel=1e-5)
+
+
+def test_batch_conditioning_rejects_bad_input(geometry: Geometry) -> None:
+    with pytest.raises(PoseError, match=r"\(N, 6\)"):
+        condition_numbers(geometry, np.zeros(6))
+    with pytest.raises(PoseError, match="joints"):
+        condition_numbers(geometry, np.zeros((2, 6)), np.zeros((3, 6, 3)))
+    assert condition_numbers(geometry, np.empty((0, 6))).shape == (0,)
+
+
+def test_jacobian_of_an_unreachable_pose(geometry: Geometry) -> None:
+    with pytest.raises(UnreachablePose):
+        jacobian(geometry, Pose.from_xyzrpy(0, 0, 0.2, 0, 0, 0))
