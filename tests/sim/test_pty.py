@@ -28,7 +28,7 @@ from protocol import (
     cobs_encode,
 )
 from service.calibration import Calibration
-from service.sim import PtySimulator, SimulatorStateError
+from service.sim import PtySimulator, SimulatorStateError, TcpSimulator
 from tests.sim.host import WAIT_S, Host
 
 CAL = Calibration.default()
@@ -247,3 +247,27 @@ def test_fixed_rate_override_and_stop_joins(sim: PtySimulator) -> None:
         # The device timer runs at 50 Hz (20 ms), not at the 1 kHz CONFIG asked for.
         assert np.all(gaps >= 20_000 - 1)
     assert not fixed.running
+
+
+def test_text_mode_over_a_pty_converges_and_a_corrupted_byte_costs_one_line() -> None:
+    with PtySimulator(codec="text", seed=4) as text_sim, Host(text_sim.port, "text") as h:
+        h.start(rate_hz=100, watchdog_ms=500)
+        settle(h, TARGET, 60)
+        assert_at(h.follow(TARGET, 10), TARGET)
+        before = [f.seq for f in h.received if isinstance(f.message, State)]
+        text_sim.faults.corrupt_next_frame("tx")
+        for _ in range(10):
+            h.next_state()
+        seqs = [f.seq for f in h.received if isinstance(f.message, State)][len(before) - 1 :]
+        assert (seqs[-1] - seqs[0] + 1) - len(seqs) == 1  # exactly the line that was hit
+        assert h.decoder.stats.errors == 1
+        assert text_sim.stats().decoder.errors == 0
+
+
+def test_tcp_simulator_speaks_the_same_protocol() -> None:
+    with TcpSimulator(seed=5) as tcp_sim, Host(tcp_sim.url) as h:
+        assert h.hello() == HelloReply(1, 0, (0, 1, 0), 12, 6)
+        h.start(rate_hz=200, watchdog_ms=500)
+        settle(h, TARGET, 100)
+        assert_at(h.follow(TARGET, 10), TARGET)
+        assert tcp_sim.stats().connections == 1
