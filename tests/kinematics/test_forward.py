@@ -62,7 +62,7 @@ def test_newton_converges_quadratically(geometry: Geometry) -> None:
     # A wrong Jacobian still converges, but linearly: a 2 mm seed error would take far more than 5 steps.
     pose = Pose.from_xyzrpy(0.006, -0.004, 0.155, 0.03, 0.02, -0.04)
     theta = inverse(geometry, pose).drive_angles
-    seed = Pose.from_xyzrpy(*(pose.xyzrpy() + [0.002, -0.002, 0.001, 0.01, -0.01, 0.01]))
+    seed = Pose.from_xyzrpy(*(pose.xyzrpy() + np.array([0.002, -0.002, 0.001, 0.01, -0.01, 0.01])))
     assert forward(geometry, theta, seed).iterations <= 5
     assert forward(geometry, theta, pose).iterations <= 1
 

@@ -107,7 +107,8 @@ BAD_MAPPINGS = [
 ]
 
 
-@pytest.mark.parametrize(("change", "key", "words"), BAD_MAPPINGS, ids=[case[1] + ":" + case[2] for case in BAD_MAPPINGS])
+@pytest.mark.parametrize(("change", "key", "words"), BAD_MAPPINGS,
+                         ids=[case[1] + ":" + case[2] for case in BAD_MAPPINGS])
 def test_bad_mapping_names_the_key(change: dict[str, Any], key: str, words: str) -> None:
     mapping = {k: v for k, v in {**DEFAULT_MAPPING, **change}.items() if v is not None}
     with pytest.raises(GeometryError) as caught:

@@ -3,6 +3,7 @@ against numpy's condition number of that finite-difference Jacobian."""
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -90,7 +91,7 @@ def test_condition_grows_towards_a_singularity(geometry: Geometry) -> None:
     yaws = np.radians(np.linspace(24.0, 40.0, 17))
     z = geometry.home.position[2]
     values = [condition_number(geometry, Pose.from_xyzrpy(0, 0, z, 0, 0, yaw)) for yaw in yaws]
-    assert all(b > a for a, b in zip(values, values[1:], strict=False))
+    assert all(b > a for a, b in itertools.pairwise(values))
     assert values[-1] > 4.0 * values[0]
     with pytest.raises(UnreachablePose):
         inverse(geometry, Pose.from_xyzrpy(0, 0, z, 0, 0, math.radians(44.0)))

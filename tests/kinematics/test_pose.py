@@ -47,7 +47,9 @@ def test_matrix_round_trip_against_scipy(position: tuple[float, ...], rpy: tuple
     np.testing.assert_array_equal(transform[:3, 3], position)
     np.testing.assert_array_equal(transform[3], [0, 0, 0, 1])
     again = Pose.from_matrix(transform)
-    np.testing.assert_allclose(again.xyzrpy(), pose.xyzrpy(), atol=1e-9)
+    # Angles may come back wrapped (yaw π as −π): compare what they mean.
+    np.testing.assert_allclose(again.rotation, pose.rotation, atol=1e-12)
+    np.testing.assert_array_equal(again.position, pose.position)
 
 
 def test_xyzrpy_and_views(geometry: object) -> None:
