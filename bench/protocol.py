@@ -41,7 +41,7 @@ from tests.protocol.reference import cobs_decode_naive, wire_frame_naive
 
 FRAMES = 5_000
 """Frames per timed run."""
-REPEATS = 5
+REPEATS = 9
 """Timed runs per figure; the best is kept (the least disturbed by other processes)."""
 
 SETPOINT = Setpoint(tuple(math.radians(d) for d in (12.34, -45.67, 0.5, 89.99, -95.0, 33.3)))  # type: ignore[arg-type]
@@ -49,9 +49,9 @@ STATE = State(
     mcu_time_us=123_456_789, last_setpoint_seq=4321, adc=(2098, 1547, 2001, 1506, 1340, 2325),
     enabled=True, watchdog_tripped=False, fault=FaultCode.NONE,
 )
-# Worst-case text lines: every field at its widest.
-STATE_WIDEST = State(0xFFFFFFFF, 0xFFFF, (0xFFFF,) * 6, True, True, FaultCode(255))  # type: ignore[arg-type]
-SETPOINT_WIDEST = Setpoint((-math.radians(327.67),) * 6)  # type: ignore[arg-type]
+# Longest text lines on the reference robot (12-bit ADC, ±95° hard stops), as docs/protocol.md section 8 counts.
+STATE_WIDEST = State(0xFFFFFFFF, 0xFFFF, (4095,) * 6, True, True, FaultCode(255))  # type: ignore[arg-type]
+SETPOINT_WIDEST = Setpoint((-math.radians(95.0),) * 6)  # type: ignore[arg-type]
 
 BAUDS = (115_200, 1_000_000)
 RATES_HZ = (500, 1000)
@@ -62,10 +62,17 @@ _SETPOINT_PAYLOAD = struct.Struct("<6h")
 _STATE_PAYLOAD = struct.Struct("<IH6HBB")
 
 
-def frames_per_s(run: Callable[[], object], frames: int) -> float:
-    """Best-of-REPEATS throughput of ``run``, which handles ``frames`` frames per call."""
-    best = min(timeit.repeat(run, number=1, repeat=REPEATS))
-    return frames / best
+def frames_per_s(*runs: Callable[[], object]) -> list[float]:
+    """Best-of-REPEATS throughput of each run (each handles FRAMES frames per call), in frames/s.
+
+    The runs take turns, repeat after repeat, so a burst of load from another process hits ours and the
+    baselines alike instead of skewing one ratio.
+    """
+    best = [math.inf] * len(runs)
+    for _ in range(REPEATS):
+        for i, run in enumerate(runs):
+            best[i] = min(best[i], timeit.timeit(run, number=1))
+    return [FRAMES / t for t in best]
 
 
 # --- binary ------------------------------------------------------------------------------------------------
@@ -237,32 +244,33 @@ def state_from_words(w: list[str]) -> Message:
 
 # --- report ------------------------------------------------------------------------------------------------
 
+def with_nan(pair: list[float]) -> list[float]:
+    """(ours, naive) → (ours, nan, naive): text has no struct-level floor."""
+    return [pair[0], math.nan, pair[1]]
+
+
 def throughput_table() -> list[tuple[str, str, float, float, float]]:
     """(mode, what, ours, floor, naive) in frames/s; floor is nan where it has no text counterpart."""
     sp_stream, st_stream = binary_stream(SETPOINT), binary_stream(STATE)
     sp_text, st_text = text_stream(SETPOINT), text_stream(STATE)
-    nan = math.nan
     rows = [
-        ("binary", "encode SETPOINT", frames_per_s(encode_ours(SETPOINT), FRAMES),
-         frames_per_s(encode_floor(_SETPOINT_PAYLOAD, setpoint_counts(), SETPOINT.TYPE), FRAMES),
-         frames_per_s(encode_naive(SETPOINT), FRAMES)),
-        ("binary", "encode STATE", frames_per_s(encode_ours(STATE), FRAMES),
-         frames_per_s(encode_floor(_STATE_PAYLOAD, state_values(), STATE.TYPE), FRAMES),
-         frames_per_s(encode_naive(STATE), FRAMES)),
-        ("binary", "decode SETPOINT", frames_per_s(decode_ours(sp_stream), FRAMES),
-         frames_per_s(decode_floor(SETPOINT, _SETPOINT_PAYLOAD), FRAMES),
-         frames_per_s(decode_naive(sp_stream, setpoint_from), FRAMES)),
-        ("binary", "decode STATE", frames_per_s(decode_ours(st_stream), FRAMES),
-         frames_per_s(decode_floor(STATE, _STATE_PAYLOAD), FRAMES),
-         frames_per_s(decode_naive(st_stream, state_from), FRAMES)),
-        ("text", "encode SETPOINT", frames_per_s(text_encode_ours(SETPOINT), FRAMES), nan,
-         frames_per_s(text_encode_naive("S", setpoint_words), FRAMES)),
-        ("text", "encode STATE", frames_per_s(text_encode_ours(STATE), FRAMES), nan,
-         frames_per_s(text_encode_naive("M", state_words), FRAMES)),
-        ("text", "decode SETPOINT", frames_per_s(text_decode_ours(sp_text), FRAMES), nan,
-         frames_per_s(text_decode_naive(sp_text, setpoint_from_words), FRAMES)),
-        ("text", "decode STATE", frames_per_s(text_decode_ours(st_text), FRAMES), nan,
-         frames_per_s(text_decode_naive(st_text, state_from_words), FRAMES)),
+        ("binary", "encode SETPOINT", *frames_per_s(
+            encode_ours(SETPOINT), encode_floor(_SETPOINT_PAYLOAD, setpoint_counts(), SETPOINT.TYPE),
+            encode_naive(SETPOINT))),
+        ("binary", "encode STATE", *frames_per_s(
+            encode_ours(STATE), encode_floor(_STATE_PAYLOAD, state_values(), STATE.TYPE), encode_naive(STATE))),
+        ("binary", "decode SETPOINT", *frames_per_s(
+            decode_ours(sp_stream), decode_floor(SETPOINT, _SETPOINT_PAYLOAD), decode_naive(sp_stream, setpoint_from))),
+        ("binary", "decode STATE", *frames_per_s(
+            decode_ours(st_stream), decode_floor(STATE, _STATE_PAYLOAD), decode_naive(st_stream, state_from))),
+        ("text", "encode SETPOINT", *with_nan(frames_per_s(
+            text_encode_ours(SETPOINT), text_encode_naive("S", setpoint_words)))),
+        ("text", "encode STATE", *with_nan(frames_per_s(
+            text_encode_ours(STATE), text_encode_naive("M", state_words)))),
+        ("text", "decode SETPOINT", *with_nan(frames_per_s(
+            text_decode_ours(sp_text), text_decode_naive(sp_text, setpoint_from_words)))),
+        ("text", "decode STATE", *with_nan(frames_per_s(
+            text_decode_ours(st_text), text_decode_naive(st_text, state_from_words)))),
     ]
     return rows
 
@@ -273,7 +281,7 @@ def link_rows() -> list[tuple[str, int, int, int, int, float, float]]:
     sizes = {
         "binary": (len(binary.encode(STATE, 0xFFFF)), len(binary.encode(SETPOINT, 0xFFFF))),
         "text, typical": (len(text.encode(STATE, 4321)), len(text.encode(SETPOINT, 4321))),
-        "text, widest": (len(text.encode(STATE_WIDEST, 0xFFFF)), len(text.encode(SETPOINT_WIDEST, 0xFFFF))),
+        "text, longest": (len(text.encode(STATE_WIDEST, 0xFFFF)), len(text.encode(SETPOINT_WIDEST, 0xFFFF))),
     }
     rows = []
     for mode, (up, down) in sizes.items():
@@ -296,8 +304,8 @@ def main() -> int:
     print(f"{'mode':<14} {'STATE B':>7} {'SETPOINT B':>10} {'baud':>9} {'rate':>6} {'MCU->host':>10} {'host->MCU':>10}"
           f" {'max rate':>9}")
     for mode, up, down, baud, rate, u_up, u_down in link_rows():
-        max_rate = baud / 10 / max(up, down)
-        print(f"{mode:<14} {up:7d} {down:10d} {baud:9d} {rate:6d} {u_up:10.1%} {u_down:10.1%} {max_rate:8.0f}"
+        max_rate = (baud // 10) // max(up, down)
+        print(f"{mode:<14} {up:7d} {down:10d} {baud:9d} {rate:6d} {u_up:10.1%} {u_down:10.1%} {max_rate:8d}"
               f"{' (over)' if max(u_up, u_down) > 1 else ''}")
     return 0
 
