@@ -14,6 +14,11 @@ often.
 Outside systemd (no `$NOTIFY_SOCKET`) every call is a no-op. A failing send never raises into the caller: the
 daemon's job is to drive the robot, not to report on it, so the first failure is logged and later ones are
 silent until a send succeeds again.
+
+A send never blocks either. The calls come from the control loop's event loop, and a datagram send to a receiver
+whose queue is full (a busy PID 1; Linux queues only `net.unix.max_dgram_qlen` = 10 datagrams by default) would
+wait until it reads. A dropped ping costs nothing while the next ones get through; a blocked control loop stops
+the SETPOINTs and trips the MCU's watchdog.
 """
 
 from __future__ import annotations
@@ -63,7 +68,8 @@ class Notifier:
         """Send `KEY=value` lines, e.g. `notify(READY=1, STATUS="connected")`.
 
         Returns:
-            True if the datagram was sent, False when disabled or when the send failed (logged once).
+            True if the datagram was sent, False when disabled or when the send failed or would have blocked
+            (logged once).
         """
         if self._address is None or not fields:
             return False
@@ -75,7 +81,9 @@ class Notifier:
         payload = "\n".join(lines).encode()
         try:
             if self._sock is None:
-                self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
+                self._sock = socket.socket(
+                    socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC | socket.SOCK_NONBLOCK
+                )
             self._sock.sendto(payload, self._address)
         except OSError as exc:
             if not self._failing:

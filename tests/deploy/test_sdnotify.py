@@ -6,6 +6,7 @@ import logging
 import os
 import socket
 import tempfile
+import threading
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -99,6 +100,23 @@ def test_failing_send_logs_once_never_raises_and_recovers(
             assert notifier.watchdog() is True
             assert server.recv(4096) == b"WATCHDOG=1"
 
+
+def test_a_receiver_that_does_not_read_never_blocks_the_sender(short_dir: Path) -> None:
+    """Once the receiver's queue is full, sends fail at once instead of waiting: the caller is the control loop."""
+    path = short_dir / "notify"
+    results: list[bool] = []
+    with bound_socket(str(path)) as server, Notifier(str(path)) as notifier:
+        sender = threading.Thread(target=lambda: results.extend(notifier.watchdog() for _ in range(200)))
+        sender.start()
+        sender.join(timeout=10.0)
+        blocked = sender.is_alive()
+        server.close()  # unblocks a sender stuck in sendto, so the test ends either way
+        sender.join(timeout=10.0)
+        assert not blocked, "notify() blocked on a full receive queue"
+        # The queue holds some datagrams (the kernel's limit, not ours to assert), the rest were dropped.
+        assert results[0] is True
+        assert results[-1] is False
+        assert results.index(False) == results.count(True)  # accepted until full, refused from then on
 
 @pytest.mark.parametrize(
     ("env", "expected"),
