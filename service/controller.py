@@ -161,6 +161,9 @@ class Controller:
         self._goal: tuple[str, Pose] | None = None
         self._pending: tuple[Trajectory, float] | None = None  # (trajectory, MCU time it takes over)
         self._plan_time = 0.01
+        # (trajectory, perf_counter of the request, planning seconds) until its first SETPOINT is written
+        self._goal_timing: tuple[Trajectory, float, float] | None = None
+        self.last_goal_latency: tuple[float, float] | None = None  # (request → first SETPOINT, planning), s
         self._goal_lock = asyncio.Lock()
         self._over_error_since: float | None = None
 
@@ -249,8 +252,10 @@ class Controller:
     async def submit_goal(
         self, pose: Pose, *, duration: float | None = None, relative: bool = False
     ) -> GoalAccepted:
+        requested = time.perf_counter()
+
         async def go() -> GoalAccepted:
-            return await self._submit_goal(pose, duration, relative)
+            return await self._submit_goal(pose, duration, relative, requested)
 
         return await self._on_core(go)
 
@@ -348,7 +353,9 @@ class Controller:
         self._fault = None
         self._set_mode(Mode.DISABLED, "fault cleared by request")
 
-    async def _submit_goal(self, pose: Pose, duration: float | None, relative: bool) -> GoalAccepted:
+    async def _submit_goal(
+        self, pose: Pose, duration: float | None, relative: bool, requested: float
+    ) -> GoalAccepted:
         # Checking a whole path takes milliseconds to tens of milliseconds: far longer than a tick, and it must not
         # hold up the SETPOINTs (the MCU's watchdog is waiting). So the plan is made in a worker thread, starting
         # from where the current trajectory *will be* at a switch time a little ahead; the old trajectory runs on
@@ -387,6 +394,7 @@ class Controller:
             else:
                 self._pending = (trajectory, switch_at)
             self._goal = (goal_id, target)
+            self._goal_timing = (trajectory, requested, self._plan_time)
             self._emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=trajectory.duration)
             self._set_mode(Mode.MOVING, f"goal {goal_id}")
             return GoalAccepted(goal_id, trajectory.duration)
@@ -650,6 +658,13 @@ class Controller:
         link.send(Setpoint(tuple(float(a) for a in target)))  # type: ignore[arg-type]
         self._cmd_angles = target
         self._cmd_time = t
+        timing = self._goal_timing
+        if timing is not None and trajectory is timing[0]:
+            self._goal_timing = None
+            self.last_goal_latency = (time.perf_counter() - timing[1], timing[2])
+            # The benchmark reads this line: goal latency is request → first SETPOINT of the new path.
+            log.info("goal: first SETPOINT %.2f ms after the request (planning %.2f ms)",
+                     self.last_goal_latency[0] * 1e3, timing[2] * 1e3)
 
     def _measure(self, state: State) -> None:
         angles = self.calibration.angles_from_counts(state.adc)

@@ -1,0 +1,418 @@
+"""Control-loop timing of `hexapod serve` against the simulated STM32, idle and under HTTP load.
+
+Three processes per run, so no GIL is shared between them: the simulated STM32 (the same `TcpSimulator` that
+`hexapod sim --listen` runs, here with counters the bench can read over stdin/stdout), the daemon
+(`hexapod serve --link socket://... --http ... --zenoh-listen ...`) and, for the loaded half, a load generator
+sending `GET /v1/state` on a fixed schedule. For each loop rate and each control-core layout the daemon runs once:
+an idle window, then a window with the HTTP load; the loaded figures are also given as ratios to the idle ones
+(the baseline measured in the same run). During both windows the robot moves: a goal, wait for arrival, the
+next goal, so every tick runs IK as well as FK, and each goal gives one goal-latency sample.
+
+Figures:
+  - rate: STATE frames handled per second (daemon) and the MCU timer's own rate.
+  - response latency, STATE received → SETPOINT written, in the daemon (its loop statistics, sliding windows read
+    every 1.5 s and merged: worst p99, largest max); and the round trip the MCU sees, STATE sent → SETPOINT
+    received, over every tick of the window.
+  - missed: MCU ticks that went out without a fresh SETPOINT since the previous one (counted by the simulated MCU
+    while its drives were enabled), gaps in the MCU timestamps seen by the daemon, compute overruns.
+  - compute per tick (STATE received → snapshot built, FK and IK included).
+  - goal latency: POST /v1/goal request → first SETPOINT of the new path (logged by the controller with the planning
+    time it contains), and the HTTP round trip of the POST.
+
+    python bench/loop.py [--quick] [--seconds S] [--rates 500,1000] [--cores thread,loop]
+"""
+
+from __future__ import annotations
+
+import argparse
+import http.client
+import json
+import math
+import os
+import re
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+# Run as `python bench/loop.py`, bench/ comes first on sys.path, and bench/protocol.py would shadow the package.
+if sys.path and Path(sys.path[0]).resolve() == ROOT / "bench":
+    sys.path[0] = str(ROOT)
+HTTP_LOAD_HZ = 200.0
+LOAD_THREADS = 4
+# Two goals the default robot reaches easily; alternating between them keeps it moving.
+GOALS = ({"x": 10.0, "y": 5.0, "z": 155.0, "roll": 2.0, "pitch": -2.0, "yaw": 4.0},
+         {"x": -10.0, "y": -5.0, "z": 150.0, "roll": -2.0, "pitch": 2.0, "yaw": -4.0})
+GOAL_LINE = re.compile(r"first SETPOINT ([0-9.]+) ms after the request \(planning ([0-9.]+) ms\)")
+
+
+# ---------------------------------------------------------------------------------------------- child: simulator
+
+def sim_child(listen: str) -> int:
+    """The simulated MCU on TCP; answers each 'stats' line on stdin with one JSON line of counters since the last."""
+    from protocol import Setpoint
+    from service.sim import TcpSimulator
+
+    host, _, port = listen.rpartition(":")
+    sim = TcpSimulator(host, int(port), seed=0)
+    mcu = sim.mcu
+    state_fn, handle_fn = mcu.state, mcu.handle
+    lock = threading.Lock()
+    acc: dict[str, Any] = {"enabled_ticks": 0, "stale_ticks": 0, "setpoints": 0, "rtt": []}
+    fresh = [True]
+    waiting: list[float] = []  # send times of the STATEs no SETPOINT has followed yet
+
+    def state() -> Any:
+        # Runs in the device thread at each timer tick: was the previous STATE answered before this one?
+        st = state_fn()
+        with lock:
+            if mcu.enabled:
+                acc["enabled_ticks"] += 1
+                if not fresh[0]:
+                    acc["stale_ticks"] += 1
+                waiting.append(time.perf_counter())
+            fresh[0] = False
+        return st
+
+    def handle(frame: Any) -> Any:
+        if type(frame.message) is Setpoint:
+            with lock:
+                # How long the MCU waited for a fresh SETPOINT after each STATE (wire and host included).
+                now = time.perf_counter()
+                acc["rtt"].extend(now - t for t in waiting)
+                waiting.clear()
+                fresh[0] = True
+                acc["setpoints"] += 1
+        return handle_fn(frame)
+
+    mcu.state = state  # type: ignore[method-assign]
+    mcu.handle = handle  # type: ignore[method-assign]
+    sim.start()
+    print(sim.url, flush=True)
+    try:
+        for _line in sys.stdin:
+            late = sim.stats().late_ticks  # not under `lock`: the device thread takes the sim's lock, then ours
+            with lock:
+                out = dict(acc, late_ticks=late)
+                acc.update(enabled_ticks=0, stale_ticks=0, setpoints=0, rtt=[])
+            print(json.dumps(out), flush=True)
+    finally:
+        sim.stop()
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------- child: HTTP load
+
+def load_child(port: int, rate: float, seconds: float) -> int:
+    """GET /v1/state at `rate` on a fixed schedule from a few keep-alive connections; prints one JSON line."""
+    n_total = int(rate * seconds)
+    start = time.perf_counter() + 0.05
+    next_i = [0]
+    lock = threading.Lock()
+    latencies: list[float] = []
+    lateness: list[float] = []
+    errors = [0]
+
+    def worker() -> None:
+        conn = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+        while True:
+            with lock:
+                i = next_i[0]
+                next_i[0] += 1
+            if i >= n_total:
+                break
+            due = start + i / rate
+            delay = due - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            t0 = time.perf_counter()
+            try:
+                conn.request("GET", "/v1/state")
+                resp = conn.getresponse()
+                resp.read()
+                ok = resp.status == 200
+            except (OSError, http.client.HTTPException):
+                ok = False
+                conn.close()
+                conn = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+            t1 = time.perf_counter()
+            with lock:
+                if ok:
+                    latencies.append(t1 - t0)
+                    lateness.append(max(0.0, t0 - due))
+                else:
+                    errors[0] += 1
+        conn.close()
+
+    threads = [threading.Thread(target=worker, daemon=True) for _ in range(LOAD_THREADS)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    elapsed = time.perf_counter() - start
+    print(json.dumps({"requests": len(latencies), "errors": errors[0], "elapsed": elapsed,
+                      "latency": latencies, "lateness": lateness}), flush=True)
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------- parent
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def pct(values: list[float], q: float) -> float:
+    if not values:
+        return math.nan
+    return float(np.percentile(values, q))
+
+
+class Http:
+    def __init__(self, port: int) -> None:
+        self.port = port
+        self.conn = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+
+    def call(self, method: str, path: str, body: dict[str, Any] | None = None) -> tuple[int, Any]:
+        data = None if body is None else json.dumps(body)
+        headers = {} if body is None else {"Content-Type": "application/json"}
+        try:
+            self.conn.request(method, path, body=data, headers=headers)
+            resp = self.conn.getresponse()
+        except (OSError, http.client.HTTPException):
+            self.conn.close()
+            self.conn = http.client.HTTPConnection("127.0.0.1", self.port, timeout=10)
+            raise
+        raw = resp.read()
+        return resp.status, json.loads(raw) if raw else None
+
+
+class Run:
+    """One simulator process and one daemon process at one loop rate and one control-core layout."""
+
+    def __init__(self, rate: int, core: str) -> None:
+        self.rate = rate
+        self.core = core
+        self.log_path = Path(f"/tmp/bench-loop-{os.getpid()}-{core}-{rate}.log")
+
+    def __enter__(self) -> Run:
+        self.sim = subprocess.Popen([sys.executable, __file__, "--sim-child", "127.0.0.1:0"], stdin=subprocess.PIPE,
+                                    stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        assert self.sim.stdout is not None
+        url = self.sim.stdout.readline().strip()
+        if not url.startswith("socket://"):
+            raise RuntimeError(f"simulator did not start: {url!r}")
+        self.port = free_port()
+        hexapod = Path(sys.executable).with_name("hexapod")
+        env = dict(os.environ, HEXAPOD_CONTROL_CORE=self.core)
+        self.log = self.log_path.open("w")
+        self.daemon = subprocess.Popen(
+            [str(hexapod), "serve", "--link", url, "--rate", str(self.rate), "--http", f"127.0.0.1:{self.port}",
+             "--zenoh-listen", f"tcp/127.0.0.1:{free_port()}", "--log-level", "info"],
+            stdout=self.log, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
+        self.http = Http(self.port)
+        deadline = time.monotonic() + 30
+        while True:
+            if self.daemon.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"daemon did not come up; see {self.log_path}")
+            try:
+                status, state = self.http.call("GET", "/v1/state")
+                if status == 200 and state["mode"] == "disabled":
+                    break
+            except (OSError, http.client.HTTPException, ValueError):
+                pass
+            time.sleep(0.1)
+        status, body = self.http.call("POST", "/v1/enable")
+        if status >= 300:
+            raise RuntimeError(f"enable failed: {status} {body}")
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.daemon.terminate()
+        try:
+            self.daemon.wait(10)
+        except subprocess.TimeoutExpired:
+            self.daemon.kill()
+        assert self.sim.stdin is not None
+        self.sim.stdin.close()
+        self.sim.wait(10)
+        self.log.close()
+
+    def sim_stats(self) -> dict[str, Any]:
+        assert self.sim.stdin is not None and self.sim.stdout is not None
+        self.sim.stdin.write("stats\n")
+        self.sim.stdin.flush()
+        result: dict[str, Any] = json.loads(self.sim.stdout.readline())
+        return result
+
+    def loop_stats(self) -> dict[str, Any]:
+        status, state = self.http.call("GET", "/v1/state")
+        assert status == 200, state
+        result: dict[str, Any] = state["loop"]
+        return result
+
+    def window(self, seconds: float, load: bool) -> dict[str, Any]:
+        """Move back and forth for `seconds`, optionally under HTTP load; returns the window's figures."""
+        loader = None
+        if load:
+            loader = subprocess.Popen([sys.executable, __file__, "--load-child", str(self.port), str(HTTP_LOAD_HZ),
+                                       str(seconds)], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+            time.sleep(0.1)
+        log_pos = self.log_path.stat().st_size
+        self.sim_stats()  # zero the simulator's counters
+        first = self.loop_stats()
+        samples = [first]
+        t_start = time.monotonic()
+        next_poll = t_start + 1.5
+        goal_rtt: list[float] = []
+        refused = 0
+        i = 0
+        while time.monotonic() - t_start < seconds:
+            t0 = time.perf_counter()
+            status, body = self.http.call("POST", "/v1/goal", {"pose": GOALS[i % 2]})
+            goal_rtt.append(time.perf_counter() - t0)
+            i += 1
+            wait = 0.3 if status != 202 else float(body["duration"]) + 0.1
+            if status != 202:
+                refused += 1
+            until = time.monotonic() + wait
+            while (now := time.monotonic()) < until:
+                if now >= next_poll:
+                    samples.append(self.loop_stats())
+                    next_poll += 1.5
+                time.sleep(min(0.05, until - now))
+        samples.append(self.loop_stats())
+        elapsed = time.monotonic() - t_start
+        sim = self.sim_stats()
+        last = samples[-1]
+        with self.log_path.open() as f:
+            f.seek(log_pos)
+            goals = [(float(a), float(b)) for a, b in GOAL_LINE.findall(f.read())]
+        out: dict[str, Any] = {
+            "rate_hz": statistics.median(s["rate_hz"] for s in samples[1:]),
+            "ticks": last["ticks"] - first["ticks"],
+            "elapsed": elapsed,
+            "lat_p50": statistics.median(s["latency_p50_us"] for s in samples[1:]),
+            "lat_p99": max(s["latency_p99_us"] for s in samples[1:]),
+            "lat_max": max(s["latency_max_us"] for s in samples[1:]),
+            "cmp_p50": statistics.median(s["compute_p50_us"] for s in samples[1:]),
+            "cmp_p99": max(s["compute_p99_us"] for s in samples[1:]),
+            "cmp_max": max(s["compute_max_us"] for s in samples[1:]),
+            "missed": last["missed"] - first["missed"],
+            "overruns": last["overruns"] - first["overruns"],
+            "rtt_p50": pct(sim["rtt"], 50) * 1e6,
+            "rtt_p99": pct(sim["rtt"], 99) * 1e6,
+            "rtt_max": max(sim["rtt"], default=math.nan) * 1e6,
+            "enabled_ticks": sim["enabled_ticks"],
+            "stale_ticks": sim["stale_ticks"],
+            "sim_late": sim["late_ticks"],
+            "goals": len(goal_rtt),
+            "refused": refused,
+            "goal_rtt_p50": pct(goal_rtt, 50) * 1e3,
+            "goal_p50": pct([g for g, _ in goals], 50),
+            "goal_max": max((g for g, _ in goals), default=math.nan),
+            "goal_noplan_p50": pct([g - p for g, p in goals], 50),
+            "goal_noplan_max": max((g - p for g, p in goals), default=math.nan),
+        }
+        if loader is not None:
+            stdout, _ = loader.communicate(timeout=seconds + 30)
+            res = json.loads(stdout)
+            out.update(http_rate=res["requests"] / res["elapsed"], http_errors=res["errors"],
+                       http_p50=pct(res["latency"], 50) * 1e3, http_p99=pct(res["latency"], 99) * 1e3,
+                       http_max=max(res["latency"], default=math.nan) * 1e3,
+                       http_late_p99=pct(res["lateness"], 99) * 1e3)
+        return out
+
+
+ROWS = (
+    ("loop rate (Hz)", "rate_hz", ".1f"),
+    ("ticks in window", "ticks", "d"),
+    ("response p50 (µs)", "lat_p50", ".0f"),
+    ("response p99 (µs)", "lat_p99", ".0f"),
+    ("response max (µs)", "lat_max", ".0f"),
+    ("MCU wait STATE→SETPOINT p50 (µs)", "rtt_p50", ".0f"),
+    ("MCU wait STATE→SETPOINT p99 (µs)", "rtt_p99", ".0f"),
+    ("MCU wait STATE→SETPOINT max (µs)", "rtt_max", ".0f"),
+    ("ticks without fresh SETPOINT", "stale_ticks", "d"),
+    ("enabled MCU ticks", "enabled_ticks", "d"),
+    ("missed STATE (gaps)", "missed", "d"),
+    ("compute overruns", "overruns", "d"),
+    ("compute p50 (µs)", "cmp_p50", ".0f"),
+    ("compute p99 (µs)", "cmp_p99", ".0f"),
+    ("compute max (µs)", "cmp_max", ".0f"),
+    ("goals (refused)", "goals", "d"),
+    ("goal→1st SETPOINT p50 (ms)", "goal_p50", ".2f"),
+    ("goal→1st SETPOINT max (ms)", "goal_max", ".2f"),
+    ("  without planning p50 (ms)", "goal_noplan_p50", ".2f"),
+    ("  without planning max (ms)", "goal_noplan_max", ".2f"),
+    ("POST /v1/goal round trip p50 (ms)", "goal_rtt_p50", ".2f"),
+)
+RATIO_KEYS = {"lat_p50", "lat_p99", "lat_max", "rtt_p50", "rtt_p99", "rtt_max", "cmp_p50", "cmp_p99"}
+
+
+def report(rate: int, core: str, idle: dict[str, Any], loaded: dict[str, Any]) -> None:
+    print(f"\n-- {rate} Hz, control core: {core}")
+    print(f"{'':36s}{'idle':>12s}{'200 req/s':>12s}{'ratio':>8s}")
+    for label, key, fmt in ROWS:
+        a, b = idle[key], loaded[key]
+        ratio = f"{b / a:8.2f}" if key in RATIO_KEYS and a else ""
+        if key == "goals":
+            ga, gb = f"{a} ({idle['refused']})", f"{b} ({loaded['refused']})"
+            print(f"{label:36s}{ga:>12s}{gb:>12s}")
+            continue
+        print(f"{label:36s}{a:>12{fmt}}{b:>12{fmt}}{ratio}")
+    print(f"{'HTTP load: achieved (req/s)':36s}{'':12s}{loaded['http_rate']:>12.1f}"
+          f"   errors {loaded['http_errors']}")
+    print(f"{'HTTP GET /v1/state p50/p99/max (ms)':36s}{'':12s}"
+          f"{loaded['http_p50']:.2f}/{loaded['http_p99']:.2f}/{loaded['http_max']:.2f}"
+          f"   schedule lateness p99 {loaded['http_late_p99']:.2f} ms")
+    period_us = 1e6 / rate
+    verdict = {
+        "rate within 1 %": abs(loaded["rate_hz"] - rate) <= 0.01 * rate,
+        "response p99 <= 300 µs under load": loaded["lat_p99"] <= 300,
+        "no tick without a fresh SETPOINT": loaded["stale_ticks"] == 0 and idle["stale_ticks"] == 0,
+        f"goal latency <= 1 tick + 1 ms ({(period_us / 1e3 + 1):.1f} ms), p50 without planning":
+            loaded["goal_noplan_p50"] <= period_us / 1e3 + 1,
+    }
+    for what, ok in verdict.items():
+        print(f"  target {what}: {'met' if ok else 'NOT met'}")
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sim-child", metavar="HOST:PORT", help=argparse.SUPPRESS)
+    parser.add_argument("--load-child", nargs=3, metavar=("PORT", "RATE", "SECONDS"), help=argparse.SUPPRESS)
+    parser.add_argument("--seconds", type=float, default=10.0, help="length of each window (default 10)")
+    parser.add_argument("--quick", action="store_true", help="3 s windows")
+    parser.add_argument("--rates", default="500,1000", help="loop rates, comma-separated (default 500,1000)")
+    parser.add_argument("--cores", default="thread,loop",
+                        help="control-core layouts to compare, comma-separated: thread (own thread and event "
+                             "loop), loop (the HTTP server's event loop) (default thread,loop)")
+    args = parser.parse_args()
+    if args.sim_child:
+        return sim_child(args.sim_child)
+    if args.load_child:
+        port, rate, seconds = args.load_child
+        return load_child(int(port), float(rate), float(seconds))
+    seconds = 3.0 if args.quick else args.seconds
+    print(f"control loop: {seconds:g} s windows, HTTP load {HTTP_LOAD_HZ:g} req/s of GET /v1/state, "
+          f"{os.cpu_count()} CPUs")
+    for core in args.cores.split(","):
+        for rate in (int(r) for r in args.rates.split(",")):
+            with Run(rate, core) as run:
+                idle = run.window(seconds, load=False)
+                loaded = run.window(seconds, load=True)
+            report(rate, core, idle, loaded)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
