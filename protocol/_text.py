@@ -88,9 +88,12 @@ def _fields_of(message: Message) -> list[str]:
             return [*map(str, adc), str(status), str(int(fault)), str(mcu_time_us & 0xFFFFFFFF),
                     str(last_seq & 0xFFFF)]
         case Nak(refused_type, refused_seq, reason):
-            known = reason.name is not None and not reason.name.startswith("UNKNOWN_")
-            shown_reason = reason.name if known and reason.name else str(int(reason))
-            return [TEXT_TAGS.get(refused_type, str(refused_type)), str(refused_seq), shown_reason]
+            # Codes a newer peer added are pseudo-members (UNKNOWN_<n>), not in __members__: write their number.
+            # (Not a name-prefix test: UNKNOWN_TYPE is a real reason.)
+            shown_reason = reason.name if reason.name in NakReason.__members__ else str(int(reason))
+            # Type byte 0 is never a real type: it is how a NAK says "a tag I could not read" (shown as "?").
+            refused = "?" if refused_type == 0 else TEXT_TAGS.get(refused_type, str(refused_type))
+            return [refused, str(refused_seq), shown_reason]
         case _:
             return []
 

@@ -210,3 +210,28 @@ def test_payload_less_messages_keep_their_seq() -> None:
     a, b = list(decoder)
     assert a.message == b.message == ClearFault()
     assert (a.seq, b.seq) == (1, 2)
+
+
+def test_text_nak_of_an_unreadable_tag_says_question_mark() -> None:
+    decoder = TextDecoder()
+    decoder.feed(b"Q#4 1 2\n")
+    assert list(decoder) == []
+    refusal = decoder.next_refusal()
+    assert refusal is not None
+    line = TextEncoder().encode(refusal.nak(), 9)
+    assert line.startswith(b"N#9 ? 4 UNKNOWN_TYPE*")
+    back = TextDecoder(require_checksum=True)
+    back.feed(line)
+    assert [f.message for f in back] == [Nak(0, 4, NakReason.UNKNOWN_TYPE)]
+    # A type byte without a tag is written as its decimal value and read back as such.
+    assert TextEncoder(checksum=False).encode(Nak(0x17, 1, NakReason.UNKNOWN_TYPE), 2) == b"N#2 23 1 UNKNOWN_TYPE\n"
+
+
+@pytest.mark.parametrize("reason", list(NakReason))
+def test_text_nak_writes_every_known_reason_by_name(reason: NakReason) -> None:
+    line = TextEncoder(checksum=False).encode(Nak(0x15, 3, reason), 1)
+    assert line == f"N#1 S 3 {reason.name}\n".encode()
+
+
+def test_text_nak_writes_a_reason_from_a_newer_peer_as_its_number() -> None:
+    assert TextEncoder(checksum=False).encode(Nak(0x15, 3, NakReason(200)), 1) == b"N#1 S 3 200\n"
