@@ -328,3 +328,19 @@ def test_seeded_noise_repeats_and_has_half_a_count_rms() -> None:
     rms = np.sqrt(np.mean((ra - ideal) ** 2))
     # 0.5 count Gaussian noise, rounded to whole counts: rms of sqrt(0.25 + 1/12) ≈ 0.58.
     assert 0.45 < rms < 0.7
+
+
+def test_pots_are_offset_gain_quantised_and_clipped_to_12_bits() -> None:
+    from service.sim import Potentiometers
+
+    cal = Calibration(offset=np.array([0.0, 4095.0, 2000.0, 2000.0, 100.0, 3000.0]),
+                      gain=np.degrees([10.0, 10.0, -13.0, 13.0, 1.0, -1.0]))  # counts per degree → per radian
+    pots = Potentiometers(cal, 0.0, np.random.default_rng(0))
+    counts = pots.read(angles(-5, 5, 10, 10.04, 0.3, 0.6))
+    # 0 - 50 clips to 0; 4095 + 50 clips to 4095; 2000 ∓ 130; 2130.52 rounds; 100.3; 2999.4: whole counts.
+    assert counts == (0, 4095, 1870, 2131, 100, 2999)
+    assert all(type(c) is int for c in counts)
+    noisy = Potentiometers(cal, 3.0, np.random.default_rng(1))
+    spread = np.array([noisy.read(angles(0, 0, 0, 0, 0, 0)) for _ in range(2000)])
+    assert 2.5 < spread[:, 2].std() < 3.5  # the noise is there, and of the size asked for
+    assert spread.min() >= 0 and spread.max() <= 4095
