@@ -78,7 +78,9 @@ class LimitsSection(_Section):
     angular_speed_deg_s: float = Field(90.0, gt=0, description="deg/s")
     angular_accel_deg_s2: float = Field(450.0, gt=0, description="deg/s²")
     drive_speed_deg_s: float = Field(300.0, gt=0, description="deg/s, per drive")
-    max_condition: float = Field(1e3, gt=1, description="largest Jacobian condition number along a path")
+    max_condition: float = Field(
+        100.0, gt=1, description="largest Jacobian condition number along a path (about 8 at home)"
+    )
 
 
 class GeometrySection(_Section):
