@@ -25,6 +25,9 @@ _STANDARD_ATTRS = frozenset(logging.LogRecord("", 0, "", 0, "", None, None).__di
     "message",
     "asctime",
     "taskName",
+    # uvicorn puts an ANSI-coloured copy of its message template on its records for its own formatter; the
+    # plain message is already the line, and escape codes in the journal are noise.
+    "color_message",
 }
 
 

@@ -79,6 +79,25 @@ def test_text_format_one_line_with_level_logger_and_extras() -> None:
     assert " WARNING service.controller: tracking error on arm 4 error_deg=6.5" in line
 
 
+@pytest.mark.parametrize("fmt", ["text", "json"])
+def test_uvicorn_color_message_is_not_printed(fmt: str) -> None:
+    out = io.StringIO()
+    setup_logging("info", fmt, stream=out)  # type: ignore[arg-type]
+    # What uvicorn attaches to its start-up lines (uvicorn/server.py), next to a real extra of ours.
+    logging.getLogger("uvicorn.error").info(
+        "Uvicorn running on %s", "http://127.0.0.1:8000",
+        extra={"color_message": "Uvicorn running on \x1b[1m%s\x1b[0m", "port": 8000},
+    )
+    (line,) = lines(out)
+    assert "color_message" not in line
+    assert "\x1b" not in line and "\\u001b" not in line
+    assert "Uvicorn running on http://127.0.0.1:8000" in line
+    if fmt == "text":
+        assert "port=8000" in line
+    else:
+        assert json.loads(line)["port"] == 8000
+
+
 def test_setup_again_replaces_only_its_own_handler() -> None:
     other = logging.StreamHandler(io.StringIO())
     logging.getLogger().addHandler(other)

@@ -315,6 +315,9 @@ def test_ready_only_once_http_listens_and_the_link_is_up_then_watchdog_pings(
     assert first.get("READY") == "1", f"something was sent before READY: {first}"
     assert ready.get("STATUS") == "mode disabled"  # the link state was known: connected, drives off
     assert d.state()["link"]["connected"] is True
+    log = d.stderr()
+    assert "Uvicorn running on" in log
+    assert "color_message" not in log and "\x1b" not in log  # uvicorn's coloured copy stays out of the journal
 
     t0 = time.monotonic()
     time.sleep(3.0)
