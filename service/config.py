@@ -7,13 +7,15 @@ a default on a robot), and every error names the key it is about.
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic_core import PydanticCustomError
 
 __all__ = [
     "CalibrationSection",
@@ -55,12 +57,25 @@ class HttpSection(_Section):
 
 
 class LoopSection(_Section):
-    rate_hz: int = Field(500, ge=1, le=5000, description="control loop rate: the MCU sends STATE at this rate, Hz")
-    watchdog_ms: int = Field(100, ge=1, le=60000, description="MCU watchdog: drives off without SETPOINTs, ms")
+    # The ranges are the protocol's (docs/protocol.md, CONFIG): an MCU refuses anything outside them.
+    rate_hz: int = Field(500, ge=1, le=1000, description="control loop rate: the MCU sends STATE at this rate, Hz")
+    watchdog_ms: int = Field(
+        100, ge=10, le=10000, description="MCU watchdog: drives off without SETPOINTs, ms (at least two periods)"
+    )
     tracking_error_deg: float = Field(5.0, gt=0, description="largest commanded-vs-measured drive error, deg")
     tracking_error_time_s: float = Field(0.2, gt=0, description="how long the error may exceed it before a fault, s")
     stale_periods: float = Field(3, gt=0, description="no STATE for this many periods: fault (stale MCU)")
     stale_min_ms: float = Field(50.0, gt=0, description="but never less than this, ms (host scheduling noise)")
+
+    @model_validator(mode="after")
+    def _watchdog_covers_two_periods(self) -> LoopSection:
+        if self.watchdog_ms * self.rate_hz < 2000:
+            raise PydanticCustomError(
+                "watchdog_too_short",
+                "watchdog_ms must cover at least two periods of rate_hz ({minimum} ms at {rate} Hz)",
+                {"minimum": math.ceil(2000 / self.rate_hz), "rate": self.rate_hz},
+            )
+        return self
 
 
 class ZenohSection(_Section):
