@@ -66,9 +66,11 @@ def _conditions(geometry: Geometry, matrices: FloatArray) -> FloatArray:
     finite: BoolArray = np.all(np.isfinite(matrices), axis=(1, 2))
     scaled = np.where(finite[:, None, None], matrices, 0.0)
     scaled[:, :, 3:] /= float(np.mean(geometry.platform_radius))
-    singular = np.linalg.svd(scaled, compute_uv=False)  # (N, 6), descending
+    # Squared singular values as the eigenvalues of JᵀJ: a third cheaper than an SVD for a stack of 6×6, and
+    # the squaring costs precision only where the number is beyond 1e6 anyway (then it may come out inf).
+    squared = np.linalg.eigvalsh(np.matmul(scaled.transpose(0, 2, 1), scaled))  # (N, 6), ascending
     with np.errstate(divide="ignore", invalid="ignore"):
-        result: FloatArray = np.where(finite & (singular[:, -1] > 0.0), singular[:, 0] / singular[:, -1], np.inf)
+        result: FloatArray = np.where(finite & (squared[:, 0] > 0.0), np.sqrt(squared[:, -1] / squared[:, 0]), np.inf)
     return result
 
 

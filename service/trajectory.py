@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from kinematics import Geometry, Pose, UnreachablePose, condition_number, inverse, inverse_batch
+from kinematics import Geometry, Pose, UnreachablePose, condition_numbers, inverse, inverse_batch
 
 __all__ = [
     "GoalTooFast",
@@ -242,6 +242,16 @@ class _Profile:
         dt = t - t0
         return s0 + v0 * dt + 0.5 * a * dt * dt, v0 + a * dt, a
 
+    def at_many(self, times: FloatArray) -> FloatArray:
+        """s at each of ``times`` (N,) (0 <= t <= duration), vectorised: what `at` gives one by one."""
+        segments = np.array(self.segments)
+        # The segment of t is the last one starting at or before it, as in `at`.
+        index = np.maximum(np.searchsorted(segments[:, 0], times, side="right") - 1, 0)
+        t0, s0, v0, a = segments[index].T
+        dt = times - t0
+        s: FloatArray = s0 + v0 * dt + 0.5 * a * dt * dt
+        return s
+
     def peak_rate(self) -> float:
         """Largest ds/dt over the profile."""
         return max(max(abs(v0), abs(v0 + a * (self._end(i) - t0)))
@@ -324,6 +334,24 @@ class Trajectory:
             return 1.0
         return self._profile.at(max(t, 0.0))[0]
 
+    def _path(self, times: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Poses (N, 6) as [x, y, z, roll, pitch, yaw] and path parameters (N,) at ``times`` (N,), each in
+        [0, duration): what `sample` and `path_parameter` give one time at a time, for the path check."""
+        s = self._profile.at_many(times)
+        lin_blend = _blend_many(times, self._lin_blend[3])
+        ang_blend = _blend_many(times, self._ang_blend[3])
+        positions = (np.asarray(self._p0) + np.outer(s, self._dp)
+                     + np.outer(lin_blend, self._lin_blend[:3]))
+        rotvecs = np.outer(s, self._c) + np.outer(ang_blend, self._ang_blend[:3])
+        rotations = Rotation.from_rotvec(rotvecs).as_matrix() @ self._r0
+        # The same read-back of R = Rz(yaw)·Ry(pitch)·Rx(roll) as `_pose`, on the whole stack.
+        xyzrpy = np.empty((len(times), 6))
+        xyzrpy[:, :3] = positions
+        xyzrpy[:, 3] = np.arctan2(rotations[:, 2, 1], rotations[:, 2, 2])
+        xyzrpy[:, 4] = -np.arcsin(np.clip(rotations[:, 2, 0], -1.0, 1.0))
+        xyzrpy[:, 5] = np.arctan2(rotations[:, 1, 0], rotations[:, 0, 0])
+        return xyzrpy, s
+
     def _linear(self, t: float, s: float, sd: float) -> tuple[tuple[float, float, float], tuple[float, ...]]:
         (px, py, pz), (dx, dy, dz) = self._p0, self._dp
         vx, vy, vz, tau = self._lin_blend
@@ -352,6 +380,15 @@ def _blend(t: float, tau: float) -> tuple[float, float]:
     u = t / tau
     w = 1.0 - u
     return tau * (u - u * u + u * u * u / 3.0), w * w
+
+
+def _blend_many(times: FloatArray, tau: float) -> FloatArray:
+    """b(t)/v0 of `_blend` at each of ``times`` (N,)."""
+    if tau <= 0.0:
+        return np.zeros(len(times))
+    u = np.minimum(times / tau, 1.0)  # ψ(1) = 1/3: the blend's offset is complete from τ on
+    blend: FloatArray = tau * (u - u * u + u * u * u / 3.0)
+    return blend
 
 
 def _exp_and_rate(c: tuple[float, float, float], cd: Sequence[float]) -> tuple[FloatArray, tuple[float, ...]]:
@@ -667,25 +704,24 @@ def _check_path(
         Largest |Δθ|/Δs, rad per unit path parameter (what the rate is per unit ṡ without a blend).
     """
     times = _sample_times(trajectory.duration, step)
-    samples = [trajectory.sample(float(t)) for t in times[:-1]]
-    poses = [*(smp.pose for smp in samples), trajectory.goal]
-    s = np.array([trajectory.path_parameter(float(t)) for t in times])
-    xyzrpy = np.stack([pose.xyzrpy() for pose in poses])
+    sampled, s_sampled = trajectory._path(times[:-1])
+    xyzrpy = np.vstack((sampled, trajectory.goal.xyzrpy()))
+    s = np.append(s_sampled, 1.0)
     joints, reachable = inverse_batch(geometry, xyzrpy)
 
     bad = np.flatnonzero(~reachable)
-    first_bad = int(bad[0]) if bad.size else len(poses)
-    for i in range(first_bad):
-        try:
-            cond = float(condition_number(geometry, poses[i]))
-        except UnreachablePose as exc:  # batch and single-pose IK disagree at a boundary: trust the refusal
-            raise _refusal(exc, float(s[i])) from exc
-        if not cond <= limits.max_condition:
-            raise PathRefused("singular", (), (f"condition number {cond:.4g} > {limits.max_condition:.4g}",),
-                              float(s[i]))
+    first_bad = int(bad[0]) if bad.size else len(xyzrpy)
+    # Before the first unreachable sample every arm reaches, so every number is finite or inf (singular).
+    conditions = condition_numbers(geometry, xyzrpy[:first_bad], joints[:first_bad])
+    singular = np.flatnonzero(~(conditions <= limits.max_condition))
+    if singular.size:
+        i = int(singular[0])
+        raise PathRefused("singular", (), (f"condition number {conditions[i]:.4g} > {limits.max_condition:.4g}",),
+                          float(s[i]))
     if bad.size:
+        pose = trajectory.goal if first_bad == len(xyzrpy) - 1 else Pose.from_xyzrpy(*xyzrpy[first_bad].tolist())
         try:
-            inverse(geometry, poses[first_bad])
+            inverse(geometry, pose)
         except UnreachablePose as exc:
             raise _refusal(exc, float(s[first_bad])) from exc
         why = ("inverse_batch found this pose unreachable",)

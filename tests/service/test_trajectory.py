@@ -59,7 +59,7 @@ class Dense:
     """A trajectory sampled every ``dt`` seconds, with finite-difference rates computed from the poses."""
 
     def __init__(self, trajectory: Trajectory, dt: float = 5e-4) -> None:
-        count = max(int(math.ceil(trajectory.duration / dt)), 1)
+        count = max(math.ceil(trajectory.duration / dt), 1)
         self.times = np.linspace(0.0, trajectory.duration, count + 1)
         self.dt = float(self.times[1] - self.times[0]) if count else 0.0
         samples = [trajectory.sample(float(t)) for t in self.times]
@@ -421,7 +421,7 @@ def test_compose_relative_adds_translation_and_turns_about_base_axes(geometry: G
     result = compose_relative(current, delta)
     np.testing.assert_allclose(result.position, current.position + np.array(delta[:3]), atol=1e-15)
     # A yaw delta about the fixed base z axis: the yaw grows by 10°, roll and pitch unchanged.
-    np.testing.assert_allclose(result.xyzrpy()[3:], current.xyzrpy()[3:] + [0.0, 0.0, math.radians(10.0)],
+    np.testing.assert_allclose(result.xyzrpy()[3:], current.xyzrpy()[3:] + np.array([0.0, 0.0, math.radians(10.0)]),
                                atol=1e-12)
     tilt = compose_relative(current, [0.0, 0.0, 0.0, math.radians(4.0), math.radians(-2.0), 0.0])
     expected = Rotation.from_euler("xyz", [4.0, -2.0, 0.0], degrees=True) * Rotation.from_matrix(current.rotation)
@@ -484,3 +484,48 @@ def test_a_replan_shorter_than_its_blend_still_ends_on_the_goal(geometry: Geomet
     with pytest.raises(GoalTooFast) as info:
         plan(geometry, switch.pose, goal, LIMITS, start_twist=switch.twist, duration=0.3)
     assert info.value.limit == "linear_accel_mm_s2"
+
+
+# ---------------------------------------------------------------------------------------------- path check
+
+
+@pytest.mark.parametrize("blended", [False, True], ids=["at-rest", "replanned"])
+def test_vectorised_path_sampling_is_what_sample_gives(geometry: Geometry, blended: bool) -> None:
+    # plan() checks the path from a vectorised sampler; it must check the poses sample() will command.
+    goal = near_home(geometry, x=12.0, y=-8.0, dz=5.0, roll=4.0, yaw=-6.0)
+    trajectory = plan(geometry, geometry.home, goal, LIMITS)
+    if blended:
+        switch = trajectory.sample(0.4 * trajectory.duration)
+        trajectory = plan(geometry, switch.pose, near_home(geometry, x=-6.0, pitch=3.0), LIMITS,
+                          start_twist=switch.twist)
+    times = np.linspace(0.0, trajectory.duration, 97, endpoint=False)
+    xyzrpy, s = trajectory._path(times)
+    for t, row, s_t in zip(times, xyzrpy, s, strict=True):
+        pose = trajectory.sample(float(t)).pose
+        np.testing.assert_allclose(row[:3], pose.position, atol=1e-15)
+        np.testing.assert_allclose(Rotation.from_euler("xyz", row[3:]).as_matrix(), pose.rotation, atol=1e-14)
+        assert s_t == pytest.approx(trajectory.path_parameter(float(t)), abs=1e-15)
+
+
+def test_singular_refusal_reports_the_first_sample_above_the_bound(geometry: Geometry) -> None:
+    # Along a yaw turn the condition number rises monotonically; the refusal must name where it first passes.
+    start, goal = near_home(geometry, yaw=20.0), near_home(geometry, yaw=39.0)
+    bound = 0.5 * (condition_number(geometry, start) + condition_number(geometry, goal))
+    with pytest.raises(PathRefused) as info:
+        plan(geometry, start, goal, MotionLimits(max_condition=bound))
+    assert info.value.error == "singular" and info.value.arms == ()
+    # Bisect the path parameter independently, on single poses, for where the bound is crossed.
+    rotation = Rotation.from_matrix(goal.rotation @ start.rotation.T).as_rotvec()
+
+    def cond_at(s: float) -> float:
+        r = Rotation.from_rotvec(s * rotation).as_matrix() @ start.rotation
+        position = start.position + s * (goal.position - start.position)
+        return condition_number(geometry, Pose.from_rotation_matrix(position, r))
+
+    lo, hi = 0.0, 1.0
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if cond_at(mid) <= bound else (lo, mid)
+    # The check samples every 5 ms, so it sees the crossing at most one sample late.
+    assert hi <= info.value.at <= hi + 0.05
+    assert float(info.value.reasons[0].split()[2]) > bound
