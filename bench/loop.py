@@ -201,7 +201,7 @@ class Run:
     def __init__(self, rate: int, core: str) -> None:
         self.rate = rate
         self.core = core
-        self.log_path = Path(f"/tmp/bench-loop-{os.getpid()}-{core}-{rate}.log")
+        self.log_path = Path(f"/tmp/bench-loop-{os.getpid()}-{core.replace('@', '-')}-{rate}.log")
 
     def __enter__(self) -> Run:
         self.sim = subprocess.Popen([sys.executable, __file__, "--sim-child", "127.0.0.1:0"], stdin=subprocess.PIPE,
@@ -212,7 +212,10 @@ class Run:
             raise RuntimeError(f"simulator did not start: {url!r}")
         self.port = free_port()
         hexapod = Path(sys.executable).with_name("hexapod")
-        env = dict(os.environ, HEXAPOD_CONTROL_CORE=self.core)
+        layout, _, interval = self.core.partition("@")
+        env = dict(os.environ, HEXAPOD_CONTROL_CORE=layout)
+        if interval:
+            env["HEXAPOD_SWITCH_INTERVAL_MS"] = interval
         self.log = self.log_path.open("w")
         self.daemon = subprocess.Popen(
             [str(hexapod), "serve", "--link", url, "--rate", str(self.rate), "--http", f"127.0.0.1:{self.port}",
@@ -395,7 +398,8 @@ def main() -> int:
     parser.add_argument("--rates", default="500,1000", help="loop rates, comma-separated (default 500,1000)")
     parser.add_argument("--cores", default="thread,loop",
                         help="control-core layouts to compare, comma-separated: thread (own thread and event "
-                             "loop), loop (the HTTP server's event loop) (default thread,loop)")
+                             "loop), loop (the HTTP server's event loop); thread@MS also sets the GIL switch "
+                             "interval in ms (default thread,loop)")
     args = parser.parse_args()
     if args.sim_child:
         return sim_child(args.sim_child)

@@ -4,8 +4,10 @@ The MCU's timer paces everything: each STATE it sends is answered at once with a
 sampled at the MCU's own timestamp), and then measured — calibration, forward kinematics, snapshot, listeners. No host
 timer sits at the sampling point, so asyncio's ~1 ms timer granularity never shows in the loop.
 
-All state is touched on one event loop (the one `start()` ran on). The public coroutines may be awaited from another
-loop (the HTTP server's, if the core runs in its own thread): they hop over with `run_coroutine_threadsafe`.
+All state is touched on one event loop: the caller's (`start()`), or with `start(own_thread=True)` a loop of the core's
+own, on a thread of its own, so that the HTTP server's work and its share of the GIL do not sit between a STATE and
+its SETPOINT (docs/performance.md, "Control loop", has the measurements). The public coroutines may be awaited from
+any loop: they hop over with `run_coroutine_threadsafe`. Listeners are then called on the core's thread.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import threading
 import time
 import uuid
 from collections.abc import Callable, Coroutine
@@ -123,6 +126,8 @@ class Controller:
         # hand-offs alone exceed that (docs/performance.md). The floor keeps a slow host from faulting a live MCU.
         self.stale_timeout = max(settings.stale_periods * self.period, settings.stale_min)
         self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._closed = False
         self._supervisor: asyncio.Task[None] | None = None
         self._closing = False
         self._link: Link | None = None
@@ -174,14 +179,43 @@ class Controller:
 
     # ------------------------------------------------------------------ lifecycle
 
-    async def start(self) -> None:
-        """Start connecting (in the background). Never moves the robot: drives stay off until `enable()`."""
-        self._loop = asyncio.get_running_loop()
-        self._supervisor = asyncio.create_task(self._supervise(), name=f"hexapod-{self.robot}-link")
+    async def start(self, *, own_thread: bool = False) -> None:
+        """Start connecting (in the background). Never moves the robot: drives stay off until `enable()`.
+
+        `own_thread`: run the link and the loop on a new thread with its own event loop instead of the caller's.
+        """
+        if not own_thread:
+            self._loop = asyncio.get_running_loop()
+            self._supervisor = asyncio.create_task(self._supervise(), name=f"hexapod-{self.robot}-link")
+            return
+        started = threading.Event()
+
+        def run() -> None:
+            loop = asyncio.new_event_loop()
+            asyncio.set_event_loop(loop)
+            self._loop = loop
+            self._supervisor = loop.create_task(self._supervise(), name=f"hexapod-{self.robot}-link")
+            started.set()
+            try:
+                loop.run_forever()
+            finally:
+                loop.run_until_complete(loop.shutdown_default_executor())
+                loop.close()
+
+        self._thread = threading.Thread(target=run, name=f"hexapod-{self.robot}-core", daemon=True)
+        self._thread.start()
+        started.wait()
 
     async def close(self) -> None:
-        """Drives off, link closed. Safe to call twice."""
+        """Drives off, link closed (and the core's thread stopped, if it has one). Safe to call twice."""
+        if self._closed:
+            return
+        self._closed = True
         await self._on_core(self._close)
+        thread, loop = self._thread, self._loop
+        if thread is not None and loop is not None:
+            loop.call_soon_threadsafe(loop.stop)
+            await asyncio.to_thread(thread.join, 5.0)
 
     async def _close(self) -> None:
         self._closing = True
@@ -263,6 +297,8 @@ class Controller:
         loop = self._loop
         if loop is None or loop is asyncio.get_running_loop():
             return await fn()
+        if self._thread is not None and not self._thread.is_alive():
+            raise ControllerError("the control core's thread has stopped")
         return await asyncio.wrap_future(asyncio.run_coroutine_threadsafe(fn(), loop))
 
     # ------------------------------------------------------------------ commands (on the core's loop)
@@ -587,6 +623,9 @@ class Controller:
         log.warning("MCU refused type 0x%02x seq %d: %s", nak.refused_type, nak.refused_seq, nak.reason.name)
 
     def _on_state(self, state: State, t_rx: float) -> None:
+        # Compute is timed from here, not from t_rx: frames that arrived together share one t_rx, and the time a
+        # frame waited behind the others is response latency, not its own compute.
+        started = time.perf_counter()
         self._last_tick = time.monotonic()
         if self._stale_timer is None:
             # Frames flow again after a silence (the timer only stops while stale).
@@ -615,7 +654,7 @@ class Controller:
 
         self._measure(state)
         self._check_mcu(state)
-        self._recorder.computed(time.perf_counter() - t_rx)
+        self._recorder.computed(time.perf_counter() - started)
         self._sequence += 1
         self._refresh_snapshot()
 

@@ -16,6 +16,7 @@ import logging
 import math
 import os
 import signal
+import sys
 import time
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
@@ -40,6 +41,32 @@ from service.trajectory import MotionLimits
 __all__ = ["Daemon", "build_controller", "run_daemon"]
 
 log = logging.getLogger("hexapod")
+
+
+# Where the control core runs: "thread" (its own thread and event loop, the default) or "loop" (the HTTP server's
+# event loop). A knob for measuring (bench/loop.py compares both), not a setting: docs/performance.md says why.
+CORE_ENV = "HEXAPOD_CONTROL_CORE"
+# How long a thread holding the GIL may keep it while another waits. CPython's 5 ms default would let the HTTP thread
+# hold a STATE for five 1 kHz periods; at 0.5 ms the core's wait is bounded at half a period (docs/performance.md).
+SWITCH_INTERVAL_ENV = "HEXAPOD_SWITCH_INTERVAL_MS"
+DEFAULT_SWITCH_INTERVAL_MS = 0.5
+
+
+def core_layout() -> tuple[bool, float | None]:
+    """(own thread?, GIL switch interval in s or None to leave it) from the environment; bad values are errors."""
+    core = os.environ.get(CORE_ENV, "thread")
+    if core not in ("thread", "loop"):
+        raise ValueError(f"{CORE_ENV} must be 'thread' or 'loop', got {core!r}")
+    raw = os.environ.get(SWITCH_INTERVAL_ENV)
+    if raw is None:
+        return core == "thread", DEFAULT_SWITCH_INTERVAL_MS / 1000.0 if core == "thread" else None
+    try:
+        ms = float(raw)
+    except ValueError:
+        raise ValueError(f"{SWITCH_INTERVAL_ENV} must be a number of milliseconds, got {raw!r}") from None
+    if not 0 < ms <= 100:
+        raise ValueError(f"{SWITCH_INTERVAL_ENV} must be in (0, 100] ms, got {ms:g}")
+    return core == "thread", ms / 1000.0
 
 
 def _version() -> str:
@@ -162,7 +189,12 @@ class Daemon:
             uvicorn.Config(app, host=cfg.http.host, port=cfg.http.port, log_config=None, access_log=False,
                            lifespan="off")
         )
-        await controller.start()
+        own_thread, switch_interval = core_layout()
+        if switch_interval is not None:
+            sys.setswitchinterval(switch_interval)
+        await controller.start(own_thread=own_thread)
+        log.info("control core on %s (GIL switch interval %.2f ms)",
+                 "its own thread" if own_thread else "the HTTP event loop", sys.getswitchinterval() * 1e3)
         server_task = asyncio.create_task(self.server.serve(), name="http")
         try:
             while not self.server.started:

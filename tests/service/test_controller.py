@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import threading
 import time
 from collections.abc import AsyncIterator, Callable
 
@@ -13,7 +14,7 @@ import pytest
 from kinematics import Geometry, Pose
 from service.calibration import Calibration
 from service.controller import Controller, ControllerSettings
-from service.model import Event, EventKind, FaultLatched, Mode, NotConnected, NotEnabled, StateSnapshot
+from service.model import ControllerError, Event, EventKind, FaultLatched, Mode, NotConnected, NotEnabled, StateSnapshot
 from service.sim import PtySimulator, TcpSimulator
 from service.trajectory import MotionLimits, PathRefused
 
@@ -240,3 +241,33 @@ async def test_close_sends_disable_on_the_wire(sim: PtySimulator) -> None:
     await wait_until(lambda: not sim.mcu.enabled, what="MCU disabled by close()")
     assert sim.mcu.fault.name == "NONE"
 
+
+
+async def test_core_on_its_own_thread_runs_goals_and_calls_listeners_there(sim: PtySimulator) -> None:
+    c = make_controller(sim.port)
+    await c.start(own_thread=True)
+    try:
+        threads: set[str] = set()
+        c.add_listener(on_state=lambda _s: threads.add(threading.current_thread().name))
+        await wait_until(lambda: c.mode is Mode.DISABLED, what="connected and disabled")
+        await c.enable()  # awaited from this loop, run on the core's
+        goal = Pose.from_xyzrpy(0.006, 0.004, 0.152, math.radians(2), 0.0, math.radians(-3))
+        accepted = await c.submit_goal(goal)
+        assert accepted.duration > 0
+        await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached")
+        assert threads == {"hexapod-default-core"}
+        latency = c.last_goal_latency
+        assert latency is not None and 0 < latency[1] < latency[0]  # planning is part of request → first SETPOINT
+        await asyncio.sleep(0.3)
+        snap = c.snapshot()
+        assert snap.measured is not None
+        mm, deg = pose_error(snap.measured.pose, goal)
+        assert mm < 0.5 and deg < 0.1, (mm, deg)
+    finally:
+        await c.close()
+    # close() disabled the drives and stopped the core's thread; a second close is harmless.
+    await wait_until(lambda: not sim.mcu.enabled, what="MCU disabled by close()")
+    assert not any(t.name == "hexapod-default-core" for t in threading.enumerate())
+    await c.close()
+    with pytest.raises(ControllerError, match="thread has stopped"):
+        await c.enable()
