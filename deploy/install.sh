@@ -97,9 +97,16 @@ do_install() {
     if [[ -e "$P$CONF" ]]; then
         say "keeping existing $P$CONF (the new default is in $SRC/deploy/hexapod.toml)"
     else
-        # 0640 root:hexapod: the file may hold the REST token, and only the service needs to read it.
-        install -m 0640 "$SRC/deploy/hexapod.toml" "$P$CONF"
+        # A token of this machine's own instead of the shipped placeholder, so no two installs share one.
+        local token tmp
+        token="$("$PYTHON" -c 'import secrets; print(secrets.token_urlsafe(32))')"
+        tmp="$(mktemp)"
+        sed "s|^token = \"CHANGE-ME\"|token = \"$token\"|" "$SRC/deploy/hexapod.toml" > "$tmp"
+        # 0640 root:hexapod: the file holds the REST token, and only the service needs to read it.
+        install -m 0640 "$tmp" "$P$CONF"
+        rm -f "$tmp"
         live chgrp "$SERVICE_USER" "$CONF"
+        say "wrote $P$CONF with a new REST token (http.token)"
     fi
 
     live systemctl daemon-reload

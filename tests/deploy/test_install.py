@@ -9,8 +9,10 @@ any call, because a staging install must make none of them.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -29,10 +31,6 @@ def checkout(tmp_path_factory: pytest.TempPathFactory) -> Path:
         ignore=shutil.ignore_patterns(".venv", ".git", "*cache*", ".hypothesis", "build", "*.egg-info",
                                       "__pycache__", "results"),
     )
-    config = src / "deploy" / "hexapod.toml"
-    if not config.exists():
-        # The documented configuration is another teammate's file; the installer only copies it.
-        config.write_text('robot = "default"\n')
     return src
 
 
@@ -78,8 +76,18 @@ def test_install_reinstall_uninstall_purge(checkout: Path, tools: tuple[Path, Pa
     assert (root / "etc/udev/rules.d/99-hexapod.rules").read_text() == (
         checkout / "deploy/99-hexapod.rules").read_text()
     config = root / "etc/hexapod/hexapod.toml"
-    assert config.read_text() == (checkout / "deploy/hexapod.toml").read_text()
+    shipped = (checkout / "deploy/hexapod.toml").read_text()
+    installed = config.read_text()
+    # The shipped file with the token placeholder replaced by a fresh random token, and nothing else changed.
+    token = re.search(r'^token = "([A-Za-z0-9_-]{43})"$', installed, re.MULTILINE)
+    assert token, installed
+    assert installed.replace(token.group(1), "CHANGE-ME") == shipped
+    assert 'token = "CHANGE-ME"' in shipped
     assert config.stat().st_mode & 0o777 == 0o640
+    assert "new REST token" in first.stdout
+    check = subprocess.run([str(Path(sys.executable).with_name("hexapod")), "check-config", str(config)],
+                           capture_output=True, text=True, timeout=60, check=False)
+    assert check.returncode == 0, check.stderr
     assert not calls.exists(), calls.read_text()
 
     # The operator edits the config; an upgrade must keep it, reuse the venv and end with the same tree.

@@ -50,6 +50,12 @@ def unit_seconds(key: str) -> float:
     return float(m.group(1))
 
 
+def unit_environment() -> dict[str, str]:
+    """The variables the shipped unit's Environment= lines set."""
+    pairs = re.findall(r"^Environment=(\w+)=(\S*)\s*$", UNIT.read_text(), re.MULTILINE)
+    return dict(pairs)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -363,6 +369,8 @@ def test_a_stalled_control_loop_stops_the_pings(serve: Callable[..., Served], si
     The stall: `patched_serve.py` makes the controller's STATE handler block while a flag file exists, so the
     control loop is stuck inside a tick as it would be on a blocking call or a deadlock. A pinger in its own
     thread would keep pinging through that; the daemon's must fall silent, and resume once the tick returns.
+    Then, stalled again, it gets what systemd sends on a missed deadline (WatchdogSignal=SIGABRT, with the unit's
+    Environment=): the traceback in the log must name the stuck handler.
 
     Why not silence the MCU instead (the simulator's `faults.silent`, or SIGSTOP on a `hexapod sim` process)?
     That is a different case: the loop is fine and handles the silence as designed (stale MCU → fault, then
@@ -370,7 +378,8 @@ def test_a_stalled_control_loop_stops_the_pings(serve: Callable[..., Served], si
     daemon would not bring the MCU back. `test_a_silent_mcu_is_a_fault_and_the_pings_go_on` checks that side.
     """
     flag = tmp_path / "stall"
-    d = serve(link=sim.url, patched=True, env={"HEXAPOD_TEST_STALL_FILE": str(flag)}, zenoh=False)
+    env = {"HEXAPOD_TEST_STALL_FILE": str(flag), **unit_environment()}
+    d = serve(link=sim.url, patched=True, env=env, zenoh=False)
     d.ready()
     d.notify.wait_for("WATCHDOG", "1", timeout=5.0)
 
@@ -383,6 +392,13 @@ def test_a_stalled_control_loop_stops_the_pings(serve: Callable[..., Served], si
 
     flag.unlink()
     d.notify.wait_for("WATCHDOG", "1", timeout=3 * WATCHDOG_S)
+
+    # What systemd then does (WatchdogSignal=SIGABRT, with the unit's Environment=): the journal shows where.
+    flag.touch()
+    time.sleep(0.5)
+    d.signal(signal.SIGABRT)
+    assert d.wait(timeout=10.0) == -signal.SIGABRT
+    assert "in stalling_on_state" in d.stderr()
 
 
 def test_a_silent_mcu_is_a_fault_and_the_pings_go_on(serve: Callable[..., Served], sim: TcpSimulator) -> None:
