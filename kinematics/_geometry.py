@@ -106,6 +106,9 @@ class Geometry:
     _plane_offset: FloatArray = field(init=False, repr=False)
     # Python floats: comparing against numpy scalars costs a microsecond per control tick.
     _drive_limits_floats: tuple[float, float] = field(init=False, repr=False)
+    # Per arm (l1, l2, l1² − l2², 2·l1, branch) as Python floats: the per-tick IK loops over the arms in
+    # scalar math, which on six elements beats numpy's per-call overhead several times over.
+    _arm_floats: tuple[tuple[float, float, float, float, float], ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         for key in (*_LENGTHS, *_ANGLES):
@@ -136,6 +139,10 @@ class Geometry:
         object.__setattr__(self, "drive_limits", _readonly(limits))
         object.__setattr__(self, "_drive_limits_floats", (float(limits[0]), float(limits[1])))
 
+        object.__setattr__(self, "_arm_floats", tuple(
+            (l1, l2, l1 * l1 - l2 * l2, 2.0 * l1, float(branch))
+            for l1, l2, branch in zip(self.crank_length.tolist(), self.rod_length.tolist(),
+                                      self.crank_branch.tolist(), strict=True)))
         xi, phi, zeta = self.drive_angles, self.crank_directions, self.platform_joint_angles
         zeros = np.zeros(ARMS)
         object.__setattr__(self, "drive_positions", _readonly(

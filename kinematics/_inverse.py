@@ -119,69 +119,89 @@ def _unreachable(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray
         raise UnreachablePose(tuple(arms), tuple(reasons))
 
 
-def _solve_closed(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray) -> IKSolution:
-    ratio = _cosine_ratio(geometry, a, b, c)
-    if abs(ratio).max() > 1.0:  # NaN too: only at ρ = 0, a joint on the drive axis
-        with np.errstate(invalid="ignore"):
-            theta1 = _wrap(_closed_form(geometry, a, b, c, ratio)[0])
-        _unreachable(geometry, a, b, c, theta1)
-    joints = _closed_form(geometry, a, b, c, ratio)
-    theta1 = joints[0]
+def _solve_closed(geometry: Geometry, abc: list[float]) -> IKSolution:
+    """The closed form arm by arm in scalar math; ``abc`` is [a (6), b (6), c (6)]."""
     lo, hi = geometry._drive_limits_floats
-    if theta1.min() < lo or theta1.max() > hi:
-        theta1[:] = _wrap(theta1)  # only here: inside the limits θ1 is already in [−π, π]
-        if theta1.min() < lo or theta1.max() > hi:
-            _unreachable(geometry, a, b, c, theta1)
-    return IKSolution(theta1, joints.T, 0)
+    sqrt, atan2, acos, asin, cos, sin = math.sqrt, math.atan2, math.acos, math.asin, math.cos, math.sin
+    flat: list[float] = []
+    for a, b, c, (l1, l2, l1_sq_minus_l2_sq, two_l1, branch) in zip(
+            abc[:ARMS], abc[ARMS:2 * ARMS], abc[2 * ARMS:], geometry._arm_floats, strict=True):
+        rho_sq = a * a + c * c
+        ratio = (rho_sq + b * b + l1_sq_minus_l2_sq) / (two_l1 * sqrt(rho_sq)) if rho_sq > 0.0 else math.inf
+        if not -1.0 <= ratio <= 1.0:
+            return _raise_unreachable(geometry, abc)
+        theta1 = atan2(c, a) + branch * acos(ratio)
+        c1, s1 = cos(theta1), sin(theta1)
+        if not lo <= theta1 <= hi:
+            theta1 = (theta1 + math.pi) % _TWO_PI - math.pi  # only here: inside the limits θ1 is in [−π, π]
+            if not lo <= theta1 <= hi:
+                return _raise_unreachable(geometry, abc)
+        # The rod's direction rotated into the crank's own frame: its angle is θ2, already in (−π, π].
+        flat += (theta1, atan2(c1 * c - s1 * a, c1 * a + s1 * c - l1), asin(b / l2))
+    joints = np.array(flat).reshape(ARMS, 3)
+    return IKSolution(joints[:, 0], joints, 0)
 
 
-def _solve_newton(
-    geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray, seed: FloatArray, tol: float
-) -> IKSolution | None:
-    """Newton–Raphson from ``seed`` on all six arms at once; None when it must not be trusted.
+def _raise_unreachable(geometry: Geometry, abc: list[float]) -> IKSolution:
+    a, b, c = np.array(abc).reshape(3, ARMS)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        theta1 = _wrap(_closed_form(geometry, a, b, c, _cosine_ratio(geometry, a, b, c))[0])
+    _unreachable(geometry, a, b, c, theta1)
+    raise AssertionError("an arm the closed form cannot solve must be unreachable")  # pragma: no cover
+
+
+def _solve_newton(geometry: Geometry, abc: list[float], seed: list[list[float]], tol: float) -> IKSolution | None:
+    """Newton–Raphson from ``seed`` on each arm's three equations; None when it must not be trusted.
 
     The Jacobian of (a, b, c) in (θ1, θ2, θ3) is block-triangular (b depends on θ3 alone), so each
     step solves for δθ3 first and then the 2×2 crank-plane block by Cramer's rule: the exact Newton
-    step without a general 3×3 solve. Written for few numpy calls: this runs every control tick.
+    step without a general 3×3 solve. The arms are independent, so each stops when it has converged.
+
+    Newton converges quadratically here: after a step δ the error left is about K·δ² with K of order
+    one (the equations' second over first derivatives, in radians). So an arm stops once δ² ≤ 1e-4·tol,
+    which leaves at most ``tol`` for K up to 1e4, without spending one more step only to see it is tiny.
     """
-    l1, l2 = geometry.crank_length, geometry.rod_length
-    theta = seed.T.copy()  # rows θ1, θ2, θ3, each a (6,) vector over the arms
-    angles = np.empty_like(theta)
-    step = np.empty_like(theta)
-    iterations = 0
-    while True:
-        if iterations == _MAX_NEWTON_ITERATIONS:
-            return None
-        iterations += 1
-        np.copyto(angles, theta)
-        angles[1] += theta[0]  # θ1 + θ2: the rod's angle in the crank plane
-        c1, cs, c3 = np.cos(angles)
-        s1, ss, s3 = np.sin(angles)
-        projected = l2 * c3
-        rod_b = l2 * s3
-        np.divide(b - rod_b, projected, out=step[2])
-        # In-plane rod length after the δθ3 step (first order), so the 2×2 block sees its effect.
-        in_plane = projected - rod_b * step[2]
-        ra = l1 * c1 + cs * in_plane - a
-        rc = l1 * s1 + ss * in_plane - c
-        sin2 = ss * c1 - cs * s1
-        np.divide(ra * cs + rc * ss, -l1 * sin2, out=step[0])
-        np.subtract((s1 * rc + c1 * ra) / (projected * sin2), step[0], out=step[1])
-        theta += step
-        largest = abs(step).max()
-        if largest <= tol:
-            break
-        if not largest < 1.0:  # also catches NaN: a singular step, let the closed form decide
-            return None
-    # Newton may land on the other crank branch or fold the rod (cos θ3 < 0): both satisfy the
-    # equations but are not how the robot is built. The sign test is the closed form's branch choice.
-    if (geometry.crank_branch * (c * c1 - a * s1)).max() >= 0.0 or c3.min() <= 0.0:
-        return None
-    theta1 = theta[0]
     lo, hi = geometry._drive_limits_floats
-    if theta1.min() < lo or theta1.max() > hi:
-        return None  # the closed form names the arm and the limit
-    return IKSolution(theta1, theta.T, iterations)
+    stop_sq = 1e-4 * tol
+    cos, sin = math.cos, math.sin
+    flat: list[float] = []
+    most = 0
+    for a, b, c, (t1, t2, t3), (l1, l2, _, _, branch) in zip(
+            abc[:ARMS], abc[ARMS:2 * ARMS], abc[2 * ARMS:], seed, geometry._arm_floats, strict=True):
+        for iteration in range(1, _MAX_NEWTON_ITERATIONS + 1):  # noqa: B007 (the count is kept below)
+            c1, s1 = cos(t1), sin(t1)
+            cs, ss = cos(t1 + t2), sin(t1 + t2)
+            c3, s3 = cos(t3), sin(t3)
+            projected = l2 * c3
+            rod_b = l2 * s3
+            sin2 = ss * c1 - cs * s1
+            if projected == 0.0 or sin2 == 0.0:
+                return None  # a singular step: let the closed form decide
+            d3 = (b - rod_b) / projected
+            # In-plane rod length after the δθ3 step (first order), so the 2×2 block sees its effect.
+            in_plane = projected - rod_b * d3
+            ra = l1 * c1 + cs * in_plane - a
+            rc = l1 * s1 + ss * in_plane - c
+            d1 = (ra * cs + rc * ss) / (-l1 * sin2)
+            d2 = (s1 * rc + c1 * ra) / (projected * sin2) - d1
+            t1 += d1
+            t2 += d2
+            t3 += d3
+            largest = max(abs(d1), abs(d2), abs(d3))
+            if largest * largest <= stop_sq:
+                break
+            if not largest < 1.0:  # also catches NaN: far from the seed, let the closed form decide
+                return None
+        else:
+            return None
+        # Newton may land on the other crank branch or fold the rod (cos θ3 < 0): both satisfy the
+        # equations but are not how the robot is built. The sign test is the closed form's branch choice.
+        if branch * (c * c1 - a * s1) >= 0.0 or c3 <= 0.0 or not lo <= t1 <= hi:
+            return None  # the closed form names the arm and the limit, if any
+        most = max(most, iteration)
+        flat += (t1, t2, t3)
+    joints = np.array(flat).reshape(ARMS, 3)
+    return IKSolution(joints[:, 0], joints, most)
 
 
 def inverse(geometry: Geometry, pose: Pose, seed: Any = None, *, tol: float = 1e-12) -> IKSolution:
@@ -198,7 +218,8 @@ def inverse(geometry: Geometry, pose: Pose, seed: Any = None, *, tol: float = 1e
         until its step is at most ``tol``; without one, the closed form is used. If Newton does not
         converge, or lands on a configuration the robot is not assembled in, the closed form is used.
     tol : float
-        Newton step tolerance, radians.
+        Newton tolerance, radians: the error Newton's result may have (see ``_solve_newton`` for how
+        its stopping rule gets there).
 
     Returns
     -------
@@ -213,16 +234,18 @@ def inverse(geometry: Geometry, pose: Pose, seed: Any = None, *, tol: float = 1e
     PoseError
         If ``seed`` does not have shape (6, 3).
     """
-    a, b, c = (geometry._plane_map @ pose._flat + geometry._plane_offset).reshape(3, ARMS)
+    abc: list[float] = (geometry._plane_map @ pose._flat + geometry._plane_offset).tolist()
     if seed is not None:
         seed_array = np.asarray(seed, dtype=np.float64)
         if seed_array.shape != (ARMS, 3):
             raise PoseError(f"seed must have shape ({ARMS}, 3), got {seed_array.shape}")
-        with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-            solution = _solve_newton(geometry, a, b, c, seed_array, tol)
+        try:
+            solution = _solve_newton(geometry, abc, seed_array.tolist(), tol)
+        except (OverflowError, ValueError):  # a non-finite seed or a step to infinity: not Newton's pose
+            solution = None
         if solution is not None:
             return solution
-    return _solve_closed(geometry, a, b, c)
+    return _solve_closed(geometry, abc)
 
 
 def inverse_batch(geometry: Geometry, xyzrpy: Any) -> tuple[FloatArray, BoolArray]:
