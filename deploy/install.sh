@@ -8,11 +8,12 @@
 #                                        udevadm or useradd calls, no ownership changes. DESTDIR=DIR works too.
 #
 # Running it again is safe: the venv is reused, the project and unit are upgraded in place, and an existing
-# /etc/hexapod/hexapod.toml is never overwritten. See docs/deploy.md.
+# /etc/hexapod/hexapod.toml or udev rule is never overwritten. A new configuration gets its own REST token.
+# See docs/deploy.md.
 set -euo pipefail
 
 usage() {
-    sed -n '2,11s/^# \{0,1\}//p' "$0"
+    sed -n '2,12s/^# \{0,1\}//p' "$0"
 }
 
 ROOT="${DESTDIR:-/}"
@@ -92,7 +93,13 @@ do_install() {
     "$P$VENV/bin/python" -m pip install --quiet --disable-pip-version-check --upgrade "$SRC"
 
     install -D -m 0644 "$SRC/deploy/hexapod.service" "$P$UNIT"
-    install -D -m 0644 "$SRC/deploy/99-hexapod.rules" "$P$RULE"
+    # The rule holds this site's USB IDs once edited (docs/deploy.md): like the configuration, never overwrite it.
+    if [[ -e "$P$RULE" ]]; then
+        cmp -s "$SRC/deploy/99-hexapod.rules" "$P$RULE" \
+            || say "keeping existing $P$RULE (the new default is in $SRC/deploy/99-hexapod.rules)"
+    else
+        install -D -m 0644 "$SRC/deploy/99-hexapod.rules" "$P$RULE"
+    fi
     install -d -m 0755 "$P$CONFDIR"
     if [[ -e "$P$CONF" ]]; then
         say "keeping existing $P$CONF (the new default is in $SRC/deploy/hexapod.toml)"

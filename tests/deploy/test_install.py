@@ -92,13 +92,18 @@ def test_install_reinstall_uninstall_purge(checkout: Path, tools: tuple[Path, Pa
 
     # The operator edits the config; an upgrade must keep it, reuse the venv and end with the same tree.
     config.write_text('robot = "left-arm"\n')
+    rule = root / "etc/udev/rules.d/99-hexapod.rules"
+    site_rule = rule.read_text().replace("205F35A54E4B", "0012ABCDEF00")  # this site's adapter serial
+    rule.write_text(site_rule)
     before = tree(root)
     cfg = root / "opt/hexapod/venv/pyvenv.cfg"
     venv_id = cfg.stat().st_ino, cfg.stat().st_mtime_ns  # recreating the venv would change both
     second = run(checkout, tools, "--root", str(root))
     assert second.returncode == 0, second.stderr
     assert config.read_text() == 'robot = "left-arm"\n'
+    assert rule.read_text() == site_rule
     assert "keeping existing" in second.stdout
+    assert "99-hexapod.rules (the new default" in second.stdout
     assert tree(root) == before
     assert (cfg.stat().st_ino, cfg.stat().st_mtime_ns) == venv_id
 
