@@ -276,7 +276,7 @@ class Run:
         t_start = time.monotonic()
         next_poll = t_start + 1.5
         goal_rtt: list[float] = []
-        refused = 0
+        refused = faults = 0
         i = 0
         while time.monotonic() - t_start < seconds:
             t0 = time.perf_counter()
@@ -286,6 +286,10 @@ class Run:
             wait = 0.3 if status != 202 else float(body["duration"]) + 0.1
             if status != 202:
                 refused += 1
+                if status == 409:  # a fault (the loop fell behind): count it, clear it, carry on
+                    faults += 1
+                    self.http.call("POST", "/v1/reset")
+                    self.http.call("POST", "/v1/enable")
             until = time.monotonic() + wait
             while (now := time.monotonic()) < until:
                 if now >= next_poll:
@@ -319,6 +323,7 @@ class Run:
             "sim_late": sim["late_ticks"],
             "goals": len(goal_rtt),
             "refused": refused,
+            "faults": faults,
             "goal_rtt_p50": pct(goal_rtt, 50) * 1e3,
             "goal_p50": pct([g for g, _ in goals], 50),
             "goal_max": max((g for g, _ in goals), default=math.nan),
@@ -352,6 +357,7 @@ ROWS = (
     ("compute p99 (µs)", "cmp_p99", ".0f"),
     ("compute max (µs)", "cmp_max", ".0f"),
     ("goals (refused)", "goals", "d"),
+    ("faults (reset, re-enabled)", "faults", "d"),
     ("goal→1st SETPOINT p50 (ms)", "goal_p50", ".2f"),
     ("goal→1st SETPOINT max (ms)", "goal_max", ".2f"),
     ("  without planning p50 (ms)", "goal_noplan_p50", ".2f"),

@@ -99,6 +99,32 @@ class ControllerSettings:
     codec: str = "binary"
 
 
+# A SETPOINT prepared for MCU time t serves a STATE stamped within this of t (an MCU clock a microsecond or two off
+# its nominal period); sampling the path that far off moves the command by nanometres.
+_SAME_TICK_S = 10e-6
+
+
+@dataclass(slots=True)
+class _Command:
+    """One tick's SETPOINT and the command state it leads to, computed for MCU time `t` from `basis`."""
+
+    t: float
+    basis: tuple[object, ...]
+    trajectory: Trajectory | None  # the trajectory in force at t (the pending one, if it takes over)
+    traj_t0: float
+    took_pending: bool
+    done: bool
+    pose: Pose | None
+    twist: Twist
+    joints: np.ndarray | None
+    target: np.ndarray
+    setpoint: Setpoint | None  # None when IK failed (`error`)
+    error: KinematicsError | None
+
+    def computed_from(self, basis: tuple[object, ...]) -> bool:
+        return all(a is b for a, b in zip(self.basis, basis, strict=True))
+
+
 class HandshakeError(ConnectionError):
     """The MCU did not answer HELLO/CONFIG as the protocol says."""
 
@@ -149,6 +175,8 @@ class Controller:
         self._recorder = LoopRecorder(settings.rate_hz)
         self._mcu_raw: int | None = None
         self._mcu_clock = 0.0  # seconds, unwrapped
+        self._mcu_step = self.period  # the MCU's last period, to predict the next STATE's time
+        self._prepared: _Command | None = None  # the next tick's SETPOINT, worked out ahead
 
         self._measured: PoseReading | None = None
         self._measured_pose: Pose = geometry.home
@@ -635,7 +663,10 @@ class Controller:
             self._arm_stale_timer()
         raw = state.mcu_time_us
         if self._mcu_raw is not None:
-            self._mcu_clock += ((raw - self._mcu_raw) % _MCU_CLOCK_WRAP) * 1e-6
+            step = ((raw - self._mcu_raw) % _MCU_CLOCK_WRAP) * 1e-6
+            self._mcu_clock += step
+            if 0 < step < 2 * self.period:
+                self._mcu_step = step
         self._mcu_raw = raw
         self._mcu_time_us = raw
         self._recorder.tick(t_rx, self._mcu_clock)
@@ -646,64 +677,95 @@ class Controller:
         if self._mode in (Mode.ENABLED, Mode.MOVING):
             if self._enabled_ack is not None and not self._enabled_ack.done() and state.enabled:
                 self._enabled_ack.set_result(None)
-            self._command_tick(state)
-            latency = time.perf_counter() - t_rx
-            self._recorder.response(latency)
-            for observe in self._latency_observers:
-                observe(latency)
+            sent = self._command_tick(state)
+            if sent is not None:
+                latency = sent - t_rx
+                self._recorder.response(latency)
+                for observe in self._latency_observers:
+                    observe(latency)
 
         self._measure(state)
         self._check_mcu(state)
-        self._recorder.computed(time.perf_counter() - started)
         self._sequence += 1
         self._refresh_snapshot()
+        # Work out the next tick's SETPOINT now, while the MCU is between ticks, so that the next STATE is answered
+        # with a write alone (the trajectory sample and IK are most of a tick's response time otherwise).
+        if self._mode in (Mode.ENABLED, Mode.MOVING) and self._cmd_angles is not None and self._link is not None:
+            self._prepared = self._compute_command(self._mcu_clock + self._mcu_step)
+        self._recorder.computed(time.perf_counter() - started)
 
-    def _command_tick(self, state: State) -> None:
+    def _command_basis(self) -> tuple[object, ...]:
+        """What a tick's SETPOINT is computed from, besides the MCU time: if any of it changed (a goal, a stop,
+        enable, new limits), a SETPOINT prepared ahead is stale."""
+        return (self._trajectory, self._traj_t0, self._pending, self._cmd_angles, self._cmd_joints, self.limits)
+
+    def _compute_command(self, t: float) -> _Command:
+        """The SETPOINT for MCU time `t` from the current command state, without changing that state."""
+        assert self._cmd_angles is not None
+        basis = self._command_basis()
+        trajectory, t0, took_pending = self._trajectory, self._traj_t0, False
+        if self._pending is not None and t >= self._pending[1]:
+            (trajectory, t0), took_pending = self._pending, True
+        pose, twist, joints, done = self._cmd_pose, self._cmd_twist, self._cmd_joints, False
+        target: np.ndarray = self._cmd_angles
+        if trajectory is not None:
+            sample = trajectory.sample(t - t0)
+            pose, twist = sample.pose, sample.twist
+            done = sample.done and (took_pending or self._pending is None)
+            try:
+                ik = inverse(self.geometry, pose, seed=self._cmd_joints)
+            except KinematicsError as exc:
+                return _Command(t, basis, trajectory, t0, took_pending, done, pose, twist, joints, target, None, exc)
+            target, joints = ik.drive_angles, ik.joints
+        # Safety net under the path check: never command past the drive limits or faster than the drive limit.
+        step = self.limits.drive_speed * self.period * 1.05
+        lo, hi = self.geometry.drive_limits
+        target = np.clip(np.clip(target, self._cmd_angles - step, self._cmd_angles + step), lo, hi)
+        setpoint = Setpoint(tuple(float(a) for a in target))  # type: ignore[arg-type]
+        return _Command(t, basis, trajectory, t0, took_pending, done, pose, twist, joints, target, setpoint, None)
+
+    def _command_tick(self, state: State) -> float | None:
+        """Send this tick's SETPOINT; returns the `perf_counter()` just after it was written, None if none was."""
         link = self._link
         if link is None or self._cmd_angles is None or self._cmd_joints is None:
-            return
+            return None
         t = self._mcu_clock
-        pose = self._cmd_pose
-        if self._pending is not None and t >= self._pending[1]:
-            self._trajectory, self._traj_t0 = self._pending
+        cmd, self._prepared = self._prepared, None
+        if cmd is None or abs(cmd.t - t) > _SAME_TICK_S or not cmd.computed_from(self._command_basis()):
+            cmd = self._compute_command(t)
+        trajectory = cmd.trajectory
+        sent = None
+        if cmd.setpoint is not None:
+            link.send(cmd.setpoint)  # the wire first; the bookkeeping below can wait a few microseconds
+            sent = time.perf_counter()
+        if cmd.took_pending:
+            self._trajectory, self._traj_t0 = cmd.trajectory, cmd.traj_t0
             self._pending = None
-        trajectory = self._trajectory
         if trajectory is not None:
-            sample = trajectory.sample(t - self._traj_t0)
-            pose = sample.pose
-            self._cmd_twist = sample.twist
-            if sample.done and self._pending is None:
+            self._cmd_twist = cmd.twist
+            if cmd.done:
                 self._trajectory = None
                 self._cmd_twist = Twist.zero()
                 if self._goal is not None:
                     self._finish_goal("arrived")
                 if self._mode is Mode.MOVING:
                     self._set_mode(Mode.ENABLED, "goal reached")
-            try:
-                ik = inverse(self.geometry, pose, seed=self._cmd_joints)
-            except KinematicsError as exc:
+            if cmd.error is not None:
                 # The whole path was checked before it was accepted; reaching here means it was not enough.
-                self._enter_fault("ik_failed", f"commanded pose became unreachable: {exc}")
-                return
-            target = ik.drive_angles
-            self._cmd_joints = ik.joints
-            self._cmd_pose = pose
-        else:
-            target = self._cmd_angles
-        # Safety net under the path check: never command past the drive limits or faster than the drive limit.
-        step = self.limits.drive_speed * self.period * 1.05
-        lo, hi = self.geometry.drive_limits
-        target = np.clip(np.clip(target, self._cmd_angles - step, self._cmd_angles + step), lo, hi)
-        link.send(Setpoint(tuple(float(a) for a in target)))  # type: ignore[arg-type]
-        self._cmd_angles = target
+                self._enter_fault("ik_failed", f"commanded pose became unreachable: {cmd.error}")
+                return None
+            self._cmd_joints = cmd.joints
+            self._cmd_pose = cmd.pose
+        self._cmd_angles = cmd.target
         self._cmd_time = t
         timing = self._goal_timing
-        if timing is not None and trajectory is timing[0]:
+        if timing is not None and sent is not None and trajectory is timing[0]:
             self._goal_timing = None
-            self.last_goal_latency = (time.perf_counter() - timing[1], timing[2])
+            self.last_goal_latency = (sent - timing[1], timing[2])
             # The benchmark reads this line: goal latency is request → first SETPOINT of the new path.
             log.info("goal: first SETPOINT %.2f ms after the request (planning %.2f ms)",
                      self.last_goal_latency[0] * 1e3, timing[2] * 1e3)
+        return sent
 
     def _measure(self, state: State) -> None:
         angles = self.calibration.angles_from_counts(state.adc)

@@ -180,7 +180,8 @@ async def test_stalled_drive_trips_tracking_error(sim: PtySimulator) -> None:
         await wait_until(lambda: c.mode is Mode.FAULT, what="tracking fault")
         fault = c.snapshot().fault
         assert fault is not None and fault.code == "tracking_error"
-        assert not sim.mcu.enabled
+        # The DISABLE is on the wire when the mode changes; the simulated MCU applies it on its own thread.
+        await wait_until(lambda: not sim.mcu.enabled, timeout=1.0, what="drives disabled by the fault")
     finally:
         await c.close()
 
