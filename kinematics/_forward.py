@@ -3,24 +3,21 @@
 from __future__ import annotations
 
 import math
+import operator
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ._errors import ForwardKinematicsDiverged, PoseError
-from ._pose import Pose, rotation_from_rpy
+from ._pose import Pose, _rotation_entries
 from ._types import FloatArray
 
 if TYPE_CHECKING:
     from ._geometry import Geometry
 
 __all__ = ["FKSolution", "crank_tips", "forward"]
-
-# Index permutations for a row-wise cross product (a × b)_k = a_{k+1} b_{k+2} − a_{k+2} b_{k+1}.
-_NEXT = np.array([1, 2, 0])
-_PREV = np.array([2, 0, 1])
-
 
 @dataclass(frozen=True, slots=True)
 class FKSolution:
@@ -59,13 +56,6 @@ def crank_tips(geometry: Geometry, drive_angles: FloatArray) -> FloatArray:
     tips = geometry.drive_positions + (l1 * np.cos(drive_angles))[..., None] * geometry.crank_u
     tips[..., 2] += l1 * np.sin(drive_angles)
     return tips
-
-
-def _rate_matrix(pitch: float, yaw: float) -> FloatArray:
-    """E with ω = E · d(roll, pitch, yaw)/dt, ω in U0, for R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array([[cy * cp, -sy, 0.0], [sy * cp, cy, 0.0], [-sp, 0.0, 1.0]])
 
 
 def forward(
@@ -115,47 +105,60 @@ def forward(
     theta = np.asarray(drive_angles, dtype=np.float64)
     if theta.shape != (6,) or not np.isfinite(theta).all():
         raise PoseError(f"drive_angles must be 6 finite angles, got {theta!r}")
-    tips = crank_tips(geometry, theta)
-    half_rod_sq = 0.5 * geometry.rod_length**2
+    # Scalar math throughout, arm by arm: on six elements numpy's per-call overhead would cost several
+    # times the arithmetic. Only the 6×6 solve goes to LAPACK.
+    cos, sin = math.cos, math.sin
+    arms = []
+    for (px, py, dx, dy, dz, ux, uy, l1, l2, half_rod_sq), angle in zip(geometry._fk_floats, theta.tolist(),
+                                                                         strict=True):
+        reach = l1 * cos(angle)
+        arms.append((px, py, dx + reach * ux, dy + reach * uy, dz + l1 * sin(angle), l2, half_rod_sq))
     # The constraint is in m² / 2; dividing by l2 turns the test into one on the rod-length error (m).
     scaled_tol = tol * float(geometry.rod_length.min())
-    platform_joints_t = geometry.platform_joints.T
-    q = seed.xyzrpy()  # position and rpy below are views of it, updated in place
-    position, rpy = q[:3], q[3:]
-    rotation = seed.rotation
-    jac = np.empty((6, 6))
+    x, y, z, roll, pitch, yaw = seed.xyzrpy().tolist()
     iterations = 0
     while True:
-        arms = rotation @ platform_joints_t  # (3, 6): M p_i as columns
-        rel = arms.T + (position - tips)  # n_i = W_i − C_i, (6, 3)
-        constraint = 0.5 * (rel * rel).sum(axis=1) - half_rod_sq
-        largest = abs(constraint).max()
+        r00, r01, _, r10, r11, _, r20, r21, _ = rotation = _rotation_entries(roll, pitch, yaw)
+        cp, sp, cy, sy = cos(pitch), sin(pitch), cos(yaw), sin(yaw)
+        constraint: list[float] = []
+        rows: list[tuple[float, ...]] = []
+        for px, py, tip_x, tip_y, tip_z, _, half_rod_sq in arms:
+            mx, my, mz = r00 * px + r01 * py, r10 * px + r11 * py, r20 * px + r21 * py  # M p_i (p_i has z = 0)
+            nx, ny, nz = mx + x - tip_x, my + y - tip_y, mz + z - tip_z  # n_i = W_i − C_i
+            constraint.append(0.5 * (nx * nx + ny * ny + nz * nz) - half_rod_sq)
+            kx, ky, kz = my * nz - mz * ny, mz * nx - mx * nz, mx * ny - my * nx  # M p_i × n_i
+            # Row i of the gradient: [n_i, (M p_i × n_i) E], E the roll-pitch-yaw rate matrix.
+            rows.append((nx, ny, nz, (kx * cy + ky * sy) * cp - kz * sp, ky * cy - kx * sy, kz))
+        largest = max(map(abs, constraint))
         if largest <= scaled_tol:
             break
         if iterations == max_iterations or largest != largest:  # NaN: the iterate left all reason
-            residual = float(np.abs(np.sqrt(2.0 * (constraint + half_rod_sq)) - geometry.rod_length).max())
+            residual = _residual(arms, constraint)
             raise ForwardKinematicsDiverged(
                 f"forward kinematics did not converge in {iterations} iterations "
                 f"(largest rod-length error {1000.0 * residual:.3g} mm)", iterations, residual)
-        jac[:, :3] = rel
-        moment = arms.T[:, _NEXT] * rel[:, _PREV] - arms.T[:, _PREV] * rel[:, _NEXT]  # M p_i × n_i
-        np.matmul(moment, _rate_matrix(float(rpy[1]), float(rpy[2])), out=jac[:, 3:])
         try:
-            q -= np.linalg.solve(jac, constraint)
+            dx, dy, dz, droll, dpitch, dyaw = np.linalg.solve(np.array(rows), constraint).tolist()
         except np.linalg.LinAlgError as exc:
             raise ForwardKinematicsDiverged(
                 f"forward kinematics hit a singular pose after {iterations} iterations", iterations,
                 float("nan")) from exc
-        rotation = rotation_from_rpy(*rpy.tolist())
+        x, y, z, roll, pitch, yaw = x - dx, y - dy, z - dz, roll - droll, pitch - dpitch, yaw - dyaw
         iterations += 1
-    residual = float(np.abs(np.sqrt(2.0 * (constraint + half_rod_sq)) - geometry.rod_length).max())
-    distance = math.dist(position, seed.position)
+    residual = _residual(arms, constraint)
+    distance = math.dist((x, y, z), seed.position.tolist())
     # Angle of the relative rotation Mseedᵀ M, from its trace; clipped against rounding.
-    cos_angle = 0.5 * (float(np.einsum("ij,ij->", seed.rotation, rotation)) - 1.0)
+    cos_angle = 0.5 * (sum(map(operator.mul, seed.rotation.ravel().tolist(), rotation)) - 1.0)
     angle = math.acos(min(1.0, max(-1.0, cos_angle)))
     if distance > max_distance or angle > max_angle:
         raise ForwardKinematicsDiverged(
             f"forward kinematics converged {1000.0 * distance:.1f} mm and {math.degrees(angle):.1f}° from its seed "
             f"(bounds {1000.0 * max_distance:.1f} mm, {math.degrees(max_angle):.1f}°): another assembly mode",
             iterations, residual)
-    return FKSolution(Pose.from_xyzrpy(*q.tolist()), iterations, residual)
+    return FKSolution(Pose.from_xyzrpy(x, y, z, roll, pitch, yaw), iterations, residual)
+
+
+def _residual(arms: Sequence[tuple[float, ...]], constraint: list[float]) -> float:
+    """Largest rod-length error in metres, from the constraints (|n_i|² − l2_i²)/2."""
+    return max(abs(math.sqrt(max(2.0 * (value + arm[6]), 0.0)) - arm[5])
+               for arm, value in zip(arms, constraint, strict=True))

@@ -109,6 +109,8 @@ class Geometry:
     # Per arm (l1, l2, l1² − l2², 2·l1, branch) as Python floats: the per-tick IK loops over the arms in
     # scalar math, which on six elements beats numpy's per-call overhead several times over.
     _arm_floats: tuple[tuple[float, float, float, float, float], ...] = field(init=False, repr=False)
+    # Per arm (p_x, p_y, D_x, D_y, D_z, u_x, u_y, l1, l2, l2²/2) as Python floats, for forward() likewise.
+    _fk_floats: tuple[tuple[float, ...], ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         for key in (*_LENGTHS, *_ANGLES):
@@ -151,6 +153,11 @@ class Geometry:
         object.__setattr__(self, "crank_v", _readonly(np.column_stack((-np.sin(phi), np.cos(phi), zeros))))
         object.__setattr__(self, "platform_joints", _readonly(np.column_stack(
             (self.platform_radius * np.cos(zeta), self.platform_radius * np.sin(zeta), zeros))))
+        object.__setattr__(self, "_fk_floats", tuple(
+            (*joint[:2], *drive, *u[:2], l1, l2, 0.5 * l2 * l2)
+            for joint, drive, u, l1, l2 in zip(self.platform_joints.tolist(), self.drive_positions.tolist(),
+                                               self.crank_u.tolist(), self.crank_length.tolist(),
+                                               self.rod_length.tolist(), strict=True)))
         plane_map = np.zeros((3 * ARMS, 12))
         plane_offset = np.zeros(3 * ARMS)
         z_axis = np.array([0.0, 0.0, 1.0])
