@@ -7,6 +7,7 @@ the MCU clock they are sampled on (`mcu_time_us`), and compared with the configu
 
 from __future__ import annotations
 
+import itertools
 import json
 import queue
 import subprocess
@@ -35,6 +36,9 @@ DRIVE_SPEED_DEG_S = 300.0
 # A sample's commanded pose is exact; the slack covers the 0.01° SETPOINT quantisation of drive angles only.
 SPEED_SLACK = 1.02
 RATE_HZ = 200  # two daemons and the test share two cores: a slower loop keeps "machine busy" from faulting
+# Wide watchdog and staleness margins for the same reason: a CI box running the suite can stall a process for
+# tens of milliseconds, which on a robot is a fault and here would only be noise.
+LOADED_MACHINE_CONFIG = "[loop]\nwatchdog_ms = 1000\nstale_min_ms = 500\n"
 
 
 @dataclass
@@ -62,7 +66,10 @@ class Served:
 def serve(tmp_path: Path, robot: str, *, connect: str | None = None) -> Served:
     http_port, zenoh_port = free_port(), free_port()
     log = tmp_path / f"{robot}.log"
-    argv = [sys.executable, "-m", "service.cli", "serve", "--robot", robot, "--rate", str(RATE_HZ),
+    config = tmp_path / f"{robot}.toml"
+    config.write_text(LOADED_MACHINE_CONFIG)
+    argv = [sys.executable, "-m", "service.cli", "serve", "--config", str(config), "--robot", robot,
+            "--rate", str(RATE_HZ),
             "--http", f"127.0.0.1:{http_port}", "--zenoh-listen", endpoint(zenoh_port)]
     if connect is not None:
         argv += ["--zenoh-connect", connect]
@@ -193,7 +200,9 @@ def test_goal_follows_the_limits_on_zenoh_and_arrives(tmp_path: Path, daemons: l
     poses = np.stack([xyzrpy(d["commanded"]["pose"]) for d in moving])
     drives = np.array([d["commanded"]["drive_angles"] for d in moving])
     dt = np.diff(t)
-    assert np.all(dt > 0), "ticks are in MCU-clock order"
+    bad = [(a["sequence"], a["mcu_time_us"], a["mode"], b["sequence"], b["mcu_time_us"], b["mode"])
+           for a, b in itertools.pairwise(moving) if b["mcu_time_us"] <= a["mcu_time_us"]]
+    assert not bad, f"ticks out of MCU-clock order (sequence, µs, mode): {bad}"
     assert len(moving) > accepted["duration"] * RATE_HZ * 0.8, "nearly every tick is published"
     linear = np.linalg.norm(np.diff(poses[:, :3], axis=0), axis=1) / dt
     rotations = Rotation.from_euler("xyz", poses[:, 3:], degrees=True)  # extrinsic xyz = Rz·Ry·Rx
