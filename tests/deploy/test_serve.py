@@ -414,7 +414,7 @@ def test_a_silent_mcu_is_a_fault_and_the_pings_go_on(serve: Callable[..., Served
     assert metrics["hexapod_faults_total"].value == 1
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=lambda s: s.name)
 def test_stop_signal_with_drives_enabled_sends_disable_before_exit(
     serve: Callable[..., Served], sim: TcpSimulator, sig: signal.Signals
 ) -> None:
