@@ -54,13 +54,18 @@ def smooth_path(geometry: Geometry) -> np.ndarray:
     return path
 
 
-def best_of(run: Callable[[], Any], repeats: int = REPEATS) -> float:
-    """Fastest of ``repeats`` runs, seconds: the least disturbed by the other processes on the machine."""
-    best = math.inf
-    for _ in range(repeats):
-        start = time.perf_counter()
-        run()
-        best = min(best, time.perf_counter() - start)
+def interleaved(runs: dict[str, Callable[[], Any]], rounds: int = REPEATS) -> dict[str, float]:
+    """Fastest time of each run over ``rounds`` rounds that take turns, seconds.
+
+    Taking turns gives ours and the baseline the same chances of a quiet moment on a shared machine, so
+    their ratio does not drift with the load as it would if each were timed in its own stretch.
+    """
+    best = dict.fromkeys(runs, math.inf)
+    for _ in range(rounds):
+        for name, run in runs.items():
+            start = time.perf_counter()
+            run()
+            best[name] = min(best[name], time.perf_counter() - start)
     return best
 
 
@@ -155,13 +160,15 @@ def kinematics_rows(geometry: Geometry) -> list[tuple[str, float, float]]:
         inverse_batch(geometry, path)
 
     per_call = 1e6 / count
-    root_fk = best_of(run_root_forward, 2) * per_call
-    root_ik = best_of(run_root_inverse, 2) * per_call
+    best = interleaved({
+        "forward": run_forward, "root forward": run_root_forward, "closed": run_closed, "warm": run_warm,
+        "root inverse": run_root_inverse, "batch": run_batch,
+    })
     return [
-        ("forward", best_of(run_forward) * per_call, root_fk),
-        ("inverse closed form", best_of(run_closed) * per_call, root_ik),
-        ("inverse warm Newton", best_of(run_warm) * per_call, root_ik),
-        ("inverse_batch", best_of(run_batch, 20) * per_call, root_ik),
+        ("forward", best["forward"] * per_call, best["root forward"] * per_call),
+        ("inverse closed form", best["closed"] * per_call, best["root inverse"] * per_call),
+        ("inverse warm Newton", best["warm"] * per_call, best["root inverse"] * per_call),
+        ("inverse_batch", best["batch"] * per_call, best["root inverse"] * per_call),
     ]
 
 
@@ -193,8 +200,11 @@ def planning_rows(geometry: Geometry) -> list[tuple[str, float, float]]:
     rows = []
     for name, (goal, duration) in moves.items():
         trajectory = plan(geometry, home, goal, limits, duration=duration)
-        ours = best_of(lambda goal=goal, duration=duration: plan(geometry, home, goal, limits, duration=duration), 20)
-        baseline = best_of(lambda trajectory=trajectory: check_sample_by_sample(geometry, trajectory), 5)
+        best = interleaved({
+            "ours": lambda goal=goal, duration=duration: plan(geometry, home, goal, limits, duration=duration),
+            "baseline": lambda trajectory=trajectory: check_sample_by_sample(geometry, trajectory),
+        }, rounds=10)
+        ours, baseline = best["ours"], best["baseline"]
         rows.append((f"{name} ({trajectory.duration:.2f} s)", 1e6 * ours, 1e6 * baseline))
     return rows
 

@@ -103,19 +103,20 @@ def forward(
         If ``drive_angles`` does not have shape (6,) or is not finite.
     """
     theta = np.asarray(drive_angles, dtype=np.float64)
-    if theta.shape != (6,) or not np.isfinite(theta).all():
+    angles = theta.tolist()
+    if theta.shape != (6,) or not all(map(math.isfinite, angles)):
         raise PoseError(f"drive_angles must be 6 finite angles, got {theta!r}")
     # Scalar math throughout, arm by arm: on six elements numpy's per-call overhead would cost several
     # times the arithmetic. Only the 6×6 solve goes to LAPACK.
     cos, sin = math.cos, math.sin
     arms = []
-    for (px, py, dx, dy, dz, ux, uy, l1, l2, half_rod_sq), angle in zip(geometry._fk_floats, theta.tolist(),
-                                                                         strict=True):
+    for (px, py, dx, dy, dz, ux, uy, l1, l2, half_rod_sq), angle in zip(geometry._fk_floats, angles, strict=True):
         reach = l1 * cos(angle)
         arms.append((px, py, dx + reach * ux, dy + reach * uy, dz + l1 * sin(angle), l2, half_rod_sq))
     # The constraint is in m² / 2; dividing by l2 turns the test into one on the rod-length error (m).
     scaled_tol = tol * float(geometry.rod_length.min())
-    x, y, z, roll, pitch, yaw = seed.xyzrpy().tolist()
+    x, y, z = seed_position = seed.position.tolist()
+    roll, pitch, yaw = seed.rpy.tolist()
     iterations = 0
     while True:
         r00, r01, _, r10, r11, _, r20, r21, _ = rotation = _rotation_entries(roll, pitch, yaw)
@@ -146,7 +147,7 @@ def forward(
         x, y, z, roll, pitch, yaw = x - dx, y - dy, z - dz, roll - droll, pitch - dpitch, yaw - dyaw
         iterations += 1
     residual = _residual(arms, constraint)
-    distance = math.dist((x, y, z), seed.position.tolist())
+    distance = math.dist((x, y, z), seed_position)
     # Angle of the relative rotation Mseedᵀ M, from its trace; clipped against rounding.
     cos_angle = 0.5 * (sum(map(operator.mul, seed.rotation.ravel().tolist(), rotation)) - 1.0)
     angle = math.acos(min(1.0, max(-1.0, cos_angle)))

@@ -174,9 +174,7 @@ def _solve_newton(geometry: Geometry, abc: list[float], seed: list[list[float]],
             c3, s3 = cos(t3), sin(t3)
             projected = l2 * c3
             rod_b = l2 * s3
-            sin2 = ss * c1 - cs * s1
-            if projected == 0.0 or sin2 == 0.0:
-                return None  # a singular step: let the closed form decide
+            sin2 = ss * c1 - cs * s1  # zero (ZeroDivisionError, caught by inverse) only at a singular step
             d3 = (b - rod_b) / projected
             # In-plane rod length after the δθ3 step (first order), so the 2×2 block sees its effect.
             in_plane = projected - rod_b * d3
@@ -187,10 +185,11 @@ def _solve_newton(geometry: Geometry, abc: list[float], seed: list[list[float]],
             t1 += d1
             t2 += d2
             t3 += d3
-            largest = max(abs(d1), abs(d2), abs(d3))
-            if largest * largest <= stop_sq:
+            # The squared step's norm bounds its largest component's square (and is cheaper than max/abs).
+            step_sq = d1 * d1 + d2 * d2 + d3 * d3
+            if step_sq <= stop_sq:
                 break
-            if not largest < 1.0:  # also catches NaN: far from the seed, let the closed form decide
+            if not step_sq < 1.0:  # also catches NaN: far from the seed, let the closed form decide
                 return None
         else:
             return None
@@ -241,7 +240,7 @@ def inverse(geometry: Geometry, pose: Pose, seed: Any = None, *, tol: float = 1e
             raise PoseError(f"seed must have shape ({ARMS}, 3), got {seed_array.shape}")
         try:
             solution = _solve_newton(geometry, abc, seed_array.tolist(), tol)
-        except (OverflowError, ValueError):  # a non-finite seed or a step to infinity: not Newton's pose
+        except (ZeroDivisionError, OverflowError, ValueError):  # singular step, non-finite seed: not Newton's pose
             solution = None
         if solution is not None:
             return solution
