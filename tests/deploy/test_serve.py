@@ -73,6 +73,15 @@ def eventually(fn: Callable[[], T | None], timeout: float, what: str) -> T:
         time.sleep(0.05)
 
 
+def probe_tcp(port: int) -> str:
+    """ "accepts" if 127.0.0.1:`port` takes a connection right now, else why not."""
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=1.0):
+            return "accepts"
+    except OSError as exc:
+        return f"refused: {exc}"
+
+
 def hexapod_command() -> list[str]:
     """The console script systemd's ExecStart runs, from the venv running the tests."""
     exe = Path(sys.executable).with_name("hexapod")
@@ -96,6 +105,8 @@ class NotifySocket:
         self._lock = threading.Lock()
         self._messages: list[tuple[float, dict[str, str]]] = []  # (monotonic receive time, fields)
         self._closing = threading.Event()
+        # Run by the reader the moment a READY=1 arrives; what it returns is stored as the message's "_probe".
+        self.on_ready: Callable[[], str] | None = None
         self._thread = threading.Thread(target=self._read, name="notify-socket", daemon=True)
         self._thread.start()
 
@@ -106,6 +117,8 @@ class NotifySocket:
             except TimeoutError:
                 continue
             fields = dict(line.split("=", 1) for line in data.decode().splitlines() if "=" in line)
+            if fields.get("READY") == "1" and self.on_ready is not None:
+                fields["_probe"] = self.on_ready()
             with self._lock:
                 self._messages.append((time.monotonic(), fields))
 
@@ -284,6 +297,7 @@ def serve(tmp_path: Path) -> Iterator[Callable[..., Served]]:
               http_port: int | None = None, zenoh: bool = True) -> Served:
         notify = NotifySocket()
         port = free_port() if http_port is None else http_port
+        notify.on_ready = lambda: probe_tcp(port)
         cmd = [sys.executable, str(PATCHED_SERVE)] if patched else hexapod_command()
         cmd += ["serve", "--http", f"127.0.0.1:{port}"]
         if link is not None:
@@ -314,9 +328,8 @@ def test_ready_only_once_http_listens_and_the_link_is_up_then_watchdog_pings(
 ) -> None:
     d = serve(link=sim.url)
     ready = d.ready()
-    # Checked the instant READY arrives, with no retry: systemd lets dependent units start on READY.
-    with socket.create_connection(("127.0.0.1", d.port), timeout=1.0):
-        pass
+    # Probed the instant READY arrived, with no retry: systemd lets dependent units start on READY.
+    assert ready["_probe"] == "accepts"
     first = d.notify.messages[0][1]
     assert first.get("READY") == "1", f"something was sent before READY: {first}"
     assert ready.get("STATUS") == "mode disabled"  # the link state was known: connected, drives off
@@ -343,6 +356,7 @@ def test_ready_and_pings_while_the_mcu_is_unreachable(serve: Callable[..., Serve
     """No MCU is not a reason for systemd to restart the daemon: the supervisor retries, and says so."""
     d = serve(link=f"socket://127.0.0.1:{free_port()}")  # nothing listens there
     ready = d.ready()
+    assert ready["_probe"] == "accepts"
     assert ready.get("STATUS") == "mode disconnected"
     assert d.state()["link"]["connected"] is False
     t0 = time.monotonic()
