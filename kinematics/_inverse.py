@@ -53,14 +53,6 @@ def _wrap(angle: FloatArray) -> FloatArray:
     return wrapped
 
 
-def _crank_plane(geometry: Geometry, joints_base: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """(a, b, c): platform joints (..., 6, 3) in U0, relative to D_i along u_i, v_i and z."""
-    rel = joints_base - geometry.drive_positions
-    x, y, z = rel[..., 0], rel[..., 1], rel[..., 2]
-    u, v = geometry.crank_u, geometry.crank_v
-    return x * u[:, 0] + y * u[:, 1], x * v[:, 0] + y * v[:, 1], z
-
-
 def _cosine_ratio(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
     """K/ρ of the closed form: cos(θ1 − atan2(c, a)); the arm reaches iff it is within [−1, 1].
 
@@ -275,9 +267,11 @@ def inverse_batch(geometry: Geometry, xyzrpy: Any) -> tuple[FloatArray, BoolArra
         raise PoseError(f"xyzrpy must have shape (N, 6), got {poses.shape}")
     if not np.all(np.isfinite(poses)):
         raise PoseError("xyzrpy must be finite")
-    rotations = rotations_from_rpy(poses[:, 3:])
-    joints_base = np.einsum("nij,kj->nki", rotations, geometry.platform_joints) + poses[:, None, :3]
-    a, b, c = _crank_plane(geometry, joints_base)
+    flat = np.empty((len(poses), 12))  # [M row-major, P] per pose, as Pose keeps it for inverse()
+    flat[:, :9] = rotations_from_rpy(poses[:, 3:]).reshape(-1, 9)
+    flat[:, 9:] = poses[:, :3]
+    abc = flat @ geometry._plane_map.T + geometry._plane_offset
+    a, b, c = abc[:, :ARMS], abc[:, ARMS:2 * ARMS], abc[:, 2 * ARMS:]
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = _cosine_ratio(geometry, a, b, c)
         joints = np.moveaxis(_closed_form(geometry, a, b, c, ratio), 0, -1)  # (N, 6, 3), a view
