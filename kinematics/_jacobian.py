@@ -25,7 +25,14 @@ def _jacobians(geometry: Geometry, rotations: FloatArray, positions: FloatArray,
     tangent = (-l1 * np.sin(theta))[..., None] * geometry.crank_u
     tangent[..., 2] = l1 * np.cos(theta)
     along = np.einsum("nij,nij->ni", rel, tangent)
-    rows = np.concatenate((rel, np.cross(arms, rel)), axis=-1)
+    rows = np.empty((*rel.shape[:-1], 6))
+    rows[..., :3] = rel
+    # M p_i × n_i by components: np.cross spends longer checking its arguments than computing.
+    ax, ay, az = arms[..., 0], arms[..., 1], arms[..., 2]
+    nx, ny, nz = rel[..., 0], rel[..., 1], rel[..., 2]
+    rows[..., 3] = ay * nz - az * ny
+    rows[..., 4] = az * nx - ax * nz
+    rows[..., 5] = ax * ny - ay * nx
     with np.errstate(divide="ignore", invalid="ignore"):
         result: FloatArray = rows / along[..., None]
     return result
