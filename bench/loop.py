@@ -14,7 +14,9 @@ Figures:
     every 1.5 s and merged: worst p99, largest max); and the round trip the MCU sees, STATE sent → SETPOINT
     received, over every tick of the window.
   - missed: MCU ticks that went out without a fresh SETPOINT since the previous one (counted by the simulated MCU
-    while its drives were enabled), gaps in the MCU timestamps seen by the daemon, compute overruns.
+    while its drives were enabled; ticks the simulator itself sent back to back, waking late, are counted apart),
+    gaps in the MCU timestamps seen by the daemon, compute overruns. The simulator runs under SCHED_FIFO where
+    allowed, as a hardware timer is not preempted.
   - compute per tick (STATE received → snapshot built, FK and IK included).
   - goal latency: POST /v1/goal request → first SETPOINT of the new path (logged by the controller with the planning
     time it contains), and the HTTP round trip of the POST.
@@ -65,20 +67,27 @@ def sim_child(listen: str) -> int:
     mcu = sim.mcu
     state_fn, handle_fn = mcu.state, mcu.handle
     lock = threading.Lock()
-    acc: dict[str, Any] = {"enabled_ticks": 0, "stale_ticks": 0, "setpoints": 0, "rtt": []}
+    acc: dict[str, Any] = {"enabled_ticks": 0, "stale_ticks": 0, "burst_ticks": 0, "setpoints": 0, "rtt": []}
     fresh = [True]
     waiting: list[float] = []  # send times of the STATEs no SETPOINT has followed yet
+    last_sent = [0.0]
 
     def state() -> Any:
         # Runs in the device thread at each timer tick: was the previous STATE answered before this one?
         st = state_fn()
+        now = time.perf_counter()
         with lock:
             if mcu.enabled:
                 acc["enabled_ticks"] += 1
-                if not fresh[0]:
+                if now - last_sent[0] < 0.5 / (mcu.rate_hz or 1):
+                    # The simulator itself woke late and sends two ticks back to back: no host could answer
+                    # in between, so this is the simulator's miss, counted apart.
+                    acc["burst_ticks"] += 1
+                elif not fresh[0]:
                     acc["stale_ticks"] += 1
-                waiting.append(time.perf_counter())
+                waiting.append(now)
             fresh[0] = False
+            last_sent[0] = now
         return st
 
     def handle(frame: Any) -> Any:
@@ -92,6 +101,12 @@ def sim_child(listen: str) -> int:
                 acc["setpoints"] += 1
         return handle_fn(frame)
 
+    # A real MCU's timer is not preempted by other processes: where allowed, neither is the simulated one
+    # (SCHED_FIFO above the daemon's core; the device thread inherits it).
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(20))
+    except OSError as exc:
+        print(f"simulator at normal priority: {exc}", file=sys.stderr)
     mcu.state = state  # type: ignore[method-assign]
     mcu.handle = handle  # type: ignore[method-assign]
     sim.start()
@@ -101,7 +116,7 @@ def sim_child(listen: str) -> int:
             late = sim.stats().late_ticks  # not under `lock`: the device thread takes the sim's lock, then ours
             with lock:
                 out = dict(acc, late_ticks=late)
-                acc.update(enabled_ticks=0, stale_ticks=0, setpoints=0, rtt=[])
+                acc.update(enabled_ticks=0, stale_ticks=0, burst_ticks=0, setpoints=0, rtt=[])
             print(json.dumps(out), flush=True)
     finally:
         sim.stop()
@@ -201,7 +216,7 @@ class Run:
     def __init__(self, rate: int, core: str) -> None:
         self.rate = rate
         self.core = core
-        self.log_path = Path(f"/tmp/bench-loop-{os.getpid()}-{core.replace('@', '-')}-{rate}.log")
+        self.log_path = Path(f"/tmp/bench-loop-{os.getpid()}-{core.replace('@', '-').replace('+', '-')}-{rate}.log")
 
     def __enter__(self) -> Run:
         self.sim = subprocess.Popen([sys.executable, __file__, "--sim-child", "127.0.0.1:0"], stdin=subprocess.PIPE,
@@ -212,10 +227,13 @@ class Run:
             raise RuntimeError(f"simulator did not start: {url!r}")
         self.port = free_port()
         hexapod = Path(sys.executable).with_name("hexapod")
-        layout, _, interval = self.core.partition("@")
+        spec = self.core.removesuffix("+fifo")
+        layout, _, interval = spec.partition("@")
         env = dict(os.environ, HEXAPOD_CONTROL_CORE=layout)
         if interval:
             env["HEXAPOD_SWITCH_INTERVAL_MS"] = interval
+        if self.core.endswith("+fifo"):
+            env["HEXAPOD_CORE_FIFO_PRIORITY"] = "10"
         self.log = self.log_path.open("w")
         self.daemon = subprocess.Popen(
             [str(hexapod), "serve", "--link", url, "--rate", str(self.rate), "--http", f"127.0.0.1:{self.port}",
@@ -320,6 +338,7 @@ class Run:
             "rtt_max": max(sim["rtt"], default=math.nan) * 1e6,
             "enabled_ticks": sim["enabled_ticks"],
             "stale_ticks": sim["stale_ticks"],
+            "burst_ticks": sim["burst_ticks"],
             "sim_late": sim["late_ticks"],
             "goals": len(goal_rtt),
             "refused": refused,
@@ -351,6 +370,7 @@ ROWS = (
     ("MCU wait STATE→SETPOINT max (µs)", "rtt_max", ".0f"),
     ("ticks without fresh SETPOINT", "stale_ticks", "d"),
     ("enabled MCU ticks", "enabled_ticks", "d"),
+    ("  simulator's own late ticks", "burst_ticks", "d"),
     ("missed STATE (gaps)", "missed", "d"),
     ("compute overruns", "overruns", "d"),
     ("compute p50 (µs)", "cmp_p50", ".0f"),
@@ -405,7 +425,8 @@ def main() -> int:
     parser.add_argument("--cores", default="thread,loop",
                         help="control-core layouts to compare, comma-separated: thread (own thread and event "
                              "loop), loop (the HTTP server's event loop); thread@MS also sets the GIL switch "
-                             "interval in ms (default thread,loop)")
+                             "interval in ms; a trailing +fifo puts the core's thread under SCHED_FIFO "
+                             "(default thread,loop)")
     args = parser.parse_args()
     if args.sim_child:
         return sim_child(args.sim_child)

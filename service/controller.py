@@ -16,6 +16,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import os
 import threading
 import time
 import uuid
@@ -207,10 +208,12 @@ class Controller:
 
     # ------------------------------------------------------------------ lifecycle
 
-    async def start(self, *, own_thread: bool = False) -> None:
+    async def start(self, *, own_thread: bool = False, fifo_priority: int | None = None) -> None:
         """Start connecting (in the background). Never moves the robot: drives stay off until `enable()`.
 
         `own_thread`: run the link and the loop on a new thread with its own event loop instead of the caller's.
+        `fifo_priority`: with `own_thread`, put that thread (alone) under SCHED_FIFO at this priority, so other
+        processes do not preempt a tick; without the privilege (CAP_SYS_NICE) it logs a warning and runs as is.
         """
         if not own_thread:
             self._loop = asyncio.get_running_loop()
@@ -219,6 +222,12 @@ class Controller:
         started = threading.Event()
 
         def run() -> None:
+            if fifo_priority is not None:
+                try:
+                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))  # this thread only
+                except OSError as exc:
+                    log.warning("control core stays at normal priority: SCHED_FIFO %d refused: %s",
+                                fifo_priority, exc)
             loop = asyncio.new_event_loop()
             asyncio.set_event_loop(loop)
             self._loop = loop

@@ -50,6 +50,8 @@ CORE_ENV = "HEXAPOD_CONTROL_CORE"
 # hold a STATE for five 1 kHz periods; at 0.5 ms the core's wait is bounded at half a period (docs/performance.md).
 SWITCH_INTERVAL_ENV = "HEXAPOD_SWITCH_INTERVAL_MS"
 DEFAULT_SWITCH_INTERVAL_MS = 0.5
+# SCHED_FIFO priority (1-99) for the core's thread; unset: normal scheduling. Needs CAP_SYS_NICE.
+FIFO_ENV = "HEXAPOD_CORE_FIFO_PRIORITY"
 
 
 def core_layout() -> tuple[bool, float | None]:
@@ -67,6 +69,19 @@ def core_layout() -> tuple[bool, float | None]:
     if not 0 < ms <= 100:
         raise ValueError(f"{SWITCH_INTERVAL_ENV} must be in (0, 100] ms, got {ms:g}")
     return core == "thread", ms / 1000.0
+
+
+def core_fifo_priority() -> int | None:
+    raw = os.environ.get(FIFO_ENV)
+    if raw is None:
+        return None
+    try:
+        priority = int(raw)
+    except ValueError:
+        raise ValueError(f"{FIFO_ENV} must be an integer 1-99, got {raw!r}") from None
+    if not 1 <= priority <= 99:
+        raise ValueError(f"{FIFO_ENV} must be in 1-99, got {priority}")
+    return priority
 
 
 def _version() -> str:
@@ -192,7 +207,7 @@ class Daemon:
         own_thread, switch_interval = core_layout()
         if switch_interval is not None:
             sys.setswitchinterval(switch_interval)
-        await controller.start(own_thread=own_thread)
+        await controller.start(own_thread=own_thread, fifo_priority=core_fifo_priority() if own_thread else None)
         log.info("control core on %s (GIL switch interval %.2f ms)",
                  "its own thread" if own_thread else "the HTTP event loop", sys.getswitchinterval() * 1e3)
         server_task = asyncio.create_task(self.server.serve(), name="http")
