@@ -53,30 +53,32 @@ def _wrap(angle: FloatArray) -> FloatArray:
     return wrapped
 
 
-def _cosine_ratio(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
-    """K/ρ of the closed form: cos(θ1 − atan2(c, a)); the arm reaches iff it is within [−1, 1].
+def _closed_form(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The closed form on arrays of crank-plane coordinates (..., 6).
 
     From (a − l1 cos θ1)² + (c − l1 sin θ1)² = (l2 cos θ3)² = l2² − b²:
-    a cos θ1 + c sin θ1 = K = (ρ² + l1² − l2² + b²) / (2 l1), with ρ = |(a, c)|.
+    a cos θ1 + c sin θ1 = K = (ρ² + l1² − l2² + b²) / (2 l1), with ρ = |(a, c)|, so
+    θ1 = atan2(c, a) + branch · acos(K/ρ). Putting that θ1 into the rod's in-plane direction
+    (a − l1 cos θ1, c − l1 sin θ1), seen from the crank, gives θ2 = atan2(−branch · √(ρ² − K²), K − l1)
+    without evaluating cos θ1 and sin θ1.
+
+    Returns
+    -------
+    joints : ndarray, shape (3, ...)
+        [θ1 (unwrapped, in (−2π, 2π)), θ2, θ3]; NaN where the arm cannot reach.
+    ratio : ndarray, shape (...)
+        K/ρ = cos(θ1 − atan2(c, a)); the arm reaches iff it is within [−1, 1] (NaN at ρ = 0).
     """
-    l1, l2 = geometry.crank_length, geometry.rod_length
+    l1, l2, branch = geometry.crank_length, geometry.rod_length, geometry.crank_branch
     rho_sq = a * a + c * c
-    ratio: FloatArray = (rho_sq + b * b + (l1 * l1 - l2 * l2)) / ((2.0 * l1) * np.sqrt(rho_sq))
-    return ratio
-
-
-def _closed_form(
-    geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray, ratio: FloatArray
-) -> FloatArray:
-    """[θ1 (unwrapped, in (−2π, 2π)), θ2, θ3], shape (3, ...) from the crank-plane coordinates (...);
-    NaN where |ratio| > 1."""
+    k = (rho_sq + b * b + (l1 * l1 - l2 * l2)) / (2.0 * l1)
+    ratio: FloatArray = k / np.sqrt(rho_sq)
     joints = np.empty((3, *a.shape))
-    np.arcsin(b / geometry.rod_length, out=joints[2])
-    theta1 = np.add(np.arctan2(c, a), geometry.crank_branch * np.arccos(ratio), out=joints[0])
-    c1, s1 = np.cos(theta1), np.sin(theta1)
-    # The rod's direction rotated into the crank's own frame: its angle is θ2, already in (−π, π].
-    np.arctan2(c1 * c - s1 * a, c1 * a + s1 * c - geometry.crank_length, out=joints[1])
-    return joints
+    np.add(np.arctan2(c, a), branch * np.arccos(ratio), out=joints[0])
+    # Clamped: at |K/ρ| = 1 exactly, rounding can leave ρ² − K² a hair below zero.
+    np.arctan2(-branch * np.sqrt(np.maximum(rho_sq - k * k, 0.0)), k - l1, out=joints[1])
+    np.arcsin(b / l2, out=joints[2])
+    return joints, ratio
 
 
 def _unreachable(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray, theta1: FloatArray) -> None:
@@ -114,22 +116,22 @@ def _unreachable(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray
 def _solve_closed(geometry: Geometry, abc: list[float]) -> IKSolution:
     """The closed form arm by arm in scalar math; ``abc`` is [a (6), b (6), c (6)]."""
     lo, hi = geometry._drive_limits_floats
-    sqrt, atan2, acos, asin, cos, sin = math.sqrt, math.atan2, math.acos, math.asin, math.cos, math.sin
+    sqrt, atan2, acos, asin = math.sqrt, math.atan2, math.acos, math.asin
     flat: list[float] = []
     for a, b, c, (l1, l2, l1_sq_minus_l2_sq, two_l1, branch) in zip(
             abc[:ARMS], abc[ARMS:2 * ARMS], abc[2 * ARMS:], geometry._arm_floats, strict=True):
+        # The closed form of `_closed_form`, one arm at a time.
         rho_sq = a * a + c * c
-        ratio = (rho_sq + b * b + l1_sq_minus_l2_sq) / (two_l1 * sqrt(rho_sq)) if rho_sq > 0.0 else math.inf
-        if not -1.0 <= ratio <= 1.0:
+        k = (rho_sq + b * b + l1_sq_minus_l2_sq) / two_l1
+        gap = rho_sq - k * k  # ρ² − K²: the arm reaches iff |K/ρ| ≤ 1
+        if not gap >= 0.0 or rho_sq == 0.0:
             return _raise_unreachable(geometry, abc)
-        theta1 = atan2(c, a) + branch * acos(ratio)
-        c1, s1 = cos(theta1), sin(theta1)
+        theta1 = atan2(c, a) + branch * acos(k / sqrt(rho_sq))
         if not lo <= theta1 <= hi:
             theta1 = (theta1 + math.pi) % _TWO_PI - math.pi  # only here: inside the limits θ1 is in [−π, π]
             if not lo <= theta1 <= hi:
                 return _raise_unreachable(geometry, abc)
-        # The rod's direction rotated into the crank's own frame: its angle is θ2, already in (−π, π].
-        flat += (theta1, atan2(c1 * c - s1 * a, c1 * a + s1 * c - l1), asin(b / l2))
+        flat += (theta1, atan2(-branch * sqrt(gap), k - l1), asin(b / l2))
     joints = np.array(flat).reshape(ARMS, 3)
     return IKSolution(joints[:, 0], joints, 0)
 
@@ -137,7 +139,7 @@ def _solve_closed(geometry: Geometry, abc: list[float]) -> IKSolution:
 def _raise_unreachable(geometry: Geometry, abc: list[float]) -> IKSolution:
     a, b, c = np.array(abc).reshape(3, ARMS)
     with np.errstate(invalid="ignore", divide="ignore"):
-        theta1 = _wrap(_closed_form(geometry, a, b, c, _cosine_ratio(geometry, a, b, c))[0])
+        theta1 = _wrap(_closed_form(geometry, a, b, c)[0][0])
     _unreachable(geometry, a, b, c, theta1)
     raise AssertionError("an arm the closed form cannot solve must be unreachable")  # pragma: no cover
 
@@ -273,10 +275,12 @@ def inverse_batch(geometry: Geometry, xyzrpy: Any) -> tuple[FloatArray, BoolArra
     abc = flat @ geometry._plane_map.T + geometry._plane_offset
     a, b, c = abc[:, :ARMS], abc[:, ARMS:2 * ARMS], abc[:, 2 * ARMS:]
     with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = _cosine_ratio(geometry, a, b, c)
-        joints = np.moveaxis(_closed_form(geometry, a, b, c, ratio), 0, -1)  # (N, 6, 3), a view
-        theta1 = joints[..., 0]
-        theta1[:] = _wrap(theta1)
+        stacked, ratio = _closed_form(geometry, a, b, c)
+        theta1 = stacked[0]
+        # θ1 is in (−2π, 2π): one turn off at most.
+        theta1 -= _TWO_PI * (theta1 > math.pi)
+        theta1 += _TWO_PI * (theta1 < -math.pi)
+        joints = np.moveaxis(stacked, 0, -1)  # (N, 6, 3), a view
         lo, hi = geometry._drive_limits_floats
         reachable = np.all((theta1 >= lo) & (theta1 <= hi), axis=1)  # NaN compares False
     joints = np.ascontiguousarray(joints)
