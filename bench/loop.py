@@ -21,7 +21,11 @@ Figures:
   - goal latency: POST /v1/goal request → first SETPOINT of the new path (logged by the controller with the planning
     time it contains), and the HTTP round trip of the POST.
 
-    python bench/loop.py [--quick] [--seconds S] [--rates 500,1000] [--cores thread,loop]
+    python bench/loop.py [--quick] [--seconds S] [--rates 500,1000] [--cores thread+fifo,thread,loop]
+
+Core layouts: `thread` is the daemon's default (own thread and event loop, GIL switch interval 0.5 ms), `thread+fifo`
+adds SCHED_FIFO for the core's thread (HEXAPOD_CORE_FIFO_PRIORITY; needs CAP_SYS_NICE or an RLIMIT_RTPRIO), `loop`
+is the core on the HTTP server's event loop with CPython's default 5 ms switch interval (the layout before).
 """
 
 from __future__ import annotations
@@ -404,12 +408,13 @@ def report(rate: int, core: str, idle: dict[str, Any], loaded: dict[str, Any]) -
           f"{loaded['http_p50']:.2f}/{loaded['http_p99']:.2f}/{loaded['http_max']:.2f}"
           f"   schedule lateness p99 {loaded['http_late_p99']:.2f} ms")
     period_us = 1e6 / rate
+    goal_target = period_us / 1e3 + 1
     verdict = {
         "rate within 1 %": abs(loaded["rate_hz"] - rate) <= 0.01 * rate,
         "response p99 <= 300 µs under load": loaded["lat_p99"] <= 300,
         "no tick without a fresh SETPOINT": loaded["stale_ticks"] == 0 and idle["stale_ticks"] == 0,
-        f"goal latency <= 1 tick + 1 ms ({(period_us / 1e3 + 1):.1f} ms), p50 without planning":
-            loaded["goal_noplan_p50"] <= period_us / 1e3 + 1,
+        f"goal latency <= 1 tick + 1 ms ({goal_target:.1f} ms), p50 under load": loaded["goal_p50"] <= goal_target,
+        "  the same without planning": loaded["goal_noplan_p50"] <= goal_target,
     }
     for what, ok in verdict.items():
         print(f"  target {what}: {'met' if ok else 'NOT met'}")
@@ -422,11 +427,11 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="length of each window (default 10)")
     parser.add_argument("--quick", action="store_true", help="3 s windows")
     parser.add_argument("--rates", default="500,1000", help="loop rates, comma-separated (default 500,1000)")
-    parser.add_argument("--cores", default="thread,loop",
+    parser.add_argument("--cores", default="thread+fifo,thread,loop",
                         help="control-core layouts to compare, comma-separated: thread (own thread and event "
                              "loop), loop (the HTTP server's event loop); thread@MS also sets the GIL switch "
                              "interval in ms; a trailing +fifo puts the core's thread under SCHED_FIFO "
-                             "(default thread,loop)")
+                             "(default thread+fifo,thread,loop)")
     args = parser.parse_args()
     if args.sim_child:
         return sim_child(args.sim_child)
