@@ -42,6 +42,7 @@ from service.trajectory import MotionLimits, Trajectory, plan  # noqa: E402
 RATE_HZ = 500
 DURATION_S = 1.0
 REPEATS = 5
+SLICE_S = 0.02
 TARGETS = {"forward": 20.0, "inverse warm Newton": 30.0, "inverse closed form": 50.0, "inverse_batch": 500.0}
 
 
@@ -60,12 +61,21 @@ def interleaved(runs: dict[str, Callable[[], Any]], rounds: int = REPEATS) -> di
     Taking turns gives ours and the baseline the same chances of a quiet moment on a shared machine, so
     their ratio does not drift with the load as it would if each were timed in its own stretch.
     """
+    # Each turn warms its run up and repeats it for at least SLICE_S, so that a short run is timed with its
+    # own data in the caches rather than straight after the baseline has churned through its own.
+    inner = {}
+    for name, run in runs.items():
+        start = time.perf_counter()
+        run()
+        inner[name] = max(1, math.ceil(SLICE_S / max(time.perf_counter() - start, 1e-9)))
     best = dict.fromkeys(runs, math.inf)
     for _ in range(rounds):
         for name, run in runs.items():
-            start = time.perf_counter()
             run()
-            best[name] = min(best[name], time.perf_counter() - start)
+            start = time.perf_counter()
+            for _ in range(inner[name]):
+                run()
+            best[name] = min(best[name], (time.perf_counter() - start) / inner[name])
     return best
 
 
