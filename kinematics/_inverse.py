@@ -53,7 +53,9 @@ def _wrap(angle: FloatArray) -> FloatArray:
     return wrapped
 
 
-def _closed_form(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray) -> tuple[FloatArray, FloatArray]:
+def _closed_form(
+    geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray, out: FloatArray | None = None
+) -> tuple[FloatArray, FloatArray]:
     """The closed form on arrays of crank-plane coordinates (..., 6).
 
     From (a − l1 cos θ1)² + (c − l1 sin θ1)² = (l2 cos θ3)² = l2² − b²:
@@ -65,7 +67,8 @@ def _closed_form(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray
     Returns
     -------
     joints : ndarray, shape (3, ...)
-        [θ1 (unwrapped, in (−2π, 2π)), θ2, θ3]; NaN where the arm cannot reach.
+        [θ1 (unwrapped, in (−2π, 2π)), θ2, θ3]; θ1 is NaN where the arm cannot reach. Written into
+        ``out`` if given (any array whose first axis has length 3, e.g. a strided view).
     ratio : ndarray, shape (...)
         K/ρ = cos(θ1 − atan2(c, a)); the arm reaches iff it is within [−1, 1] (NaN at ρ = 0).
     """
@@ -73,7 +76,7 @@ def _closed_form(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray
     rho_sq = a * a + c * c
     k = (rho_sq + b * b + (l1 * l1 - l2 * l2)) / (2.0 * l1)
     ratio: FloatArray = k / np.sqrt(rho_sq)
-    joints = np.empty((3, *a.shape))
+    joints = np.empty((3, *a.shape)) if out is None else out
     np.add(np.arctan2(c, a), branch * np.arccos(ratio), out=joints[0])
     # Clamped: at |K/ρ| = 1 exactly, rounding can leave ρ² − K² a hair below zero.
     np.arctan2(-branch * np.sqrt(np.maximum(rho_sq - k * k, 0.0)), k - l1, out=joints[1])
@@ -274,15 +277,14 @@ def inverse_batch(geometry: Geometry, xyzrpy: Any) -> tuple[FloatArray, BoolArra
     flat[:, 9:] = poses[:, :3]
     abc = flat @ geometry._plane_map.T + geometry._plane_offset
     a, b, c = abc[:, :ARMS], abc[:, ARMS:2 * ARMS], abc[:, 2 * ARMS:]
+    joints = np.empty((len(poses), ARMS, 3))
     with np.errstate(invalid="ignore", divide="ignore"):
-        stacked, ratio = _closed_form(geometry, a, b, c)
-        theta1 = stacked[0]
+        _, ratio = _closed_form(geometry, a, b, c, out=np.moveaxis(joints, -1, 0))
+        theta1 = joints[..., 0]
         # θ1 is in (−2π, 2π): one turn off at most.
         theta1 -= _TWO_PI * (theta1 > math.pi)
         theta1 += _TWO_PI * (theta1 < -math.pi)
-        joints = np.moveaxis(stacked, 0, -1)  # (N, 6, 3), a view
         lo, hi = geometry._drive_limits_floats
         reachable = np.all((theta1 >= lo) & (theta1 <= hi), axis=1)  # NaN compares False
-    joints = np.ascontiguousarray(joints)
-    joints[~(abs(ratio) <= 1.0)] = np.nan  # θ3 alone can be finite for an arm that does not reach
+    joints[~(abs(ratio) <= 1.0)] = np.nan  # θ2 and θ3 can be finite for an arm that does not reach
     return joints, reachable
