@@ -6,6 +6,10 @@ SIGINT forces exit. SIGHUP re-reads the configuration file and applies its safe 
 without dropping the link; everything else needs a restart, and the log says which keys were ignored.
 
 This module is the only one that owns signals and the process's lifetime (uvicorn's own handlers are switched off).
+
+The control core runs on a thread of its own with its own event loop, the GIL switch interval cut to 0.5 ms, and
+optionally SCHED_FIFO for that thread (HEXAPOD_CORE_FIFO_PRIORITY): measured in bench/loop.py, reasons and figures
+in docs/performance.md ("Control loop"). HTTP, Zenoh and signals stay on the main thread's loop.
 """
 
 from __future__ import annotations

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import os
 import threading
 import time
 from collections.abc import AsyncIterator, Callable
@@ -272,3 +273,21 @@ async def test_core_on_its_own_thread_runs_goals_and_calls_listeners_there(sim: 
     await c.close()
     with pytest.raises(ControllerError, match="thread has stopped"):
         await c.enable()
+
+
+async def test_fifo_priority_applies_to_the_core_thread_alone_or_warns(
+    sim: PtySimulator, caplog: pytest.LogCaptureFixture
+) -> None:
+    c = make_controller(sim.port)
+    await c.start(own_thread=True, fifo_priority=1)
+    try:
+        await wait_until(lambda: c.mode is Mode.DISABLED, what="connected and disabled")
+        core = next(t for t in threading.enumerate() if t.name == "hexapod-default-core")
+        assert core.native_id is not None
+        if os.sched_getscheduler(core.native_id) == os.SCHED_FIFO:
+            assert os.sched_getparam(core.native_id).sched_priority == 1
+        else:  # no CAP_SYS_NICE / RLIMIT_RTPRIO here: it must say so and run anyway
+            assert "SCHED_FIFO 1 refused" in caplog.text
+        assert os.sched_getscheduler(threading.get_native_id()) != os.SCHED_FIFO  # the caller's thread is untouched
+    finally:
+        await c.close()
