@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from scipy.linalg.lapack import dgesv
 
 from ._errors import ForwardKinematicsDiverged, PoseError
 from ._pose import Pose, _rotation_entries
@@ -114,7 +115,7 @@ def forward(
         reach = l1 * cos(angle)
         arms.append((px, py, dx + reach * ux, dy + reach * uy, dz + l1 * sin(angle), l2, half_rod_sq))
     # The constraint is in m² / 2; dividing by l2 turns the test into one on the rod-length error (m).
-    scaled_tol = tol * float(geometry.rod_length.min())
+    scaled_tol = tol * geometry._shortest_rod
     x, y, z = seed_position = seed.position.tolist()
     roll, pitch, yaw = seed.rpy.tolist()
     iterations = 0
@@ -138,12 +139,12 @@ def forward(
             raise ForwardKinematicsDiverged(
                 f"forward kinematics did not converge in {iterations} iterations "
                 f"(largest rod-length error {1000.0 * residual:.3g} mm)", iterations, residual)
-        try:
-            dx, dy, dz, droll, dpitch, dyaw = np.linalg.solve(np.array(rows), constraint).tolist()
-        except np.linalg.LinAlgError as exc:
+        # LAPACK's gesv straight from the lists: numpy.linalg.solve's argument handling costs more than the solve.
+        _, _, step, info = dgesv(rows, constraint)
+        if info != 0:
             raise ForwardKinematicsDiverged(
-                f"forward kinematics hit a singular pose after {iterations} iterations", iterations,
-                float("nan")) from exc
+                f"forward kinematics hit a singular pose after {iterations} iterations", iterations, float("nan"))
+        dx, dy, dz, droll, dpitch, dyaw = step.tolist()
         x, y, z, roll, pitch, yaw = x - dx, y - dy, z - dz, roll - droll, pitch - dpitch, yaw - dyaw
         iterations += 1
     residual = _residual(arms, constraint)

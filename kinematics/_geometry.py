@@ -111,6 +111,7 @@ class Geometry:
     _arm_floats: tuple[tuple[float, float, float, float, float], ...] = field(init=False, repr=False)
     # Per arm (p_x, p_y, D_x, D_y, D_z, u_x, u_y, l1, l2, l2²/2) as Python floats, for forward() likewise.
     _fk_floats: tuple[tuple[float, ...], ...] = field(init=False, repr=False)
+    _shortest_rod: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         for key in (*_LENGTHS, *_ANGLES):
@@ -158,6 +159,7 @@ class Geometry:
             for joint, drive, u, l1, l2 in zip(self.platform_joints.tolist(), self.drive_positions.tolist(),
                                                self.crank_u.tolist(), self.crank_length.tolist(),
                                                self.rod_length.tolist(), strict=True)))
+        object.__setattr__(self, "_shortest_rod", float(self.rod_length.min()))
         plane_map = np.zeros((3 * ARMS, 12))
         plane_offset = np.zeros(3 * ARMS)
         z_axis = np.array([0.0, 0.0, 1.0])
