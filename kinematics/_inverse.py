@@ -210,12 +210,13 @@ def inverse(geometry: Geometry, pose: Pose, seed: Any = None, *, tol: float = 1e
         Platform pose in the base frame U0.
     seed : array_like, shape (6, 3), optional
         Joints [θ_i1, θ_i2, θ_i3] (radians) of a nearby pose, typically the previous control tick's.
-        With a seed, Newton–Raphson on each arm's three equations (vectorised over the arms) runs
-        until its step is at most ``tol``; without one, the closed form is used. If Newton does not
-        converge, or lands on a configuration the robot is not assembled in, the closed form is used.
+        With a seed, Newton–Raphson on each arm's three equations (arm by arm, in scalar math: on
+        six elements that is faster than numpy) runs until the error left is below ``tol``; without
+        one, the closed form is used. If Newton does not converge, or lands on a configuration the
+        robot is not assembled in, the closed form is used.
     tol : float
-        Newton tolerance, radians: the error Newton's result may have (see ``_solve_newton`` for how
-        its stopping rule gets there).
+        Newton tolerance, radians: the error Newton's result may have. Newton converges
+        quadratically, so an arm stops once its step δ has δ² ≤ 1e-4·tol.
 
     Returns
     -------
