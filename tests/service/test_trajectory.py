@@ -86,7 +86,9 @@ class Dense:
     def max_accel(self) -> tuple[float, float]:
         lin = np.diff(self.linear_velocity(), axis=0) / self.dt
         ang = np.diff(self.angular_velocity(), axis=0) / self.dt
-        return float(np.max(np.linalg.norm(lin, axis=1))), float(np.max(np.linalg.norm(ang, axis=1)))
+        # A move shorter than two steps has no second difference: nothing to bound (initial=0).
+        return (float(np.max(np.linalg.norm(lin, axis=1), initial=0.0)),
+                float(np.max(np.linalg.norm(ang, axis=1), initial=0.0)))
 
     def drive_rates(self, geometry: Geometry) -> NDArray[np.float64]:
         joints, reachable = inverse_batch(geometry, np.stack([s.pose.xyzrpy() for s in self.samples]))
