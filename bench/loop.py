@@ -230,7 +230,9 @@ class Run:
         if not url.startswith("socket://"):
             raise RuntimeError(f"simulator did not start: {url!r}")
         self.port = free_port()
-        hexapod = Path(sys.executable).with_name("hexapod")
+        script = Path(sys.executable).with_name("hexapod")
+        # `hexapod serve`; the same entry point through -m when this interpreter has no console script beside it.
+        hexapod = [str(script)] if script.exists() else [sys.executable, "-m", "service.cli"]
         spec = self.core.removesuffix("+fifo")
         layout, _, interval = spec.partition("@")
         env = dict(os.environ, HEXAPOD_CONTROL_CORE=layout)
@@ -240,7 +242,7 @@ class Run:
             env["HEXAPOD_CORE_FIFO_PRIORITY"] = "10"
         self.log = self.log_path.open("w")
         self.daemon = subprocess.Popen(
-            [str(hexapod), "serve", "--link", url, "--rate", str(self.rate), "--http", f"127.0.0.1:{self.port}",
+            [*hexapod, "serve", "--link", url, "--rate", str(self.rate), "--http", f"127.0.0.1:{self.port}",
              "--zenoh-listen", f"tcp/127.0.0.1:{free_port()}", "--log-level", "info"],
             stdout=self.log, stderr=subprocess.STDOUT, env=env, cwd=ROOT)
         self.http = Http(self.port)
