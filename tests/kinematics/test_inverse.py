@@ -64,7 +64,9 @@ def test_mixed_branches_are_per_arm() -> None:
     high = Geometry.from_mapping(dict(DEFAULT_MAPPING, crank_branch=1, drive_limits=[-180.0, 180.0]))
     pose = Pose.from_xyzrpy(0.003, 0.002, 0.150, 0.02, 0.0, -0.03)
     expected = np.where(np.array(branches)[:, None] < 0, inverse(low, pose).joints, inverse(high, pose).joints)
-    np.testing.assert_allclose(inverse(mixed, pose).joints, expected, atol=1e-12, rtol=0)
+    joints = inverse(mixed, pose).joints
+    np.testing.assert_allclose(joints, expected, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(rod_end(mixed, joints), platform_joints_in_base(mixed, pose), atol=1e-12, rtol=0)
 
 
 def test_warm_newton_agrees_with_closed_form_along_a_path(geometry: Geometry) -> None:
