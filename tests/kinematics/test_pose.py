@@ -10,7 +10,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from kinematics import Pose, PoseError, rotation_from_rpy
+from kinematics import Pose, PoseError, rotation_from_rpy, rotations_from_rpy
 
 angles = st.tuples(st.floats(-math.pi, math.pi), st.floats(-1.5, 1.5), st.floats(-math.pi, math.pi))
 positions = st.tuples(*(st.floats(-1.0, 1.0),) * 3)
@@ -25,6 +25,12 @@ def test_rotation_is_extrinsic_xyz(rpy: tuple[float, float, float]) -> None:
     composed = (Rotation.from_euler("z", rpy[2]) * Rotation.from_euler("y", rpy[1])
                 * Rotation.from_euler("x", rpy[0])).as_matrix()
     np.testing.assert_allclose(rotation_from_rpy(*rpy), composed, atol=1e-14)
+
+
+def test_stacked_rotations_are_extrinsic_xyz() -> None:
+    rpy = np.random.default_rng(5).uniform(-math.pi, math.pi, (50, 3))
+    np.testing.assert_allclose(rotations_from_rpy(rpy), Rotation.from_euler("xyz", rpy).as_matrix(), atol=1e-14)
+    assert rotations_from_rpy(np.empty((0, 3))).shape == (0, 3, 3)
 
 
 @given(positions, angles)
