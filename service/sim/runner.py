@@ -328,16 +328,20 @@ class _Simulator:
                         deadline += period
                 for fd in readable:
                     if fd != self._wake_r:
-                        self._receive(fd)
+                        self._receive(fd, before_ns=deadline)
                 self._flush()
 
-    def _receive(self, fd: int) -> None:
+    def _receive(self, fd: int, before_ns: int | None = None) -> None:
         data = self._on_readable(fd)
         if not data:
             return
         self._bytes_received += len(data)
         self._decoder.feed(self.faults.apply("rx", data))
-        self._advance_to(time.perf_counter_ns())
+        # Bytes that arrive while this thread was held up past the next tick's deadline are taken to have arrived
+        # just before that tick: advancing the MCU clock beyond it would stamp the overdue STATE(s) with the same
+        # (later) time, and an MCU's timer never repeats a timestamp.
+        now = time.perf_counter_ns()
+        self._advance_to(now if before_ns is None else min(now, before_ns - 1))
         while (frame := self._decoder.next_frame()) is not None:
             self._frames_received += 1
             self._send(self.mcu.handle(frame))

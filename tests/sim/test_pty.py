@@ -94,6 +94,30 @@ def test_setpoint_stream_converges_to_the_targets(sim: PtySimulator, host: Host)
     assert stats.decoder.crc_errors == 0 and stats.naks_sent == 0
 
 
+def test_stamps_stay_whole_periods_when_the_sim_thread_is_held_up_while_reading(
+    sim: PtySimulator, host: Host, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A loaded host can deschedule the simulator's thread between its timer and its read for several periods.
+    # The overdue STATEs must still carry their own ticks' stamps, never the (later) time the bytes were read.
+    host.start(rate_hz=200, watchdog_ms=500)
+    read = sim._on_readable
+    held = {"count": 0}
+
+    def slow_read(fd: int) -> bytes:
+        data = read(fd)
+        if data and held["count"] < 5:
+            held["count"] += 1
+            time.sleep(0.012)  # over two 5 ms periods
+        return data
+
+    monkeypatch.setattr(sim, "_on_readable", slow_read)
+    stamps = np.array([s.mcu_time_us for s in host.follow(TARGET, 40)])
+    assert held["count"] == 5
+    gaps = np.diff(stamps)
+    assert np.all(gaps > 0), gaps
+    assert np.all(np.abs(gaps / 5000 - np.round(gaps / 5000)) * 5000 <= 1), gaps
+
+
 def test_watchdog_trips_when_the_host_goes_silent_and_clear_fault_recovers(sim: PtySimulator, host: Host) -> None:
     host.start(rate_hz=200, watchdog_ms=60)
     fed = host.follow(TARGET, 10)[-1]
