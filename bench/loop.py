@@ -262,7 +262,7 @@ class Run:
             raise RuntimeError(f"enable failed: {status} {body}")
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
         self.daemon.terminate()
         try:
             self.daemon.wait(10)
@@ -272,6 +272,8 @@ class Run:
         self.sim.stdin.close()
         self.sim.wait(10)
         self.log.close()
+        if exc_type is None:  # the daemon's log is kept only when something went wrong
+            self.log_path.unlink(missing_ok=True)
 
     def sim_stats(self) -> dict[str, Any]:
         assert self.sim.stdin is not None and self.sim.stdout is not None
