@@ -173,6 +173,7 @@ class Controller:
         self._mode = Mode.DISCONNECTED
         self._fault: FaultInfo | None = None
         self._sequence = 0
+        self._config_seq: int | None = None
         self._recorder = LoopRecorder(settings.rate_hz)
         self._mcu_raw: int | None = None
         self._mcu_clock = 0.0  # seconds, unwrapped
@@ -526,7 +527,7 @@ class Controller:
             raise HandshakeError(f"MCU reports {reply.channels} channels; this robot needs 6")
         self._mcu_raw = None
         self._recorder.reset_link()
-        link.send(Config(rate_hz=self.settings.rate_hz, watchdog_ms=self.settings.watchdog_ms))
+        self._config_seq = link.send(Config(rate_hz=self.settings.rate_hz, watchdog_ms=self.settings.watchdog_ms))
         # Whatever the MCU was doing before we came, the drives are off until someone enables them.
         link.send(Disable())
         first = await self._await_or_lost(self._first_state, timeout, "first STATE")
@@ -650,6 +651,13 @@ class Controller:
             self._hello.set_exception(
                 HandshakeError(f"MCU refused protocol version {PROTOCOL_VERSION[0]}.{PROTOCOL_VERSION[1]}")
             )
+            return
+        if (nak.refused_type == Config.TYPE and nak.refused_seq == self._config_seq
+                and self._first_state is not None and not self._first_state.done()):
+            # Without CONFIG the MCU never starts its timer: say why instead of timing out on the first STATE.
+            self._first_state.set_exception(HandshakeError(
+                f"MCU refused CONFIG (rate {self.settings.rate_hz} Hz, watchdog {self.settings.watchdog_ms} ms): "
+                f"{nak.reason.name}"))
             return
         if nak.reason is NakReason.FAULT_LATCHED and self._enabled_ack is not None and not self._enabled_ack.done():
             self._enabled_ack.set_exception(FaultLatched("the MCU has a fault latched; POST /v1/reset"))

@@ -291,3 +291,22 @@ async def test_fifo_priority_applies_to_the_core_thread_alone_or_warns(
         assert os.sched_getscheduler(threading.get_native_id()) != os.SCHED_FIFO  # the caller's thread is untouched
     finally:
         await c.close()
+
+
+async def test_a_config_the_mcu_refuses_is_named_and_the_robot_stays_disconnected(
+    sim: PtySimulator, caplog: pytest.LogCaptureFixture
+) -> None:
+    # A watchdog shorter than two periods is outside the protocol's CONFIG range (the daemon's config refuses
+    # it too; settings built in code do not pass through that check).
+    c = make_controller(sim.port, ControllerSettings(rate_hz=100, watchdog_ms=5, reconnect_min=0.05,
+                                                     reconnect_max=0.2, handshake_timeout=5.0))
+    with caplog.at_level("WARNING", logger="service.controller"):
+        started = time.monotonic()
+        await c.start()
+        try:
+            await wait_until(lambda: "refused CONFIG" in caplog.text, what="the refusal logged")
+            assert time.monotonic() - started < 5.0, "named at once, not after the handshake timeout"
+            assert "watchdog 5 ms" in caplog.text
+            assert c.mode is Mode.DISCONNECTED
+        finally:
+            await c.close()
