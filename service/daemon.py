@@ -37,7 +37,7 @@ from service.config import DaemonConfig, load_config
 from service.controller import Controller, ControllerSettings
 from service.logs import setup_logging
 from service.metrics import Metrics, add_metrics_route
-from service.model import Mode
+from service.model import Event, EventKind, Mode
 from service.sdnotify import Notifier, watchdog_interval
 from service.sim import PtySimulator
 from service.trajectory import MotionLimits
@@ -190,6 +190,18 @@ class Daemon:
                                                       on_event=metrics.observe_event))
         controller.add_latency_observer(metrics.observe_response_latency)
 
+        main_loop = asyncio.get_running_loop()
+        ready_sent = False
+
+        def status_on_mode_change(event: Event) -> None:
+            # systemctl status shows the mode as it changes, not only at the next watchdog ping (or never,
+            # without WatchdogSec). Events come from the core's thread: the notifier is used from this one only.
+            if event.kind is EventKind.MODE and ready_sent:  # before READY, READY's own STATUS says it
+                with contextlib.suppress(RuntimeError):  # the main loop is already closed at shutdown
+                    main_loop.call_soon_threadsafe(self.notifier.status, f"mode {event.data.get('mode')}")
+
+        self._cleanups.append(controller.add_listener(on_event=status_on_mode_change))
+
         if cfg.zenoh.enabled:
             self.zenoh_session = open_session(
                 zenoh_config(
@@ -218,14 +230,17 @@ class Daemon:
         try:
             while not self.server.started:
                 if server_task.done():
-                    server_task.result()  # re-raises why uvicorn could not start (port in use...)
-                    raise RuntimeError(f"HTTP server stopped during start-up on {cfg.http.host}:{cfg.http.port}")
+                    # uvicorn logs the cause (address in use...) and raises SystemExit; say what failed instead.
+                    with contextlib.suppress(SystemExit):
+                        server_task.result()
+                    raise OSError(f"HTTP server could not listen on {cfg.http.host}:{cfg.http.port}")
                 await asyncio.sleep(0.01)
             log.info("REST API on http://%s:%s  (robot %r, link %s)", cfg.http.host, self.http_port, cfg.robot,
                      cfg.link.url)
             # READY once HTTP listens and the link state is known: connected, or retrying after a first attempt.
             await self._wait_link_known(controller)
             self.notifier.ready(status=f"mode {controller.mode.value}")
+            ready_sent = True
             watchdog = asyncio.create_task(self._watchdog(controller), name="sd-watchdog")
             try:
                 await self._stop.wait()
@@ -252,8 +267,7 @@ class Daemon:
         while True:
             await asyncio.sleep(interval / 4)
             if controller.is_healthy(max_age=interval / 2):
-                self.notifier.watchdog()
-                self.notifier.status(f"mode {controller.mode.value}")
+                self.notifier.notify(WATCHDOG=1, STATUS=f"mode {controller.mode.value}")
 
     async def _shutdown(self) -> None:
         for cleanup in self._cleanups:
