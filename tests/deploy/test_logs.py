@@ -80,7 +80,17 @@ def test_text_format_one_line_with_level_logger_and_extras() -> None:
 
 
 @pytest.mark.parametrize("fmt", ["text", "json"])
-def test_uvicorn_color_message_is_not_printed(fmt: str) -> None:
+def test_uvicorn_color_message_is_not_printed(fmt: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The daemon runs uvicorn with log_config=None, so its loggers are left as Python makes them; another test's
+    # uvicorn may have configured them (level, propagation) in this process.
+    uvicorn_error = logging.getLogger("uvicorn.error")
+    monkeypatch.setattr(uvicorn_error, "level", logging.NOTSET)
+    monkeypatch.setattr(uvicorn_error, "propagate", True)
+    monkeypatch.setattr(uvicorn_error, "disabled", False)
+    monkeypatch.setattr(uvicorn_error, "handlers", [])
+    monkeypatch.setattr(logging.getLogger("uvicorn"), "level", logging.NOTSET)
+    monkeypatch.setattr(logging.getLogger("uvicorn"), "propagate", True)
+    logging.getLogger().manager._clear_cache()  # type: ignore[attr-defined]
     out = io.StringIO()
     setup_logging("info", fmt, stream=out)  # type: ignore[arg-type]
     # What uvicorn attaches to its start-up lines (uvicorn/server.py), next to a real extra of ours.
