@@ -226,14 +226,12 @@ class Daemon:
         await controller.start(own_thread=own_thread, fifo_priority=core_fifo_priority() if own_thread else None)
         log.info("control core on %s (GIL switch interval %.2f ms)",
                  "its own thread" if own_thread else "the HTTP event loop", sys.getswitchinterval() * 1e3)
-        server_task = asyncio.create_task(self.server.serve(), name="http")
+        server_task = asyncio.create_task(self._serve_http(), name="http")
         try:
             while not self.server.started:
                 if server_task.done():
-                    # uvicorn logs the cause (address in use...) and raises SystemExit; say what failed instead.
-                    with contextlib.suppress(SystemExit):
-                        server_task.result()
-                    raise OSError(f"HTTP server could not listen on {cfg.http.host}:{cfg.http.port}")
+                    server_task.result()  # re-raises why uvicorn could not start
+                    raise OSError(f"HTTP server stopped during start-up on {cfg.http.host}:{cfg.http.port}")
                 await asyncio.sleep(0.01)
             log.info("REST API on http://%s:%s  (robot %r, link %s)", cfg.http.host, self.http_port, cfg.robot,
                      cfg.link.url)
@@ -253,6 +251,16 @@ class Daemon:
             self.server.should_exit = True
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(server_task, timeout=5.0)
+
+    async def _serve_http(self) -> None:
+        assert self.server is not None
+        try:
+            await self.server.serve()
+        except SystemExit:
+            # uvicorn logs the cause (address in use...) and exits; a SystemExit in a task would end the event
+            # loop at once, skipping the clean stop. Make it an ordinary start-up error.
+            cfg = self.config.http
+            raise OSError(f"HTTP server could not listen on {cfg.host}:{cfg.port}") from None
 
     async def _wait_link_known(self, controller: Controller, timeout: float = 3.0) -> None:
         deadline = time.monotonic() + timeout

@@ -374,6 +374,7 @@ def test_no_ready_when_the_http_port_is_taken(serve: Callable[..., Served], sim:
     assert rc != 2, "exit status 2 tells systemd not to restart; a busy port may free up"
     assert not any("READY" in f for _, f in d.notify.messages)
     assert "address already in use" in d.stderr().lower()
+    assert rc == 1 and "cannot start: HTTP server could not listen on" in d.stderr(), "our own words, in the journal"
 
 
 def test_a_stalled_control_loop_stops_the_pings(serve: Callable[..., Served], sim: TcpSimulator,
