@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import json
 import queue
+import signal
 import sys
 import threading
 import time
@@ -126,10 +127,16 @@ def run(args: argparse.Namespace, *, out: TextIO | None = None) -> int:
             lines.put_nowait((kind, sample.payload.to_bytes()))
 
     printed = 0
+    # Ctrl-C sets a flag instead of raising KeyboardInterrupt wherever the main thread happens to be: raised
+    # inside the queue's lock handling it could leave that lock held, and Zenoh's callback thread, blocked on it,
+    # would then keep session.close() waiting for ever.
+    interrupted = threading.Event()
+    previous = _on_sigint(interrupted)
+    subscribers: list[Any] = []
     try:
-        session.declare_subscriber(keys[0], lambda s: enqueue("state", s))
-        session.declare_subscriber(keys[1], lambda s: enqueue("event", s))
-        while args.count is None or printed < args.count:
+        subscribers.append(session.declare_subscriber(keys[0], lambda s: enqueue("state", s)))
+        subscribers.append(session.declare_subscriber(keys[1], lambda s: enqueue("event", s)))
+        while (args.count is None or printed < args.count) and not interrupted.is_set():
             try:
                 kind, payload = lines.get(timeout=_POLL_S)
             except queue.Empty:
@@ -145,9 +152,23 @@ def run(args: argparse.Namespace, *, out: TextIO | None = None) -> int:
                 text = format_sample(d) if kind == "state" else format_event(d)
             print(text, file=out, flush=True)
             printed += 1
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # Ctrl-C before the handler was in place, or where signals cannot be handled
         pass
     finally:
-        # Closing the session undeclares both subscribers and ends Zenoh's callback threads.
+        _restore_sigint(previous)
+        with contextlib.suppress(zenoh.ZError):
+            for subscriber in subscribers:
+                subscriber.undeclare()  # type: ignore[no-untyped-call]
         session.close()  # type: ignore[no-untyped-call]
     return 0
+
+
+def _on_sigint(flag: threading.Event) -> Any:
+    if threading.current_thread() is not threading.main_thread():
+        return None  # only the main thread may install handlers (e.g. `run` called from a test's thread)
+    return signal.signal(signal.SIGINT, lambda _sig, _frame: flag.set())
+
+
+def _restore_sigint(previous: Any) -> None:
+    if previous is not None:
+        signal.signal(signal.SIGINT, previous)
