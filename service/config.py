@@ -66,6 +66,11 @@ class LoopSection(_Section):
     tracking_error_time_s: float = Field(0.2, gt=0, description="how long the error may exceed it before a fault, s")
     stale_periods: float = Field(3, gt=0, description="no STATE for this many periods: fault (stale MCU)")
     stale_min_ms: float = Field(50.0, gt=0, description="but never less than this, ms (host scheduling noise)")
+    realtime_priority: int = Field(
+        0, ge=0, le=99,
+        description="SCHED_FIFO priority of the control core's thread, 1-99; 0 = normal scheduling "
+        "(needs LimitRTPRIO or CAP_SYS_NICE: see docs/deploy.md)",
+    )
 
     @model_validator(mode="after")
     def _watchdog_covers_two_periods(self) -> LoopSection:

@@ -13,6 +13,7 @@ any loop: they hop over with `run_coroutine_threadsafe`. Listeners are then call
 from __future__ import annotations
 
 import asyncio
+import concurrent.futures
 import contextlib
 import logging
 import math
@@ -126,6 +127,11 @@ class _Command:
         return all(a is b for a, b in zip(self.basis, basis, strict=True))
 
 
+def _normal_priority() -> None:
+    with contextlib.suppress(OSError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
 class HandshakeError(ConnectionError):
     """The MCU did not answer HELLO/CONFIG as the protocol says."""
 
@@ -231,6 +237,14 @@ class Controller:
                                 fifo_priority, exc)
             loop = asyncio.new_event_loop()
             asyncio.set_event_loop(loop)
+            if fifo_priority is not None:
+                # Threads inherit their creator's policy: without this, the executor that plans goals (and opens
+                # serial ports) would run at real-time priority too, and a long plan could starve everything else.
+                loop.set_default_executor(
+                    concurrent.futures.ThreadPoolExecutor(
+                        max_workers=2, thread_name_prefix=f"hexapod-{self.robot}-worker", initializer=_normal_priority
+                    )
+                )
             self._loop = loop
             self._supervisor = loop.create_task(self._supervise(), name=f"hexapod-{self.robot}-link")
             started.set()

@@ -223,7 +223,9 @@ class Daemon:
         own_thread, switch_interval = core_layout()
         if switch_interval is not None:
             sys.setswitchinterval(switch_interval)
-        await controller.start(own_thread=own_thread, fifo_priority=core_fifo_priority() if own_thread else None)
+        # The environment variable is the benchmark's override; the configuration is the setting.
+        fifo = core_fifo_priority() or cfg.loop.realtime_priority or None
+        await controller.start(own_thread=own_thread, fifo_priority=fifo if own_thread else None)
         log.info("control core on %s (GIL switch interval %.2f ms)",
                  "its own thread" if own_thread else "the HTTP event loop", sys.getswitchinterval() * 1e3)
         server_task = asyncio.create_task(self._serve_http(), name="http")

@@ -7,8 +7,10 @@ the MCU clock they are sampled on (`mcu_time_us`), and compared with the configu
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
+import os
 import queue
 import subprocess
 import sys
@@ -63,11 +65,11 @@ class Served:
         return self.log.read_text(errors="replace")
 
 
-def serve(tmp_path: Path, robot: str, *, connect: str | None = None) -> Served:
+def serve(tmp_path: Path, robot: str, *, connect: str | None = None, loop_config: str = "") -> Served:
     http_port, zenoh_port = free_port(), free_port()
     log = tmp_path / f"{robot}.log"
     config = tmp_path / f"{robot}.toml"
-    config.write_text(LOADED_MACHINE_CONFIG)
+    config.write_text(LOADED_MACHINE_CONFIG + loop_config)
     argv = [sys.executable, "-m", "service.cli", "serve", "--config", str(config), "--robot", robot,
             "--rate", str(RATE_HZ),
             "--http", f"127.0.0.1:{http_port}", "--zenoh-listen", endpoint(zenoh_port)]
@@ -278,3 +280,35 @@ def test_two_daemons_on_one_zenoh_network_stay_apart(
         payloads = [json.loads(r.ok.payload.to_bytes()) for r in replies if r.ok is not None]
         assert payloads and {p["robot"] for p in payloads} == {robot}
 
+
+
+def can_use_fifo() -> bool:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except (PermissionError, OSError):
+        return False
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    return True
+
+
+@pytest.mark.skipif(not can_use_fifo(), reason="this user may not use SCHED_FIFO (needs RLIMIT_RTPRIO or root)")
+def test_realtime_priority_puts_only_the_control_core_under_fifo(tmp_path: Path, daemons: list[Served]) -> None:
+    alpha = serve(tmp_path, "alpha", loop_config="realtime_priority = 7\n")
+    daemons.append(alpha)
+    tasks = Path(f"/proc/{alpha.proc.pid}/task")
+
+    def fifo_threads() -> dict[int, int]:
+        out = {}
+        for task in tasks.iterdir():
+            with contextlib.suppress(ProcessLookupError):  # a thread may end while we look
+                if os.sched_getscheduler(int(task.name)) == os.SCHED_FIFO:
+                    out[int(task.name)] = os.sched_getparam(int(task.name)).sched_priority
+        return out
+
+    before = fifo_threads()
+    assert list(before.values()) == [7] and alpha.proc.pid not in before, "the core alone, the HTTP side not"
+    # Planning a goal runs on a worker thread the core starts: it must not inherit the real-time policy.
+    assert alpha.request("POST", "/v1/enable")[0] == 200
+    _, state = alpha.request("GET", "/v1/state")
+    assert alpha.request("POST", "/v1/goal", {"pose": offset(state["commanded"]["pose"], z=3.0)})[0] == 202
+    assert fifo_threads() == before
