@@ -26,7 +26,9 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy --strict kinematics protocol
 
 bench: $(STAMP)
-	@for b in bench/*.py; do echo "== $$b"; $(PY) $$b || exit 1; done
+	@# -P: bench/ must not come first on sys.path, where bench/kinematics.py and bench/protocol.py would shadow
+	@# the packages they measure.
+	@for b in bench/*.py; do echo "== $$b"; $(PY) -P $$b || exit 1; done
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis build *.egg-info

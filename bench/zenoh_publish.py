@@ -14,6 +14,12 @@ import subprocess
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
+
+# Run as `python bench/zenoh_publish.py`, bench/ comes first on sys.path and bench/kinematics.py would shadow the
+# package (`make bench` runs with -P instead).
+if sys.path and Path(sys.path[0]).resolve() == Path(__file__).resolve().parent:
+    sys.path[0] = str(Path(__file__).resolve().parents[1])
 
 from kinematics import Pose
 from service.bus import StateBus, open_session, zenoh_config
