@@ -90,8 +90,8 @@ def state_values() -> tuple[int, ...]:
     return (s.mcu_time_us, s.last_setpoint_seq, *s.adc, int(s.enabled) | int(s.watchdog_tripped) << 1, int(s.fault))
 
 
-def encode_ours(message: Message) -> Callable[[], object]:
-    encode = Encoder().encode
+def encode_ours(encoder: Encoder | TextEncoder, message: Message) -> Callable[[], object]:
+    encode = encoder.encode
 
     def run() -> None:
         for seq in range(FRAMES):
@@ -116,14 +116,13 @@ def encode_naive(message: Message) -> Callable[[], object]:
     return run
 
 
-def binary_stream(message: Message) -> bytes:
-    encoder = Encoder()
+def encoded_stream(encoder: Encoder | TextEncoder, message: Message) -> bytes:
     return b"".join(encoder.encode(message, seq) for seq in range(FRAMES))
 
 
-def decode_ours(stream: bytes) -> Callable[[], object]:
+def decode_ours(make_decoder: Callable[[], Decoder | TextDecoder], stream: bytes) -> Callable[[], object]:
     def run() -> None:
-        decoder = Decoder()
+        decoder = make_decoder()
         decoder.feed(stream)
         count = sum(1 for _ in decoder)
         assert count == FRAMES, count
@@ -176,15 +175,6 @@ def state_from(f: tuple[int, ...]) -> Message:
 
 # --- text --------------------------------------------------------------------------------------------------
 
-def text_encode_ours(message: Message) -> Callable[[], object]:
-    encode = TextEncoder().encode
-
-    def run() -> None:
-        for seq in range(FRAMES):
-            encode(message, seq)
-    return run
-
-
 def text_encode_naive(tag: str, words: Callable[[], list[str]]) -> Callable[[], object]:
     # The obvious code: format the fields, join, XOR, newline (no range checks, no exact quantisation).
     def run() -> None:
@@ -202,20 +192,6 @@ def state_words() -> list[str]:
     s = STATE
     status = int(s.enabled) | int(s.watchdog_tripped) << 1
     return [*map(str, s.adc), str(status), str(int(s.fault)), str(s.mcu_time_us), str(s.last_setpoint_seq)]
-
-
-def text_stream(message: Message) -> bytes:
-    encoder = TextEncoder()
-    return b"".join(encoder.encode(message, seq) for seq in range(FRAMES))
-
-
-def text_decode_ours(stream: bytes) -> Callable[[], object]:
-    def run() -> None:
-        decoder = TextDecoder(require_checksum=True)
-        decoder.feed(stream)
-        count = sum(1 for _ in decoder)
-        assert count == FRAMES, count
-    return run
 
 
 def text_decode_naive(stream: bytes, build: Callable[[list[str]], Message]) -> Callable[[], object]:
@@ -251,26 +227,32 @@ def with_nan(pair: list[float]) -> list[float]:
 
 def throughput_table() -> list[tuple[str, str, float, float, float]]:
     """(mode, what, ours, floor, naive) in frames/s; floor is nan where it has no text counterpart."""
-    sp_stream, st_stream = binary_stream(SETPOINT), binary_stream(STATE)
-    sp_text, st_text = text_stream(SETPOINT), text_stream(STATE)
+    sp_stream, st_stream = encoded_stream(Encoder(), SETPOINT), encoded_stream(Encoder(), STATE)
+    sp_text, st_text = encoded_stream(TextEncoder(), SETPOINT), encoded_stream(TextEncoder(), STATE)
+
+    def text_decoder() -> TextDecoder:
+        return TextDecoder(require_checksum=True)
+
     rows = [
         ("binary", "encode SETPOINT", *frames_per_s(
-            encode_ours(SETPOINT), encode_floor(_SETPOINT_PAYLOAD, setpoint_counts(), SETPOINT.TYPE),
+            encode_ours(Encoder(), SETPOINT), encode_floor(_SETPOINT_PAYLOAD, setpoint_counts(), SETPOINT.TYPE),
             encode_naive(SETPOINT))),
         ("binary", "encode STATE", *frames_per_s(
-            encode_ours(STATE), encode_floor(_STATE_PAYLOAD, state_values(), STATE.TYPE), encode_naive(STATE))),
+            encode_ours(Encoder(), STATE), encode_floor(_STATE_PAYLOAD, state_values(), STATE.TYPE),
+            encode_naive(STATE))),
         ("binary", "decode SETPOINT", *frames_per_s(
-            decode_ours(sp_stream), decode_floor(SETPOINT, _SETPOINT_PAYLOAD), decode_naive(sp_stream, setpoint_from))),
+            decode_ours(Decoder, sp_stream), decode_floor(SETPOINT, _SETPOINT_PAYLOAD),
+            decode_naive(sp_stream, setpoint_from))),
         ("binary", "decode STATE", *frames_per_s(
-            decode_ours(st_stream), decode_floor(STATE, _STATE_PAYLOAD), decode_naive(st_stream, state_from))),
+            decode_ours(Decoder, st_stream), decode_floor(STATE, _STATE_PAYLOAD), decode_naive(st_stream, state_from))),
         ("text", "encode SETPOINT", *with_nan(frames_per_s(
-            text_encode_ours(SETPOINT), text_encode_naive("S", setpoint_words)))),
+            encode_ours(TextEncoder(), SETPOINT), text_encode_naive("S", setpoint_words)))),
         ("text", "encode STATE", *with_nan(frames_per_s(
-            text_encode_ours(STATE), text_encode_naive("M", state_words)))),
+            encode_ours(TextEncoder(), STATE), text_encode_naive("M", state_words)))),
         ("text", "decode SETPOINT", *with_nan(frames_per_s(
-            text_decode_ours(sp_text), text_decode_naive(sp_text, setpoint_from_words)))),
+            decode_ours(text_decoder, sp_text), text_decode_naive(sp_text, setpoint_from_words)))),
         ("text", "decode STATE", *with_nan(frames_per_s(
-            text_decode_ours(st_text), text_decode_naive(st_text, state_from_words)))),
+            decode_ours(text_decoder, st_text), text_decode_naive(st_text, state_from_words)))),
     ]
     return rows
 
