@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import strategies as st
 
-from kinematics import Geometry, Pose
+from kinematics import Geometry, Pose, UnreachablePose, inverse
 
 DATA = Path(__file__).resolve().parent.parent / "data"
 
@@ -105,3 +105,16 @@ def pose_offsets() -> st.SearchStrategy[tuple[float, ...]]:
 
 def offset_pose(home: Pose, offset: tuple[float, ...]) -> Pose:
     return Pose.from_xyzrpy(*(home.xyzrpy() + np.asarray(offset)))
+
+
+def assert_batch_matches_single_poses(geometry: Geometry, poses: np.ndarray, joints: np.ndarray,
+                                      reachable: np.ndarray) -> None:
+    """`inverse_batch`'s answer, row by row, against `inverse` on each pose: same joints, same reachability."""
+    for xyzrpy, row, ok in zip(poses, joints, reachable, strict=True):
+        try:
+            expected = inverse(geometry, Pose.from_xyzrpy(*xyzrpy)).joints
+        except UnreachablePose:
+            assert not ok
+            continue
+        assert ok
+        np.testing.assert_allclose(row, expected, atol=1e-12, rtol=0)

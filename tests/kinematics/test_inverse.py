@@ -10,7 +10,13 @@ import pytest
 
 from kinematics import Geometry, KinematicsError, Pose, PoseError, UnreachablePose, inverse, inverse_batch
 
-from .conftest import DEFAULT_MAPPING, platform_joints_in_base, random_poses, rod_end
+from .conftest import (
+    DEFAULT_MAPPING,
+    assert_batch_matches_single_poses,
+    platform_joints_in_base,
+    random_poses,
+    rod_end,
+)
 
 
 def test_closed_form_puts_every_rod_end_on_its_platform_joint(geometry: Geometry) -> None:
@@ -182,14 +188,7 @@ def test_batch_matches_single_poses_including_unreachable_rows(geometry: Geometr
     joints, reachable = inverse_batch(geometry, poses)
     assert joints.shape == (300, 6, 3) and reachable.shape == (300,)
     assert 0 < reachable.sum() < 300
-    for xyzrpy, row, ok in zip(poses, joints, reachable, strict=True):
-        try:
-            expected = inverse(geometry, Pose.from_xyzrpy(*xyzrpy)).joints
-        except UnreachablePose:
-            assert not ok
-            continue
-        assert ok
-        np.testing.assert_allclose(row, expected, atol=1e-12, rtol=0)
+    assert_batch_matches_single_poses(geometry, poses, joints, reachable)
 
 
 def test_batch_marks_arms_that_cannot_reach_with_nan(geometry: Geometry) -> None:

@@ -10,7 +10,14 @@ from hypothesis import strategies as st
 
 from kinematics import Geometry, Pose, UnreachablePose, forward, inverse, inverse_batch
 
-from .conftest import calibrated_mappings, offset_pose, platform_joints_in_base, pose_offsets, rod_end
+from .conftest import (
+    assert_batch_matches_single_poses,
+    calibrated_mappings,
+    offset_pose,
+    platform_joints_in_base,
+    pose_offsets,
+    rod_end,
+)
 
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 BRANCHES = st.sampled_from([-1, 1])
@@ -83,14 +90,7 @@ def test_batch_agrees_with_single_poses(case: tuple[Geometry, Pose], seed: int) 
     rng = np.random.default_rng(seed)
     poses = pose.xyzrpy() + rng.uniform(-1, 1, (8, 6)) * [0.01, 0.01, 0.01, 0.05, 0.05, 0.05]
     joints, reachable = inverse_batch(geometry, poses)
-    for row, ok, xyzrpy in zip(joints, reachable, poses, strict=True):
-        try:
-            expected = inverse(geometry, Pose.from_xyzrpy(*xyzrpy)).joints
-        except UnreachablePose:
-            assert not ok
-            continue
-        assert ok
-        np.testing.assert_allclose(row, expected, atol=1e-12, rtol=0)
+    assert_batch_matches_single_poses(geometry, poses, joints, reachable)
 
 
 @SETTINGS
