@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 import queue
-import socket
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -24,18 +23,9 @@ from service.model import (
     PoseReading,
     StateSnapshot,
 )
+from tests.net import endpoint, free_port
 
 WAIT_S = 20.0  # generous: a loaded 2-core CI machine can take seconds to route a first declaration
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def endpoint(port: int) -> str:
-    return f"tcp/127.0.0.1:{port}"
 
 
 @pytest.fixture

@@ -18,12 +18,11 @@ from tests.bus.conftest import (
     MEASURED_XYZRPY,
     WAIT_S,
     Collector,
-    endpoint,
     event,
-    free_port,
     snapshot,
     wait_until,
 )
+from tests.net import endpoint, free_port
 
 
 def expected_pose(xyzrpy: tuple[float, ...]) -> dict[str, float]:

@@ -15,7 +15,7 @@ from service.bus import (
     state_key,
     zenoh_config,
 )
-from tests.bus.conftest import endpoint, free_port
+from tests.net import endpoint, free_port
 
 
 def test_defaults_are_peer_on_loopback_7447_without_multicast() -> None:

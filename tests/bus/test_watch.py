@@ -18,7 +18,8 @@ import zenoh
 from service.bus import StateBus, add_parser, format_event, format_sample, run
 from service.bus._watch import RateLimiter
 from service.model import EventKind, Mode
-from tests.bus.conftest import endpoint, event, free_port, snapshot
+from tests.bus.conftest import event, snapshot
+from tests.net import endpoint, free_port
 
 
 def parse(argv: list[str]) -> argparse.Namespace:

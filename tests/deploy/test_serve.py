@@ -31,6 +31,7 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from protocol import Decoder
 from service.sim import TcpSimulator
+from tests.net import free_port
 
 REPO = Path(__file__).resolve().parents[2]
 UNIT = REPO / "deploy" / "hexapod.service"
@@ -54,12 +55,6 @@ def unit_environment() -> dict[str, str]:
     """The variables the shipped unit's Environment= lines set."""
     pairs = re.findall(r"^Environment=(\w+)=(\S*)\s*$", UNIT.read_text(), re.MULTILINE)
     return dict(pairs)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def eventually(fn: Callable[[], T | None], timeout: float, what: str) -> T:

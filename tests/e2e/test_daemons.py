@@ -28,7 +28,7 @@ import zenoh
 from scipy.spatial.transform import Rotation
 
 from service.bus import open_session, zenoh_config
-from tests.bus.conftest import endpoint, free_port
+from tests.net import endpoint, free_port
 
 START_TIMEOUT_S = 60.0  # a 2-core CI box importing scipy, zenoh and fastapi twice at once is slow
 # The daemon's default limits (service.trajectory.MotionLimits), in the units the samples carry.
