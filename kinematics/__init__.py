@@ -1,6 +1,7 @@
 """Kinematics of the 6-RSS rotary parallel robot: geometry, poses, inverse and forward kinematics.
 
-Pure numpy/scipy, SI units (metres, radians) throughout; geometry files are millimetres and degrees.
+numpy/scipy math, the per-call solvers compiled by numba (``_compiled``); SI units (metres, radians) throughout;
+geometry files are millimetres and degrees.
 """
 
 from ._errors import ForwardKinematicsDiverged, GeometryError, KinematicsError, PoseError, UnreachablePose

@@ -104,13 +104,11 @@ class Geometry:
     # [a (6), b (6), c (6)] = _plane_map @ flat + _plane_offset: one matrix product per IK call.
     _plane_map: FloatArray = field(init=False, repr=False)
     _plane_offset: FloatArray = field(init=False, repr=False)
-    # Python floats: comparing against numpy scalars costs a microsecond per control tick.
-    _drive_limits_floats: tuple[float, float] = field(init=False, repr=False)
-    # Per arm (l1, l2, l1² − l2², 2·l1, branch) as Python floats: the per-tick IK loops over the arms in
-    # scalar math, which on six elements beats numpy's per-call overhead several times over.
-    _arm_floats: tuple[tuple[float, float, float, float, float], ...] = field(init=False, repr=False)
-    # Per arm (p_x, p_y, D_x, D_y, D_z, u_x, u_y, l1, l2, l2²/2) as Python floats, for forward() likewise.
-    _fk_floats: tuple[tuple[float, ...], ...] = field(init=False, repr=False)
+    # Packed per-arm parameters for the compiled solvers (kinematics/_compiled.py), read-only:
+    # (l1, l2, l1² − l2², 2·l1, branch) for inverse kinematics and
+    # (p_x, p_y, D_x, D_y, D_z, u_x, u_y, l1, l2, l2²/2) for forward kinematics, one row per arm.
+    _arm_params: FloatArray = field(init=False, repr=False)
+    _fk_params: FloatArray = field(init=False, repr=False)
     _shortest_rod: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -140,12 +138,9 @@ class Geometry:
                 "drive_limits",
             )
         object.__setattr__(self, "drive_limits", _readonly(limits))
-        object.__setattr__(self, "_drive_limits_floats", (float(limits[0]), float(limits[1])))
-
-        object.__setattr__(self, "_arm_floats", tuple(
-            (l1, l2, l1 * l1 - l2 * l2, 2.0 * l1, float(branch))
-            for l1, l2, branch in zip(self.crank_length.tolist(), self.rod_length.tolist(),
-                                      self.crank_branch.tolist(), strict=True)))
+        l1, l2 = self.crank_length, self.rod_length
+        object.__setattr__(self, "_arm_params", _readonly(np.column_stack(
+            (l1, l2, l1 * l1 - l2 * l2, 2.0 * l1, self.crank_branch.astype(np.float64)))))
         xi, phi, zeta = self.drive_angles, self.crank_directions, self.platform_joint_angles
         zeros = np.zeros(ARMS)
         object.__setattr__(self, "drive_positions", _readonly(
@@ -154,11 +149,8 @@ class Geometry:
         object.__setattr__(self, "crank_v", _readonly(np.column_stack((-np.sin(phi), np.cos(phi), zeros))))
         object.__setattr__(self, "platform_joints", _readonly(np.column_stack(
             (self.platform_radius * np.cos(zeta), self.platform_radius * np.sin(zeta), zeros))))
-        object.__setattr__(self, "_fk_floats", tuple(
-            (*joint[:2], *drive, *u[:2], l1, l2, 0.5 * l2 * l2)
-            for joint, drive, u, l1, l2 in zip(self.platform_joints.tolist(), self.drive_positions.tolist(),
-                                               self.crank_u.tolist(), self.crank_length.tolist(),
-                                               self.rod_length.tolist(), strict=True)))
+        object.__setattr__(self, "_fk_params", _readonly(np.column_stack(
+            (self.platform_joints[:, :2], self.drive_positions, self.crank_u[:, :2], l1, l2, 0.5 * l2 * l2))))
         object.__setattr__(self, "_shortest_rod", float(self.rod_length.min()))
         plane_map = np.zeros((3 * ARMS, 12))
         plane_offset = np.zeros(3 * ARMS)

@@ -123,6 +123,21 @@ class Pose:
         object.__setattr__(self, "rpy", rpy)
 
     @classmethod
+    def _from_buffer(cls, buffer: FloatArray) -> Pose:
+        """From ``[R row-major (9), P (3), roll, pitch, yaw, ...]`` as the compiled solvers write it, unchecked.
+
+        Takes views of ``buffer``, which must be read-only already: it saves the trigonometry and copies
+        of :meth:`from_xyzrpy` on the forward kinematics' every call.
+        """
+        pose = object.__new__(cls)
+        flat, rpy = buffer[:12], buffer[12:15]
+        object.__setattr__(pose, "_flat", flat)
+        object.__setattr__(pose, "rotation", flat[:9].reshape(3, 3))
+        object.__setattr__(pose, "position", flat[9:])
+        object.__setattr__(pose, "rpy", rpy)
+        return pose
+
+    @classmethod
     def from_xyzrpy(cls, x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> Pose:
         """Pose from a position in metres and roll, pitch, yaw in radians (R = Rz(yaw)·Ry(pitch)·Rx(roll)).
 

@@ -1,0 +1,283 @@
+"""The per-call solvers, compiled by numba: forward Newton, the closed form, warm Newton and the batch.
+
+Why compiled: on six arms every numpy call costs more than its arithmetic, and in scalar CPython each
+arm-step of Newton costs ~0.7 µs of interpreter time; the benchmark's targets (docs/performance.md) leave
+a few microseconds per call. The kernels are the same scalar loops the Python code had, compiled once
+per install (``cache=True``: numba keeps the machine code beside this file, or under ``NUMBA_CACHE_DIR``)
+and eagerly, at import, from explicit signatures: a control tick never waits for the compiler.
+
+Conventions: kernels take the geometry's packed parameter arrays (see ``Geometry``) and the pose's flat
+``[R row-major (9), P (3)]`` buffer, write results into arrays the caller allocates, and report failure
+by return code. The Python functions in ``_forward`` and ``_inverse`` check arguments and raise the
+public exceptions; nothing here raises for bad numbers (numba's numpy error model: 1/0 is inf, not
+ZeroDivisionError), except LAPACK's singular-matrix ``numpy.linalg.LinAlgError`` in :func:`forward_solve`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+import numba
+import numpy as np
+from numba import types
+
+from ._types import BoolArray, FloatArray
+
+__all__ = [
+    "FORWARD_CONVERGED",
+    "FORWARD_DIVERGED",
+    "FORWARD_FAR",
+    "forward_solve", "inverse_batch_solve", "inverse_closed", "inverse_newton"]
+
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+_vector = types.Array(types.float64, 1, "C")
+_matrix = types.Array(types.float64, 2, "C")
+_stack = types.Array(types.float64, 3, "C")
+_flags = types.Array(types.boolean, 1, "C")
+# Geometry's and Pose's arrays are read-only, which numba types apart from writable ones.
+_vector_ro = types.Array(types.float64, 1, "C", readonly=True)
+_matrix_ro = types.Array(types.float64, 2, "C", readonly=True)
+
+_tuple: Any = types.Tuple  # a class numba leaves unannotated, which mypy --strict would not let us call
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
+
+def _compile(signature: Any) -> Callable[[_F], _F]:
+    """numba.njit with a signature (compiled at import), cached on disk where numba can write."""
+
+    def decorate(function: _F) -> _F:
+        try:
+            compiled = numba.njit(signature, cache=True, error_model="numpy")(function)
+        except RuntimeError:  # numba has nowhere to write its cache: compile in this process only
+            compiled = numba.njit(signature, error_model="numpy")(function)
+        return cast(_F, compiled)
+
+    return decorate
+
+
+def _inline(function: _F) -> _F:
+    """A helper the kernels call; compiled into each caller, not on its own."""
+    return cast(_F, numba.njit(inline="always", error_model="numpy")(function))
+
+
+@_inline
+def _plane(plane_map: FloatArray, plane_offset: FloatArray, flat: FloatArray, arm: int) -> tuple[float, float, float]:
+    """Arm ``arm``'s platform joint in its crank frame, (a, b, c) = rows arm, 6 + arm, 12 + arm of the map."""
+    a, b, c = plane_offset[arm], plane_offset[6 + arm], plane_offset[12 + arm]
+    for col in range(12):
+        value = flat[col]
+        a += plane_map[arm, col] * value
+        b += plane_map[6 + arm, col] * value
+        c += plane_map[12 + arm, col] * value
+    return a, b, c
+
+
+@_inline
+def _closed_arm(a: float, b: float, c: float, params: FloatArray) -> tuple[float, float, float]:
+    """One arm's closed form (see ``_inverse``); θ1 wrapped into [−π, π]; NaN everywhere if it cannot reach.
+
+    From (a − l1 cos θ1)² + (c − l1 sin θ1)² = (l2 cos θ3)² = l2² − b²:
+    a cos θ1 + c sin θ1 = K = (ρ² + l1² − l2² + b²) / (2 l1), with ρ = |(a, c)|, so
+    θ1 = atan2(c, a) + branch · acos(K/ρ); the rod's in-plane direction seen from the crank gives
+    θ2 = atan2(−branch · √(ρ² − K²), K − l1) without cos θ1 and sin θ1.
+    """
+    l1, l2, l1_sq_minus_l2_sq, two_l1, branch = params[0], params[1], params[2], params[3], params[4]
+    rho_sq = a * a + c * c
+    k = (rho_sq + b * b + l1_sq_minus_l2_sq) / two_l1
+    gap = rho_sq - k * k  # ρ² − K²: the arm reaches iff |K/ρ| ≤ 1
+    if not (gap >= 0.0 and rho_sq > 0.0):
+        return math.nan, math.nan, math.nan
+    # Clamped: at |K/ρ| = 1, rounding can put the quotient a hair beyond 1 while ρ² − K² is still ≥ 0.
+    ratio = min(1.0, max(-1.0, k / math.sqrt(rho_sq)))
+    theta1 = math.atan2(c, a) + branch * math.acos(ratio)
+    if theta1 > _PI:  # atan2 ± acos is in [−2π, 2π]: one turn off at most
+        theta1 -= _TWO_PI
+    elif theta1 < -_PI:
+        theta1 += _TWO_PI
+    return theta1, math.atan2(-branch * math.sqrt(gap), k - l1), math.asin(b / l2)
+
+
+@_inline
+def _rotation(roll: float, pitch: float, yaw: float, out: FloatArray) -> None:
+    """R = Rz(yaw)·Ry(pitch)·Rx(roll), row-major, into out[0:9]."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    out[0], out[1], out[2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    out[3], out[4], out[5] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
+    out[6], out[7], out[8] = -sp, cp * sr, cp * cr
+
+
+@_compile(types.int64(_matrix_ro, _vector_ro, _matrix_ro, _vector_ro, _vector_ro, _matrix))
+def inverse_closed(
+    plane_map: FloatArray, plane_offset: FloatArray, arm_params: FloatArray, limits: FloatArray,
+    flat: FloatArray, joints: FloatArray,
+) -> int:
+    """The closed form for one pose into ``joints`` (6, 3); −1, or the first arm that fails (reach or limit)."""
+    lo, hi = limits[0], limits[1]
+    for arm in range(6):
+        a, b, c = _plane(plane_map, plane_offset, flat, arm)
+        theta1, theta2, theta3 = _closed_arm(a, b, c, arm_params[arm])
+        if not lo <= theta1 <= hi:  # NaN too
+            return arm
+        joints[arm, 0], joints[arm, 1], joints[arm, 2] = theta1, theta2, theta3
+    return -1
+
+
+@_compile(types.int64(_matrix_ro, _vector_ro, _matrix_ro, _vector_ro, _vector_ro, _matrix, types.float64,
+                      types.int64, _matrix))
+def inverse_newton(
+    plane_map: FloatArray, plane_offset: FloatArray, arm_params: FloatArray, limits: FloatArray,
+    flat: FloatArray, seed: FloatArray, stop_sq: float, max_iterations: int, joints: FloatArray,
+) -> int:
+    """Newton–Raphson from ``seed`` (6, 3) on each arm's equations into ``joints``; the most steps, or −1.
+
+    −1 means the result must not be trusted (no convergence, a singular or huge step, another branch,
+    a folded rod or a drive limit): the caller falls back to the closed form, which names the cause.
+
+    The Jacobian of (a, b, c) in (θ1, θ2, θ3) is block-triangular (b depends on θ3 alone), so each step
+    solves for δθ3 first and then the 2×2 crank-plane block by Cramer's rule: the exact Newton step
+    without a general 3×3 solve. An arm stops once its step δ has δ² ≤ ``stop_sq``.
+    """
+    lo, hi = limits[0], limits[1]
+    most = 0
+    for arm in range(6):
+        a, b, c = _plane(plane_map, plane_offset, flat, arm)
+        l1, l2, branch = arm_params[arm, 0], arm_params[arm, 1], arm_params[arm, 4]
+        t1, t2, t3 = seed[arm, 0], seed[arm, 1], seed[arm, 2]
+        c1 = s1 = c3 = 0.0
+        converged = 0
+        for iteration in range(1, max_iterations + 1):
+            c1, s1 = math.cos(t1), math.sin(t1)
+            cs, ss = math.cos(t1 + t2), math.sin(t1 + t2)
+            c3, s3 = math.cos(t3), math.sin(t3)
+            projected = l2 * c3
+            rod_b = l2 * s3
+            sin2 = ss * c1 - cs * s1  # zero only at a singular step: inf, then NaN, caught below
+            d3 = (b - rod_b) / projected
+            # In-plane rod length after the δθ3 step (first order), so the 2×2 block sees its effect.
+            in_plane = projected - rod_b * d3
+            ra = l1 * c1 + cs * in_plane - a
+            rc = l1 * s1 + ss * in_plane - c
+            d1 = (ra * cs + rc * ss) / (-l1 * sin2)
+            d2 = (s1 * rc + c1 * ra) / (projected * sin2) - d1
+            t1 += d1
+            t2 += d2
+            t3 += d3
+            step_sq = d1 * d1 + d2 * d2 + d3 * d3
+            if step_sq <= stop_sq:
+                converged = iteration
+                break
+            if not step_sq < 1.0:  # also NaN: far from the seed, let the closed form decide
+                return -1
+        if converged == 0:
+            return -1
+        # Newton may land on the other crank branch or fold the rod (cos θ3 < 0): both satisfy the
+        # equations but are not how the robot is built. The sign test is the closed form's branch choice.
+        if branch * (c * c1 - a * s1) >= 0.0 or c3 <= 0.0 or not lo <= t1 <= hi:
+            return -1
+        most = max(most, converged)
+        joints[arm, 0], joints[arm, 1], joints[arm, 2] = t1, t2, t3
+    return most
+
+
+@_compile(types.void(_matrix_ro, _vector_ro, _matrix_ro, _vector_ro, _matrix, _stack, _flags))
+def inverse_batch_solve(
+    plane_map: FloatArray, plane_offset: FloatArray, arm_params: FloatArray, limits: FloatArray,
+    poses: FloatArray, joints: FloatArray, reachable: BoolArray,
+) -> None:
+    """The closed form for (N, 6) poses [x, y, z, roll, pitch, yaw] into ``joints`` (N, 6, 3) and ``reachable``."""
+    lo, hi = limits[0], limits[1]
+    flat = np.empty(12)
+    for n in range(poses.shape[0]):
+        _rotation(poses[n, 3], poses[n, 4], poses[n, 5], flat)
+        flat[9], flat[10], flat[11] = poses[n, 0], poses[n, 1], poses[n, 2]
+        every = True
+        for arm in range(6):
+            a, b, c = _plane(plane_map, plane_offset, flat, arm)
+            theta1, theta2, theta3 = _closed_arm(a, b, c, arm_params[arm])
+            joints[n, arm, 0], joints[n, arm, 1], joints[n, arm, 2] = theta1, theta2, theta3
+            if not lo <= theta1 <= hi:  # NaN too
+                every = False
+        reachable[n] = every
+
+
+FORWARD_CONVERGED, FORWARD_DIVERGED, FORWARD_FAR = 0, 1, 2
+
+
+@_compile(_tuple((types.int64, types.int64, types.float64))(
+    _matrix_ro, _vector, _vector_ro, _vector_ro, types.float64, types.int64, types.float64, types.float64, _vector))
+def forward_solve(
+    fk_params: FloatArray, theta: FloatArray, seed_rpy: FloatArray, seed_flat: FloatArray, tol: float,
+    max_iterations: int, max_distance: float, max_angle: float, out: FloatArray,
+) -> tuple[int, int, float]:
+    """Newton–Raphson on the six rod constraints from the seed pose; (status, steps, largest rod error in m).
+
+    ``fk_params`` rows are (p_x, p_y, D_x, D_y, D_z, u_x, u_y, l1, l2, l2²/2) per arm; ``tol`` bounds every
+    constraint (|n_i|² − l2_i²)/2 (m²/2). Status is FORWARD_DIVERGED when it did not converge (NaN, or
+    ``max_iterations`` steps), FORWARD_FAR when it converged farther from the seed than ``max_distance`` (m)
+    or ``max_angle`` (rad). ``out`` (17,) gets the last iterate as [R row-major (9), P (3), roll, pitch, yaw,
+    distance from the seed (m), angle of Mseedᵀ M (rad)].
+
+    Constraint i is ``(|W_i − C_i|² − l2_i²) / 2`` with W_i = P + M p_i and C_i the crank tip; its gradient
+    is ``[n_i, (M p_i × n_i) E]`` with n_i = W_i − C_i and E the roll-pitch-yaw rate matrix.
+    """
+    tips = np.empty((6, 3))
+    for arm in range(6):
+        reach = fk_params[arm, 7] * math.cos(theta[arm])
+        tips[arm, 0] = fk_params[arm, 2] + reach * fk_params[arm, 5]
+        tips[arm, 1] = fk_params[arm, 3] + reach * fk_params[arm, 6]
+        tips[arm, 2] = fk_params[arm, 4] + fk_params[arm, 7] * math.sin(theta[arm])
+    x, y, z = seed_flat[9], seed_flat[10], seed_flat[11]
+    roll, pitch, yaw = seed_rpy[0], seed_rpy[1], seed_rpy[2]
+    gradient = np.empty((6, 6))
+    constraint = np.empty(6)
+    steps = 0
+    status = FORWARD_CONVERGED
+    while True:
+        _rotation(roll, pitch, yaw, out)
+        r00, r01, r10, r11, r20, r21 = out[0], out[1], out[3], out[4], out[6], out[7]
+        cp, sp, cy, sy = math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+        largest = 0.0
+        for arm in range(6):
+            px, py = fk_params[arm, 0], fk_params[arm, 1]
+            mx, my, mz = r00 * px + r01 * py, r10 * px + r11 * py, r20 * px + r21 * py  # M p_i (p_i has z = 0)
+            nx, ny, nz = mx + x - tips[arm, 0], my + y - tips[arm, 1], mz + z - tips[arm, 2]  # n_i = W_i − C_i
+            value = 0.5 * (nx * nx + ny * ny + nz * nz) - fk_params[arm, 9]
+            constraint[arm] = value
+            if abs(value) > largest or value != value:  # once NaN, it stays NaN
+                largest = abs(value)
+            kx, ky, kz = my * nz - mz * ny, mz * nx - mx * nz, mx * ny - my * nx  # M p_i × n_i
+            gradient[arm, 0], gradient[arm, 1], gradient[arm, 2] = nx, ny, nz
+            gradient[arm, 3] = (kx * cy + ky * sy) * cp - kz * sp
+            gradient[arm, 4] = ky * cy - kx * sy
+            gradient[arm, 5] = kz
+        if largest <= tol:
+            break
+        if steps == max_iterations or largest != largest:
+            status = FORWARD_DIVERGED
+            break
+        step = np.linalg.solve(gradient, constraint)
+        x, y, z = x - step[0], y - step[1], z - step[2]
+        roll, pitch, yaw = roll - step[3], pitch - step[4], yaw - step[5]
+        steps += 1
+    out[9], out[10], out[11], out[12], out[13], out[14] = x, y, z, roll, pitch, yaw
+    dx, dy, dz = x - seed_flat[9], y - seed_flat[10], z - seed_flat[11]
+    out[15] = math.sqrt(dx * dx + dy * dy + dz * dz)
+    trace = 0.0
+    for entry in range(9):
+        trace += seed_flat[entry] * out[entry]
+    out[16] = math.acos(min(1.0, max(-1.0, 0.5 * (trace - 1.0))))  # clipped against rounding
+    residual = 0.0
+    for arm in range(6):
+        error = abs(math.sqrt(max(2.0 * (constraint[arm] + fk_params[arm, 9]), 0.0)) - fk_params[arm, 8])
+        if error > residual or error != error:
+            residual = error
+    if status == FORWARD_CONVERGED and (out[15] > max_distance or out[16] > max_angle):
+        status = FORWARD_FAR
+    return status, steps, residual
