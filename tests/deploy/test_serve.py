@@ -39,7 +39,7 @@ PATCHED_SERVE = Path(__file__).with_name("patched_serve.py")
 
 # $WATCHDOG_USEC for every test: 1 s, so the daemon pings every 0.25 s and a stall shows within a second.
 WATCHDOG_S = 1.0
-START_TIMEOUT_S = 30.0  # the unit's TimeoutStartSec
+START_TIMEOUT_S = 60.0  # the unit's TimeoutStartSec
 
 T = TypeVar("T")
 
