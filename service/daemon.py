@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import math
 import os
@@ -86,6 +87,17 @@ def core_fifo_priority() -> int | None:
     if not 1 <= priority <= 99:
         raise ValueError(f"{FIFO_ENV} must be in 1-99, got {priority}")
     return priority
+
+
+def _freeze_heap() -> None:
+    """Exclude every object alive now from the garbage collector's full collections.
+
+    The modules a daemon imports (numpy, scipy, numba, pydantic, FastAPI, Zenoh) leave ~160 000 objects that
+    live as long as the process; a full collection walks all of them and held the control core for ~100 ms
+    (bench/loop.py: compute max 60–105 ms, a stale-MCU fault at 500 Hz), longer than the 50 ms stale timeout.
+    Frozen, they are never walked again, and a full collection costs what the objects made since cost.
+    """
+    gc.freeze()
 
 
 def _version() -> str:
@@ -225,6 +237,7 @@ class Daemon:
             sys.setswitchinterval(switch_interval)
         # The environment variable is the benchmark's override; the configuration is the setting.
         fifo = core_fifo_priority() or cfg.loop.realtime_priority or None
+        _freeze_heap()
         await controller.start(own_thread=own_thread, fifo_priority=fifo if own_thread else None)
         log.info("control core on %s (GIL switch interval %.2f ms)",
                  "its own thread" if own_thread else "the HTTP event loop", sys.getswitchinterval() * 1e3)
@@ -241,6 +254,7 @@ class Daemon:
             await self._wait_link_known(controller)
             self.notifier.ready(status=f"mode {controller.mode.value}")
             ready_sent = True
+            _freeze_heap()  # again, with what uvicorn imported while starting
             watchdog = asyncio.create_task(self._watchdog(controller), name="sd-watchdog")
             try:
                 await self._stop.wait()
