@@ -133,6 +133,8 @@ do_uninstall() {
     fi
     rm -f "$P$UNIT" "$P$RULE"
     rm -rf "$P$PREFIX"
+    # CacheDirectory=hexapod: numba's machine code for the venv just removed, of no use to anything else.
+    rm -rf "$P/var/cache/hexapod"
     if [[ "$PURGE" == 1 ]]; then
         rm -rf "$P$CONFDIR"
         # StateDirectory=hexapod: what the daemon kept between runs.
@@ -145,7 +147,7 @@ do_uninstall() {
     fi
     if [[ "$LIVE" == 0 ]]; then
         # In a staging root the parent directories were ours; on a real system they belong to the OS.
-        for d in etc/systemd/system etc/systemd etc/udev/rules.d etc/udev opt etc var/lib var; do
+        for d in etc/systemd/system etc/systemd etc/udev/rules.d etc/udev opt etc var/lib var/cache var; do
             rmdir "$P/$d" 2>/dev/null || true
         done
     fi

@@ -107,9 +107,13 @@ def test_install_reinstall_uninstall_purge(checkout: Path, tools: tuple[Path, Pa
     assert tree(root) == before
     assert (cfg.stat().st_ino, cfg.stat().st_mtime_ns) == venv_id
 
+    # What systemd creates for a running service: its state and the cache of compiled kinematics.
+    (root / "var/lib/hexapod").mkdir(parents=True)
+    (root / "var/cache/hexapod/numba").mkdir(parents=True)
+    (root / "var/cache/hexapod/numba/forward_solve.nbi").write_bytes(b"machine code")
     gone = run(checkout, tools, "--uninstall", "--root", str(root))
     assert gone.returncode == 0, gone.stderr
-    assert tree(root) == {"etc", "etc/hexapod", "etc/hexapod/hexapod.toml"}
+    assert tree(root) == {"etc", "etc/hexapod", "etc/hexapod/hexapod.toml", "var", "var/lib", "var/lib/hexapod"}
     assert config.read_text() == 'robot = "left-arm"\n'
 
     again = run(checkout, tools, "--uninstall", "--root", str(root))  # uninstalling twice is fine too
