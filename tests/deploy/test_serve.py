@@ -205,6 +205,8 @@ class WireTap:
                         open_socks += [host, mcu]
                         continue
                     number, src, dst, decoder = key.data
+                    if src.fileno() == -1:  # both ends were readable at once, and the other event closed this pair
+                        continue
                     try:
                         data = src.recv(65536)
                     except OSError:
