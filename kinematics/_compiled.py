@@ -29,7 +29,14 @@ __all__ = [
     "FORWARD_CONVERGED",
     "FORWARD_DIVERGED",
     "FORWARD_FAR",
-    "forward_solve", "inverse_batch_solve", "inverse_closed", "inverse_newton"]
+    "forward_solve",
+    "inverse_batch_solve",
+    "inverse_closed",
+    "inverse_newton",
+    "kernel_input",
+    "pose_buffer",
+    "rotations_solve",
+]
 
 _F = TypeVar("_F", bound=Callable[..., Any])
 
@@ -111,6 +118,30 @@ def _rotation(roll: float, pitch: float, yaw: float, out: FloatArray) -> None:
     out[0], out[1], out[2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
     out[3], out[4], out[5] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
     out[6], out[7], out[8] = -sp, cp * sr, cp * cr
+
+
+def kernel_input(array: FloatArray) -> FloatArray:
+    """``array`` as the kernels' signatures take caller data: C-contiguous and writable (copied if not)."""
+    result: FloatArray = np.require(array, requirements=("C_CONTIGUOUS", "WRITEABLE"))
+    return result
+
+
+@_compile(types.void(types.float64, types.float64, types.float64, types.float64, types.float64, types.float64,
+                     _vector))
+def pose_buffer(x: float, y: float, z: float, roll: float, pitch: float, yaw: float, out: FloatArray) -> None:
+    """A pose as ``Pose`` keeps it, [R row-major (9), P (3), roll, pitch, yaw], into out[0:15].
+
+    The same layout as the first 15 entries :func:`forward_solve` writes.
+    """
+    _rotation(roll, pitch, yaw, out)
+    out[9], out[10], out[11], out[12], out[13], out[14] = x, y, z, roll, pitch, yaw
+
+
+@_compile(types.void(_matrix, _matrix))
+def rotations_solve(rpy: FloatArray, out: FloatArray) -> None:
+    """R = Rz(yaw)·Ry(pitch)·Rx(roll) for (N, 3) angles, row-major, into ``out`` (N, 9)."""
+    for n in range(rpy.shape[0]):
+        _rotation(rpy[n, 0], rpy[n, 1], rpy[n, 2], out[n])
 
 
 @_compile(types.int64(_matrix_ro, _vector_ro, _matrix_ro, _vector_ro, _vector_ro, _matrix))

@@ -18,7 +18,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from ._compiled import inverse_batch_solve, inverse_closed, inverse_newton
+from ._compiled import inverse_batch_solve, inverse_closed, inverse_newton, kernel_input
 from ._errors import PoseError, UnreachablePose
 from ._geometry import ARMS, Geometry
 from ._pose import Pose
@@ -169,5 +169,5 @@ def inverse_batch(geometry: Geometry, xyzrpy: Any) -> tuple[FloatArray, BoolArra
     joints = np.empty((len(poses), ARMS, 3))
     reachable = np.empty(len(poses), dtype=np.bool_)
     inverse_batch_solve(geometry._plane_map, geometry._plane_offset, geometry._arm_params, geometry.drive_limits,
-                        np.require(poses, requirements=("C_CONTIGUOUS", "WRITEABLE")), joints, reachable)
+                        kernel_input(poses), joints, reachable)
     return joints, reachable

@@ -9,28 +9,28 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ._compiled import kernel_input, pose_buffer, rotations_solve
 from ._errors import PoseError
 from ._types import FloatArray
 
 __all__ = ["Pose", "rotation_from_rpy", "rotations_from_rpy"]
 
 
-def _rotation_entries(roll: float, pitch: float, yaw: float) -> list[float]:
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return [
-        cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
-        sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
-        -sp, cp * sr, cp * cr,
-    ]
+def _buffer(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> FloatArray:
+    """A read-only [R row-major (9), P (3), roll, pitch, yaw] buffer, the layout a ``Pose`` is views of."""
+    buffer = np.empty(15)
+    pose_buffer(x, y, z, roll, pitch, yaw, buffer)
+    buffer.flags.writeable = False
+    return buffer
 
 
 def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
     """Rotation matrix R = Rz(yaw) · Ry(pitch) · Rx(roll) (roll, pitch, yaw about the fixed base axes).
 
     Written out rather than through ``scipy.spatial.transform.Rotation.from_euler("xyz", ...)``, which
-    gives the same matrix (the tests check it) but costs ~20 µs: this runs on every control tick.
+    gives the same matrix (the tests check it) but costs ~20 µs. In plain Python, not through the compiled
+    ``pose_buffer`` that poses use: for one matrix on its own, numba's dispatch costs more (2.4 against
+    1.6 µs).
 
     Parameters
     ----------
@@ -42,11 +42,18 @@ def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> FloatArray:
     ndarray, shape (3, 3)
         Maps platform-frame coordinates to base-frame coordinates.
     """
-    return np.array(_rotation_entries(roll, pitch, yaw)).reshape(3, 3)
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array([
+        cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+        sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+        -sp, cp * sr, cp * cr,
+    ]).reshape(3, 3)
 
 
 def rotations_from_rpy(rpy: Any) -> FloatArray:
-    """Rotation matrices R = Rz(yaw) · Ry(pitch) · Rx(roll) for a stack of angles, vectorised.
+    """Rotation matrices R = Rz(yaw) · Ry(pitch) · Rx(roll) for a stack of angles.
 
     Parameters
     ----------
@@ -58,16 +65,10 @@ def rotations_from_rpy(rpy: Any) -> FloatArray:
     ndarray, shape (N, 3, 3)
         Each maps platform-frame coordinates to base-frame coordinates.
     """
-    angles = np.asarray(rpy, dtype=np.float64)
-    cos, sin = np.cos(angles), np.sin(angles)
-    cr, cp, cy = cos.T
-    sr, sp, sy = sin.T
-    rotations: FloatArray = np.stack((
-        cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
-        sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
-        -sp, cp * sr, cp * cr,
-    ), axis=-1).reshape(-1, 3, 3)
-    return rotations
+    angles = kernel_input(np.asarray(rpy, dtype=np.float64).reshape(-1, 3))
+    rotations = np.empty((len(angles), 9))
+    rotations_solve(angles, rotations)
+    return rotations.reshape(-1, 3, 3)
 
 
 def _vector(value: Any, shape: tuple[int, ...], name: str) -> FloatArray:
@@ -110,31 +111,25 @@ class Pose:
     def __post_init__(self) -> None:
         position = _vector(self.position, (3,), "position")
         rpy = _vector(self.rpy, (3,), "rpy")
-        self._fill(*position.tolist(), *rpy.tolist())
+        self._fill(_buffer(*position.tolist(), *rpy.tolist()))
 
-    def _fill(self, x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> None:
-        flat = np.array([*_rotation_entries(roll, pitch, yaw), x, y, z])
-        flat.flags.writeable = False
-        rpy = np.array([roll, pitch, yaw])
-        rpy.flags.writeable = False
+    def _fill(self, buffer: FloatArray) -> None:
+        """Take views of a read-only ``[R row-major (9), P (3), roll, pitch, yaw, ...]`` buffer, unchecked.
+
+        Every pose is built this way, from :func:`_buffer` or straight from the buffer the forward
+        kinematics wrote, which saves redoing its trigonometry.
+        """
+        flat = buffer[:12]
         object.__setattr__(self, "_flat", flat)
         object.__setattr__(self, "rotation", flat[:9].reshape(3, 3))
         object.__setattr__(self, "position", flat[9:])
-        object.__setattr__(self, "rpy", rpy)
+        object.__setattr__(self, "rpy", buffer[12:15])
 
     @classmethod
     def _from_buffer(cls, buffer: FloatArray) -> Pose:
-        """From ``[R row-major (9), P (3), roll, pitch, yaw, ...]`` as the compiled solvers write it, unchecked.
-
-        Takes views of ``buffer``, which must be read-only already: it saves the trigonometry and copies
-        of :meth:`from_xyzrpy` on the forward kinematics' every call.
-        """
+        """A pose on ``buffer`` (see :meth:`_fill`), without validation."""
         pose = object.__new__(cls)
-        flat, rpy = buffer[:12], buffer[12:15]
-        object.__setattr__(pose, "_flat", flat)
-        object.__setattr__(pose, "rotation", flat[:9].reshape(3, 3))
-        object.__setattr__(pose, "position", flat[9:])
-        object.__setattr__(pose, "rpy", rpy)
+        pose._fill(buffer)
         return pose
 
     @classmethod
@@ -153,9 +148,7 @@ class Pose:
             raise PoseError(f"pose coordinates must be numbers, got {(x, y, z, roll, pitch, yaw)!r}") from exc
         if not all(map(math.isfinite, values)):
             raise PoseError(f"pose coordinates must be finite, got {values}")
-        pose = object.__new__(cls)
-        pose._fill(*values)
-        return pose
+        return cls._from_buffer(_buffer(*values))
 
     @classmethod
     def from_rotation_matrix(cls, position: Any, rotation: Any) -> Pose:
