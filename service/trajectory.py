@@ -282,12 +282,6 @@ def _trapezoid(rate_cap: float, accel_up: float, accel_down: float, duration: fl
     return _Profile(((0.0, 0.0, 0.0, accel_up), (t1, s1, rate, 0.0), (t2, s2, rate, -accel_down)), total)
 
 
-def _minimum_duration(rate_cap: float, accel_up: float, accel_down: float) -> float:
-    h = 0.5 / accel_up + 0.5 / accel_down
-    rate = min(rate_cap, 1.0 / math.sqrt(h))
-    return 1.0 / rate + rate * h
-
-
 # ---------------------------------------------------------------------------------------------- trajectory
 
 
