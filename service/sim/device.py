@@ -110,23 +110,19 @@ class SimulatedMCU:
         self._clear_session()
 
     def _clear_session(self) -> None:
+        """Power-on: what HELLO drops, and the fault latch and clock as well."""
         self._time_ns = 0
-        self._handshaken = False
-        self._rate_hz: int | None = None
         self._watchdog_ns = 0
-        self._enabled = False
         self._fault = FaultCode.NONE
-        self._last_setpoint_seq = 0
         self._last_feed_ns = 0
-        self._pending: tuple[npt.NDArray[np.float64], int] | None = None
-        self.servos.power(False)
+        self._drop_session()
 
     def _drop_session(self) -> None:
         """What HELLO does: drives off, no configuration, nothing pending; the fault latch and clock stay."""
         self._handshaken = False
-        self._rate_hz = None
+        self._rate_hz: int | None = None
         self._enabled = False
-        self._pending = None
+        self._pending: tuple[npt.NDArray[np.float64], int] | None = None
         self._last_setpoint_seq = 0
         self.servos.power(False)
 
