@@ -36,7 +36,6 @@ import json
 import math
 import os
 import re
-import socket
 import statistics
 import subprocess
 import sys
@@ -48,9 +47,14 @@ from typing import Any
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-# Run as `python bench/loop.py`, bench/ comes first on sys.path, and bench/protocol.py would shadow the package.
+# The checkout first on sys.path, for tests.net (shared with the test suite); bench/ off it, where
+# `python bench/loop.py` puts it and bench/protocol.py would shadow the package (`make bench` runs with -P).
 if sys.path and Path(sys.path[0]).resolve() == ROOT / "bench":
-    sys.path[0] = str(ROOT)
+    sys.path.pop(0)
+sys.path.insert(0, str(ROOT))
+
+from tests.net import free_port  # noqa: E402
+
 HTTP_LOAD_HZ = 200.0
 LOAD_THREADS = 4
 # Two goals the default robot reaches easily; alternating between them keeps it moving.
@@ -182,12 +186,6 @@ def load_child(port: int, rate: float, seconds: float) -> int:
 
 
 # ---------------------------------------------------------------------------------------------- parent
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
 
 def pct(values: list[float], q: float) -> float:
     if not values:

@@ -9,22 +9,24 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 import subprocess
 import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
-# Run as `python bench/zenoh_publish.py`, bench/ comes first on sys.path and bench/kinematics.py would shadow the
-# package (`make bench` runs with -P instead).
+# The checkout first on sys.path, for tests.net (shared with the test suite); bench/ off it, where
+# `python bench/zenoh_publish.py` puts it and bench/kinematics.py would shadow the package (`make bench` runs
+# with -P).
 if sys.path and Path(sys.path[0]).resolve() == Path(__file__).resolve().parent:
-    sys.path[0] = str(Path(__file__).resolve().parents[1])
+    sys.path.pop(0)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from kinematics import Pose
 from service.bus import StateBus, open_session, zenoh_config
 from service.model import LinkStats, LoopStats, Mode, PoseReading, StateSnapshot
 from service.views import state_dict
+from tests.net import free_port
 
 CALLS = 20_000
 REPEATS = 5
@@ -45,12 +47,6 @@ sys.stdin.read()
 s.close()
 print(n)
 """
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def make_snapshot(seq: int) -> StateSnapshot:
