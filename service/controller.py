@@ -287,6 +287,10 @@ class Controller:
     def snapshot(self) -> StateSnapshot:
         return self._snapshot
 
+    async def read_snapshot(self) -> StateSnapshot:
+        """`snapshot()` as the REST API's interface has it (async: there, it may be a call to this process)."""
+        return self._snapshot
+
     @property
     def mode(self) -> Mode:
         return self._mode

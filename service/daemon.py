@@ -8,8 +8,9 @@ without dropping the link; everything else needs a restart, and the log says whi
 This module is the only one that owns signals and the process's lifetime (uvicorn's own handlers are switched off).
 
 The control core runs on a thread of its own with its own event loop, the GIL switch interval cut to 0.5 ms, and
-optionally SCHED_FIFO for that thread (HEXAPOD_CORE_FIFO_PRIORITY): measured in bench/loop.py, reasons and figures
-in docs/performance.md ("Control loop"). HTTP, Zenoh and signals stay on the main thread's loop.
+optionally SCHED_FIFO for that thread (HEXAPOD_CORE_FIFO_PRIORITY); the REST API runs in a process of its own
+(`service.api.remote`), so that HTTP requests do not hold this process's GIL. Measured in bench/loop.py, reasons
+and figures in docs/performance.md ("Control loop"). Zenoh and signals stay on the main thread's loop.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Callable, Generator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
@@ -32,6 +33,7 @@ import uvicorn
 
 from kinematics import Geometry
 from service.api import create_app
+from service.api.remote import HttpProcess, QuietServer, WorkerConfig, bound_port
 from service.bus import StateBus, attach, open_session, zenoh_config
 from service.calibration import Calibration
 from service.config import DaemonConfig, load_config
@@ -57,6 +59,9 @@ SWITCH_INTERVAL_ENV = "HEXAPOD_SWITCH_INTERVAL_MS"
 DEFAULT_SWITCH_INTERVAL_MS = 0.5
 # SCHED_FIFO priority (1-99) for the core's thread; unset: normal scheduling. Needs CAP_SYS_NICE.
 FIFO_ENV = "HEXAPOD_CORE_FIFO_PRIORITY"
+# Where the REST API runs: "process" (its own, the default) or "inline" (this process's main event loop).
+# Like CORE_ENV, a knob for bench/loop.py's comparison.
+HTTP_ENV = "HEXAPOD_HTTP"
 
 
 def core_layout() -> tuple[bool, float | None]:
@@ -74,6 +79,14 @@ def core_layout() -> tuple[bool, float | None]:
     if not 0 < ms <= 100:
         raise ValueError(f"{SWITCH_INTERVAL_ENV} must be in (0, 100] ms, got {ms:g}")
     return core == "thread", ms / 1000.0
+
+
+def http_in_process() -> bool:
+    """True if the REST API runs in a process of its own (HEXAPOD_HTTP, default "process")."""
+    where = os.environ.get(HTTP_ENV, "process")
+    if where not in ("process", "inline"):
+        raise ValueError(f"{HTTP_ENV} must be 'process' or 'inline', got {where!r}")
+    return where == "process"
 
 
 def core_fifo_priority() -> int | None:
@@ -142,14 +155,6 @@ def build_controller(cfg: DaemonConfig, url: str) -> Controller:
     )
 
 
-class _Server(uvicorn.Server):
-    """uvicorn without its signal handlers: the daemon owns signals and decides the shutdown order."""
-
-    @contextlib.contextmanager
-    def capture_signals(self) -> Generator[None, None, None]:
-        yield
-
-
 @dataclass
 class Daemon:
     """All the running parts of one `hexapod serve`. `run()` until `stop()` (or a signal)."""
@@ -159,7 +164,8 @@ class Daemon:
     notifier: Notifier = field(default_factory=Notifier.from_environment)
     sim: PtySimulator | None = None
     controller: Controller | None = None
-    server: _Server | None = None
+    server: QuietServer | None = None
+    http: HttpProcess | None = None
     bus: StateBus | None = None
     zenoh_session: Any = None
     metrics: Metrics | None = None
@@ -170,12 +176,9 @@ class Daemon:
     @property
     def http_port(self) -> int | None:
         """The port the REST API listens on (useful with port 0), once it listens."""
-        if self.server is None or not self.server.started:
-            return None
-        for srv in self.server.servers:
-            for sock in srv.sockets:
-                return int(sock.getsockname()[1])
-        return None
+        if self.http is not None:
+            return self.http.port
+        return None if self.server is None else bound_port(self.server)
 
     def stop(self) -> None:
         self._stop.set()
@@ -226,28 +229,29 @@ class Daemon:
             self.bus = StateBus(self.zenoh_session, cfg.robot, decimation=cfg.zenoh.state_decimation).start()
             self._cleanups.append(attach(self.bus, controller))
 
-        app = create_app(controller, token=cfg.http.token or None)
-        add_metrics_route(app, metrics)
-        self.server = _Server(
-            uvicorn.Config(app, host=cfg.http.host, port=cfg.http.port, log_config=None, access_log=False,
-                           lifespan="off")
-        )
         own_thread, switch_interval = core_layout()
+        http_process = http_in_process()
         if switch_interval is not None:
             sys.setswitchinterval(switch_interval)
         # The environment variable is the benchmark's override; the configuration is the setting.
         fifo = core_fifo_priority() or cfg.loop.realtime_priority or None
         _freeze_heap()
         await controller.start(own_thread=own_thread, fifo_priority=fifo if own_thread else None)
-        log.info("control core on %s (GIL switch interval %.2f ms)",
-                 "its own thread" if own_thread else "the HTTP event loop", sys.getswitchinterval() * 1e3)
-        server_task = asyncio.create_task(self._serve_http(), name="http")
+        log.info("control core on %s (GIL switch interval %.2f ms); REST API %s",
+                 "its own thread" if own_thread else "the main event loop", sys.getswitchinterval() * 1e3,
+                 "in a process of its own" if http_process else "on the main event loop")
+        server_task: asyncio.Task[None] | None = None
         try:
-            while not self.server.started:
-                if server_task.done():
-                    server_task.result()  # re-raises why uvicorn could not start
-                    raise OSError(f"HTTP server stopped during start-up on {cfg.http.host}:{cfg.http.port}")
-                await asyncio.sleep(0.01)
+            if http_process:
+                self.http = HttpProcess(
+                    WorkerConfig(host=cfg.http.host, port=cfg.http.port, token=cfg.http.token or None,
+                                 robot=cfg.robot, geometry=controller.geometry, log_level=cfg.log.level,
+                                 log_format=cfg.log.format),
+                    controller, metrics.render_async,
+                )
+                await self.http.start()
+            else:
+                server_task = await self._start_inline_http(controller, metrics)
             log.info("REST API on http://%s:%s  (robot %r, link %s)", cfg.http.host, self.http_port, cfg.robot,
                      cfg.link.url)
             # READY once HTTP listens and the link state is known: connected, or retrying after a first attempt.
@@ -264,14 +268,32 @@ class Daemon:
             self.notifier.stopping(status="stopping: drives off")
             # Drives off before anything else goes away.
             await controller.close()
-            self.server.should_exit = True
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(server_task, timeout=5.0)
+            if self.http is not None:
+                await self.http.close()
+            if self.server is not None and server_task is not None:
+                self.server.should_exit = True
+                with contextlib.suppress(Exception):
+                    await asyncio.wait_for(server_task, timeout=5.0)
 
-    async def _serve_http(self) -> None:
-        assert self.server is not None
+    async def _start_inline_http(self, controller: Controller, metrics: Metrics) -> asyncio.Task[None]:
+        cfg = self.config
+        app = create_app(controller, token=cfg.http.token or None)
+        add_metrics_route(app, metrics.render_async)
+        self.server = server = QuietServer(
+            uvicorn.Config(app, host=cfg.http.host, port=cfg.http.port, log_config=None, access_log=False,
+                           lifespan="off")
+        )
+        task = asyncio.create_task(self._serve_http(server), name="http")
+        while not server.started:
+            if task.done():
+                task.result()  # re-raises why uvicorn could not start
+                raise OSError(f"HTTP server stopped during start-up on {cfg.http.host}:{cfg.http.port}")
+            await asyncio.sleep(0.01)
+        return task
+
+    async def _serve_http(self, server: QuietServer) -> None:
         try:
-            await self.server.serve()
+            await server.serve()
         except SystemExit:
             # uvicorn logs the cause (address in use...) and exits; a SystemExit in a task would end the event
             # loop at once, skipping the clean stop. Make it an ordinary start-up error.
@@ -329,6 +351,8 @@ class Daemon:
             log.error("SIGHUP: configuration not reloaded: %s", exc)
             return
         setup_logging(new.log.level, new.log.format)
+        if self.http is not None:
+            self.http.set_logging(new.log.level, new.log.format)
         if self.controller is not None:
             self.controller.limits = limits_from_config(new)
         ignored = [k for k in ("link", "http", "loop", "zenoh", "geometry", "calibration", "robot")

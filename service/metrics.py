@@ -13,7 +13,7 @@ as Prometheus convention wants, even though REST and the config speak millimetre
 from __future__ import annotations
 
 import threading
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable
 
 from fastapi import FastAPI, Response
 from prometheus_client import (
@@ -212,6 +212,10 @@ class Metrics:
         """The exposition text and its content type, for an HTTP response."""
         return generate_latest(self.registry), CONTENT_TYPE_LATEST
 
+    async def render_async(self) -> tuple[bytes, str]:
+        """`render()` with the signature `add_metrics_route` takes (rendering is well under a millisecond)."""
+        return self.render()
+
     def _set_mode(self, mode: Mode) -> None:
         if mode is self._mode:
             return
@@ -227,13 +231,15 @@ class Metrics:
             self._reconnects_counted = target
 
 
-def add_metrics_route(app: FastAPI, metrics: Metrics) -> None:
-    """Add `GET /metrics` (Prometheus text format) to `app`; unauthenticated, like every GET."""
+def add_metrics_route(app: FastAPI, render: Callable[[], Awaitable[tuple[bytes, str]]]) -> None:
+    """Add `GET /metrics` (Prometheus text format) to `app`; unauthenticated, like every GET.
 
-    # async on purpose: rendering takes well under a millisecond, and a sync endpoint would hand it to a
-    # worker thread for no gain.
+    `render` returns what `Metrics.render` does: awaited, because in the HTTP process the registry is in the
+    daemon (`service.api.remote.RemoteController.render_metrics`); in one process, `Metrics.render_async`.
+    """
+
     async def get_metrics() -> Response:
-        body, content_type = metrics.render()
+        body, content_type = await render()
         return Response(content=body, media_type=content_type)
 
     app.add_api_route("/metrics", get_metrics, methods=["GET"], include_in_schema=False)

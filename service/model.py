@@ -16,6 +16,7 @@ from kinematics import Pose
 
 __all__ = [
     "ControllerError",
+    "CoreUnavailable",
     "Event",
     "EventKind",
     "FaultInfo",
@@ -162,3 +163,7 @@ class NotEnabled(ControllerError):
 
 class FaultLatched(ControllerError):
     """A fault is latched; POST /v1/reset clears it."""
+
+
+class CoreUnavailable(ControllerError):
+    """The REST API's process lost the daemon, or the control core did not answer in time (HTTP 503)."""

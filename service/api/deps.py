@@ -7,25 +7,28 @@ blocking work that would justify one.
 from __future__ import annotations
 
 import hmac
-from collections.abc import Callable
 from typing import Annotated, Protocol
 
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from kinematics import Geometry, Pose
-from service.model import Event, GoalAccepted, StateSnapshot
+from service.model import GoalAccepted, StateSnapshot
 
 __all__ = ["ControllerAPI", "ControllerDep", "GeometryDep", "get_controller", "require_token"]
 
 
 class ControllerAPI(Protocol):
-    """The part of `service.controller.Controller` the REST API uses (see docs/architecture.md)."""
+    """The part of `service.controller.Controller` the REST API uses (see docs/architecture.md).
+
+    Every call is async, reading the state too: in the daemon the API runs in a process of its own, and each
+    call is a message to the controller (`service.api.remote.RemoteController`).
+    """
 
     robot: str
     geometry: Geometry
 
-    def snapshot(self) -> StateSnapshot: ...
+    async def read_snapshot(self) -> StateSnapshot: ...
 
     async def enable(self) -> None: ...
 
@@ -38,13 +41,6 @@ class ControllerAPI(Protocol):
     async def submit_goal(
         self, pose: Pose, *, duration: float | None = None, relative: bool = False
     ) -> GoalAccepted: ...
-
-    def add_listener(
-        self,
-        *,
-        on_state: Callable[[StateSnapshot], None] | None = None,
-        on_event: Callable[[Event], None] | None = None,
-    ) -> Callable[[], None]: ...
 
 
 async def get_controller(request: Request) -> ControllerAPI:

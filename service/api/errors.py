@@ -1,7 +1,7 @@
 """How the daemon's errors become HTTP responses: one table, so REST clients see one shape per cause.
 
-Controller refusals (wrong mode) are 409, a goal or pose the robot cannot do is 422, anything unexpected is
-a 500 with the traceback in the log — and the server keeps serving.
+Controller refusals (wrong mode) are 409, a control core the API cannot reach is 503, a goal or pose the robot
+cannot do is 422, anything unexpected is a 500 with the traceback in the log — and the server keeps serving.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from kinematics import ForwardKinematicsDiverged, UnreachablePose
-from service.model import ControllerError, FaultLatched, NotConnected, NotEnabled
+from service.model import ControllerError, CoreUnavailable, FaultLatched, NotConnected, NotEnabled
 from service.trajectory import GoalTooFast, InvalidGoal, PathRefused
 
 __all__ = ["CatchAllMiddleware", "install_error_handlers"]
@@ -39,6 +39,10 @@ def _detail(status: int, **detail: Any) -> JSONResponse:
 async def _controller_error(request: Request, exc: Exception) -> JSONResponse:
     code = next((c for cls, c in _CONTROLLER_CODES if isinstance(exc, cls)), "controller_error")
     return _detail(409, error=code, message=str(exc) or type(exc).__name__)
+
+
+async def _core_unavailable(request: Request, exc: Exception) -> JSONResponse:
+    return _detail(503, error="core_unavailable", message=str(exc))
 
 
 async def _path_refused(request: Request, exc: Exception) -> JSONResponse:
@@ -92,6 +96,7 @@ def install_error_handlers(app: FastAPI) -> None:
     """Register the domain-error → HTTP mapping on `app`."""
     app.add_exception_handler(RequestValidationError, _validation_error)
     app.add_exception_handler(ControllerError, _controller_error)
+    app.add_exception_handler(CoreUnavailable, _core_unavailable)  # the more specific class wins
     app.add_exception_handler(PathRefused, _path_refused)
     app.add_exception_handler(GoalTooFast, _too_fast)
     app.add_exception_handler(InvalidGoal, _invalid_goal)

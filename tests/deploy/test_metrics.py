@@ -156,7 +156,7 @@ def test_two_instances_do_not_share_a_registry() -> None:
 async def test_metrics_route_serves_the_registry() -> None:
     app = FastAPI()
     m = Metrics()
-    add_metrics_route(app, m)
+    add_metrics_route(app, m.render_async)
     m.observe_snapshot(snapshot(frames_rx=42))
     async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://test") as client:
         response = await client.get("/metrics")

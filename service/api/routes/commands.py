@@ -30,8 +30,8 @@ _REFUSED: dict[int | str, dict[str, Any]] = {
 router = APIRouter(tags=["commands"], dependencies=[Depends(require_token)], responses=_REFUSED)
 
 
-def _mode(controller: ControllerDep) -> dict[str, Any]:
-    return {"mode": controller.snapshot().mode}
+async def _mode(controller: ControllerDep) -> dict[str, Any]:
+    return {"mode": (await controller.read_snapshot()).mode}
 
 
 @router.post(
@@ -56,7 +56,7 @@ async def post_goal(body: GoalRequest, controller: ControllerDep) -> dict[str, A
 @router.post("/v1/enable", response_model=ModeOut, summary="Power the drives and hold the current pose")
 async def post_enable(controller: ControllerDep) -> dict[str, Any]:
     await controller.enable()
-    return _mode(controller)
+    return await _mode(controller)
 
 
 @router.post(
@@ -66,7 +66,7 @@ async def post_enable(controller: ControllerDep) -> dict[str, Any]:
 )
 async def post_disable(controller: ControllerDep) -> dict[str, Any]:
     await controller.disable()
-    return _mode(controller)
+    return await _mode(controller)
 
 
 @router.post(
@@ -74,10 +74,10 @@ async def post_disable(controller: ControllerDep) -> dict[str, Any]:
 )
 async def post_stop(controller: ControllerDep) -> dict[str, Any]:
     await controller.stop()
-    return _mode(controller)
+    return await _mode(controller)
 
 
 @router.post("/v1/reset", response_model=ModeOut, summary="Clear a latched fault; the drives stay off")
 async def post_reset(controller: ControllerDep) -> dict[str, Any]:
     await controller.reset()
-    return _mode(controller)
+    return await _mode(controller)

@@ -19,7 +19,7 @@ router = APIRouter(tags=["state"])
     "/v1/state", response_model=StateOut, summary="Everything the controller knows after its last tick"
 )
 async def get_state(controller: ControllerDep) -> dict[str, Any]:
-    return views.state_dict(controller.snapshot(), full=True)
+    return views.state_dict(await controller.read_snapshot(), full=True)
 
 
 @router.get(
@@ -29,7 +29,7 @@ async def get_state(controller: ControllerDep) -> dict[str, Any]:
     responses={503: {"model": CommandError, "description": "No measurement yet (e.g. link disconnected)"}},
 )
 async def get_pose(controller: ControllerDep) -> dict[str, Any]:
-    snap = controller.snapshot()
+    snap = await controller.read_snapshot()
     reading = views.reading_dict(snap.measured)
     if reading is None or snap.fk is None:
         raise HTTPException(
@@ -63,5 +63,5 @@ async def get_geometry(controller: ControllerDep) -> dict[str, Any]:
     "/healthz", response_model=HealthOut, summary="Liveness: the server answers and the controller runs"
 )
 async def healthz(controller: ControllerDep) -> dict[str, Any]:
-    snap = controller.snapshot()
+    snap = await controller.read_snapshot()
     return {"status": "ok", "mode": snap.mode, "connected": snap.link.connected}

@@ -1,0 +1,366 @@
+"""The REST API in a process of its own, serving the daemon's controller over a socket pair.
+
+Why a process: in one process every HTTP request's Python work (routing, pydantic, JSON) holds the GIL that the
+control core needs to answer a STATE, and at 200 requests/s that is where the core's late SETPOINTs came from
+(bench/loop.py, docs/performance.md "Control loop"). The HTTP process has a GIL of its own; for each request the
+daemon only pickles a snapshot or runs a command, tens of microseconds.
+
+Two ends, one module so they cannot drift apart:
+
+- `HttpProcess`, in the daemon: starts ``python -m service.api.worker``, answers its calls with the real controller,
+  restarts it (with backoff) if it dies, and ends it after the drives are off.
+- `RemoteController`, in the HTTP process: the `ControllerAPI` the routes use, each method a call to the daemon.
+
+Wire: each message is a 4-byte big-endian length and a pickle. Both ends are this package, started together over
+a socket pair no other process holds, so pickle is safe here; it keeps snapshots and poses as they are. Exceptions
+cross as (class, message, attributes) rebuilt without calling ``__init__``: most of ours take named fields there
+(`PathRefused(error, arms, reasons, at)`), which plain pickling of an exception cannot rebuild.
+
+The HTTP process ignores SIGINT and SIGTERM: the daemon decides the order of shutdown (drives off first) and ends
+it by closing the socket. If the daemon dies, the socket closes too and the HTTP process exits.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import itertools
+import logging
+import os
+import pickle
+import socket
+import struct
+import sys
+from collections.abc import Awaitable, Callable, Generator
+from dataclasses import dataclass
+from typing import Any
+
+import uvicorn
+
+from kinematics import Geometry, Pose
+from service.api.deps import ControllerAPI
+from service.logs import LogFormat
+from service.model import ControllerError, CoreUnavailable, GoalAccepted, StateSnapshot
+from service.reconnect import Backoff
+
+__all__ = ["HttpProcess", "QuietServer", "RemoteController", "WorkerConfig", "bound_port"]
+
+log = logging.getLogger(__name__)
+
+_HEADER = struct.Struct("!I")
+_MAX_MESSAGE = 16 * 1024 * 1024
+# The daemon's calls the HTTP process may make; anything else is refused (a bug, never a user's input).
+_CALLS = frozenset({"read_snapshot", "enable", "disable", "stop", "reset", "submit_goal", "render_metrics"})
+# The HTTP process imports FastAPI, uvicorn and the kinematics (compiled on a first install): generous.
+_START_TIMEOUT_S = 60.0
+# A call that takes longer than this means the core is wedged; the request is answered 503, not left hanging.
+_CALL_TIMEOUT_S = 30.0
+
+MetricsRender = Callable[[], Awaitable[tuple[bytes, str]]]
+
+
+@dataclass(frozen=True)
+class WorkerConfig:
+    """What the HTTP process needs, sent as the first message (not on the command line: the token is secret)."""
+
+    host: str
+    port: int
+    token: str | None
+    robot: str
+    geometry: Geometry
+    log_level: str
+    log_format: LogFormat
+
+
+class QuietServer(uvicorn.Server):
+    """uvicorn without its signal handlers: the daemon owns signals and decides the shutdown order."""
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Generator[None, None, None]:
+        yield
+
+
+def bound_port(server: uvicorn.Server) -> int | None:
+    """The port `server` listens on (the OS's choice with port 0), or None before it listens."""
+    if not server.started:
+        return None
+    for srv in server.servers:
+        for sock in srv.sockets:
+            return int(sock.getsockname()[1])
+    return None
+
+
+# ---------------------------------------------------------------------------------------------------- the wire
+
+
+def send_message(writer: asyncio.StreamWriter, message: tuple[Any, ...]) -> None:
+    body = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    writer.write(_HEADER.pack(len(body)) + body)  # one write: concurrent senders never interleave
+
+
+async def read_message(reader: asyncio.StreamReader) -> tuple[Any, ...] | None:
+    """The next message, or None at end of stream."""
+    try:
+        (size,) = _HEADER.unpack(await reader.readexactly(_HEADER.size))
+        if size > _MAX_MESSAGE:
+            raise ConnectionError(f"message of {size} bytes from the other process (limit {_MAX_MESSAGE})")
+        message = pickle.loads(await reader.readexactly(size))
+    except asyncio.IncompleteReadError:
+        return None
+    if not isinstance(message, tuple) or not message:
+        raise ConnectionError(f"malformed message from the other process: {type(message).__name__}")
+    return message
+
+
+def pack_exception(exc: BaseException) -> tuple[type[BaseException], tuple[Any, ...], dict[str, Any]]:
+    return type(exc), exc.args, dict(vars(exc))
+
+
+def unpack_exception(packed: tuple[type[BaseException], tuple[Any, ...], dict[str, Any]]) -> BaseException:
+    cls, args, attrs = packed
+    exc = cls.__new__(cls, *args)
+    exc.args = args
+    vars(exc).update(attrs)
+    return exc
+
+
+# ---------------------------------------------------------------------------------------------------- daemon side
+
+
+class HttpProcess:
+    """The REST API's process, seen from the daemon: start, serve its calls, restart if it dies, close.
+
+    Args:
+        config: host, port, token, robot, geometry and logging for the HTTP process.
+        controller: what the calls run on (the daemon's `Controller`).
+        render_metrics: the Prometheus exposition, for GET /metrics.
+        backoff: delays between restarts of an HTTP process that died.
+    """
+
+    def __init__(
+        self,
+        config: WorkerConfig,
+        controller: ControllerAPI,
+        render_metrics: MetricsRender,
+        *,
+        backoff: Backoff | None = None,
+    ) -> None:
+        self.config = config
+        self.controller = controller
+        self.render_metrics = render_metrics
+        self.backoff = backoff or Backoff(minimum=0.5, maximum=10.0)
+        self.port: int | None = None
+        self.restarts = 0
+        self._process: asyncio.subprocess.Process | None = None
+        self._writer: asyncio.StreamWriter | None = None
+        self._supervisor: asyncio.Task[None] | None = None
+        self._calls: set[asyncio.Task[None]] = set()
+        self._closing = False
+
+    @property
+    def pid(self) -> int | None:
+        return None if self._process is None else self._process.pid
+
+    async def start(self) -> None:
+        """Start the HTTP process and return once it listens.
+
+        Raises:
+            OSError: it could not listen (the message says where), or exited or hung during start-up.
+        """
+        reader = await self._spawn()
+        self._supervisor = asyncio.create_task(self._supervise(reader), name="http-process")
+
+    async def close(self) -> None:
+        """End the HTTP process (closing its socket is the signal), killing it if it does not go in 5 s."""
+        self._closing = True
+        if self._supervisor is not None:
+            self._supervisor.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._supervisor
+        await self._end_process()
+        for task in list(self._calls):
+            task.cancel()
+
+    def set_logging(self, level: str, fmt: LogFormat) -> None:
+        """Pass a reloaded log level and format on (SIGHUP reaches the daemon only)."""
+        self.config = WorkerConfig(**{**vars(self.config), "log_level": level, "log_format": fmt})
+        if self._writer is not None:
+            send_message(self._writer, ("log", level, fmt))
+
+    async def _spawn(self) -> asyncio.StreamReader:
+        ours, theirs = socket.socketpair()
+        # Keep systemd's notify socket to the daemon: READY and WATCHDOG are its word alone.
+        env = {k: v for k, v in os.environ.items() if k not in ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID")}
+        try:
+            process = await asyncio.create_subprocess_exec(
+                sys.executable, "-m", "service.api.worker", str(theirs.fileno()),
+                pass_fds=(theirs.fileno(),), env=env,
+            )
+        finally:
+            theirs.close()
+        self._process = process
+        reader, writer = await asyncio.open_unix_connection(sock=ours)
+        self._writer = writer
+        # After a restart, the port the first process got (port 0 would otherwise move the API).
+        config = self.config if self.port is None else WorkerConfig(**{**vars(self.config), "port": self.port})
+        send_message(writer, ("config", config))
+        where = f"{self.config.host}:{config.port}"
+        try:
+            first = await asyncio.wait_for(read_message(reader), _START_TIMEOUT_S)
+        except TimeoutError:
+            await self._end_process()
+            raise OSError(f"HTTP process did not start listening on {where} in {_START_TIMEOUT_S:g} s") from None
+        if first is None or first[0] != "listening":
+            await self._end_process()
+            why = first[1] if first is not None and first[0] == "failed" else "it exited during start-up"
+            raise OSError(f"HTTP server could not listen on {where}: {why}")
+        self.port = int(first[1])
+        return reader
+
+    async def _supervise(self, reader: asyncio.StreamReader) -> None:
+        while True:
+            await self._serve(reader)
+            if self._closing:
+                return
+            code = await self._end_process()
+            log.error("HTTP process exited unexpectedly (status %s); restarting it", code)
+            while True:
+                await asyncio.sleep(self.backoff.next_delay())
+                try:
+                    reader = await self._spawn()
+                except OSError as exc:
+                    log.error("HTTP process restart failed: %s", exc)
+                    continue
+                break
+            self.restarts += 1
+            self.backoff.reset()
+            log.info("HTTP process restarted (pid %s) on port %s", self.pid, self.port)
+
+    async def _serve(self, reader: asyncio.StreamReader) -> None:
+        """Answer calls until the HTTP process closes its end."""
+        while True:
+            try:
+                message = await read_message(reader)
+            except (ConnectionError, pickle.UnpicklingError, EOFError) as exc:
+                log.error("dropping the HTTP process's connection: %s", exc)
+                return
+            if message is None:
+                return
+            if message[0] != "call" or len(message) != 4:
+                log.error("unexpected message from the HTTP process: %r", message[0])
+                continue
+            task = asyncio.create_task(self._answer(*message[1:]))
+            self._calls.add(task)
+            task.add_done_callback(self._calls.discard)
+
+    async def _answer(self, call_id: int, method: str, kwargs: dict[str, Any]) -> None:
+        writer = self._writer
+        try:
+            if method not in _CALLS:
+                raise ControllerError(f"unknown call {method!r} from the HTTP process")
+            target = self.render_metrics if method == "render_metrics" else getattr(self.controller, method)
+            reply: tuple[Any, ...] = ("result", call_id, await target(**kwargs))
+        except Exception as exc:
+            reply = ("error", call_id, pack_exception(exc))
+        if writer is not None and writer is self._writer and not writer.is_closing():
+            try:
+                send_message(writer, reply)
+            except (pickle.PicklingError, TypeError, AttributeError) as exc:
+                send_message(writer, ("error", call_id, pack_exception(ControllerError(f"{method}: {exc}"))))
+
+    async def _end_process(self) -> int | None:
+        writer, process = self._writer, self._process
+        self._writer = None
+        if writer is not None:
+            writer.close()
+            with contextlib.suppress(OSError):
+                await writer.wait_closed()
+        if process is None:
+            return None
+        try:
+            return await asyncio.wait_for(process.wait(), 5.0)
+        except TimeoutError:
+            log.warning("HTTP process %d did not exit in 5 s: killing it", process.pid)
+            with contextlib.suppress(ProcessLookupError):
+                process.kill()
+            return await process.wait()
+
+
+# ---------------------------------------------------------------------------------------------------- HTTP side
+
+
+class RemoteController:
+    """`ControllerAPI` in the HTTP process: each method is a call to the daemon, which runs it on its controller."""
+
+    def __init__(
+        self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *, robot: str, geometry: Geometry
+    ) -> None:
+        self.robot = robot
+        self.geometry = geometry
+        self._reader = reader
+        self._writer = writer
+        self._ids = itertools.count()
+        self._pending: dict[int, asyncio.Future[Any]] = {}
+        self._lost: BaseException | None = None
+
+    async def read_snapshot(self) -> StateSnapshot:
+        snapshot: StateSnapshot = await self._call("read_snapshot")
+        return snapshot
+
+    async def enable(self) -> None:
+        await self._call("enable")
+
+    async def disable(self) -> None:
+        await self._call("disable")
+
+    async def stop(self) -> None:
+        await self._call("stop")
+
+    async def reset(self) -> None:
+        await self._call("reset")
+
+    async def submit_goal(
+        self, pose: Pose, *, duration: float | None = None, relative: bool = False
+    ) -> GoalAccepted:
+        accepted: GoalAccepted = await self._call("submit_goal", pose=pose, duration=duration, relative=relative)
+        return accepted
+
+    async def render_metrics(self) -> tuple[bytes, str]:
+        rendered: tuple[bytes, str] = await self._call("render_metrics")
+        return rendered
+
+    async def run(self, on_message: Callable[[tuple[Any, ...]], None]) -> None:
+        """Read the daemon's replies (and pass anything else to `on_message`) until it closes the socket."""
+        try:
+            while (message := await read_message(self._reader)) is not None:
+                kind = message[0]
+                if kind in ("result", "error"):
+                    future = self._pending.pop(message[1], None)
+                    if future is None or future.done():
+                        continue  # the call timed out already
+                    if kind == "result":
+                        future.set_result(message[2])
+                    else:
+                        future.set_exception(unpack_exception(message[2]))
+                else:
+                    on_message(message)
+        finally:
+            self._lost = CoreUnavailable("the daemon's control process is gone")
+            for future in self._pending.values():
+                if not future.done():
+                    future.set_exception(self._lost)
+            self._pending.clear()
+
+    async def _call(self, method: str, **kwargs: Any) -> Any:
+        if self._lost is not None:
+            raise self._lost
+        call_id = next(self._ids)
+        future: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
+        self._pending[call_id] = future  # before sending: the answer may come back before we await it
+        try:
+            send_message(self._writer, ("call", call_id, method, kwargs))
+            return await asyncio.wait_for(future, _CALL_TIMEOUT_S)
+        except TimeoutError:
+            raise CoreUnavailable(f"the control core did not answer {method} in {_CALL_TIMEOUT_S:g} s") from None
+        finally:
+            self._pending.pop(call_id, None)

@@ -1,0 +1,86 @@
+"""The HTTP process: ``python -m service.api.worker FD``, started by the daemon (`service.api.remote.HttpProcess`).
+
+FD is its end of a socket pair. The first message on it is a `WorkerConfig`; the process answers ("listening",
+port) once uvicorn listens, or ("failed", why), and serves the REST API until the daemon closes the socket.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import signal
+import socket
+import sys
+from typing import Any
+
+import uvicorn
+from fastapi import FastAPI
+
+from service.api.app import create_app
+from service.api.remote import QuietServer, RemoteController, WorkerConfig, bound_port, read_message, send_message
+from service.logs import setup_logging
+from service.metrics import add_metrics_route
+
+__all__ = ["main"]
+
+
+async def serve(fd: int) -> int:
+    reader, writer = await asyncio.open_unix_connection(sock=socket.socket(fileno=fd))
+    first = await read_message(reader)
+    if first is None:
+        return 0  # the daemon went away before configuring us
+    if first[0] != "config" or not isinstance(first[1], WorkerConfig):
+        raise ConnectionError(f"expected a WorkerConfig first, got {first[0]!r}")
+    config: WorkerConfig = first[1]
+    setup_logging(config.log_level, config.log_format)
+    controller = RemoteController(reader, writer, robot=config.robot, geometry=config.geometry)
+    app: FastAPI = create_app(controller, token=config.token)
+    add_metrics_route(app, controller.render_metrics)
+    server = QuietServer(
+        uvicorn.Config(app, host=config.host, port=config.port, log_config=None, access_log=False, lifespan="off")
+    )
+
+    def on_message(message: tuple[Any, ...]) -> None:
+        if message[0] == "log":
+            setup_logging(message[1], message[2])
+
+    async def run_server() -> bool:
+        try:
+            await server.serve()
+        except SystemExit:
+            # uvicorn logs the cause (address in use...) and exits; a SystemExit out of a task would end the
+            # event loop at once. Make it a start-up failure the daemon hears about.
+            return False
+        return True
+
+    serving = asyncio.create_task(run_server(), name="http")
+    while not server.started and not serving.done():
+        await asyncio.sleep(0.01)
+    if not server.started:
+        why = "uvicorn stopped during start-up" if serving.result() else "address in use? (uvicorn's log says)"
+        send_message(writer, ("failed", why))
+        await writer.drain()
+        return 1
+    send_message(writer, ("listening", bound_port(server)))
+    try:
+        await controller.run(on_message)
+    finally:
+        server.should_exit = True
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(serving, 5.0)
+    return 0
+
+
+def main(argv: list[str]) -> int:
+    # Only the daemon ends this process (by closing the socket), after the drives are off; a terminal's Ctrl-C
+    # or systemd's SIGTERM to the whole control group must not take the API down first.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    if len(argv) != 1 or not argv[0].isdigit():
+        print("usage: python -m service.api.worker FD  (started by hexapod serve)", file=sys.stderr)
+        return 2
+    return asyncio.run(serve(int(argv[0])))
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
