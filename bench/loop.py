@@ -21,11 +21,13 @@ Figures:
   - goal latency: POST /v1/goal request → first SETPOINT of the new path (logged by the controller with the planning
     time it contains), and the HTTP round trip of the POST.
 
-    python bench/loop.py [--quick] [--seconds S] [--rates 500,1000] [--cores thread+fifo,thread,loop]
+    python bench/loop.py [--quick] [--seconds S] [--rates 500,1000] [--cores thread+fifo,thread+fifo+inline,...]
 
-Core layouts: `thread` is the daemon's default (own thread and event loop, GIL switch interval 0.5 ms), `thread+fifo`
-adds SCHED_FIFO for the core's thread (HEXAPOD_CORE_FIFO_PRIORITY; needs CAP_SYS_NICE or an RLIMIT_RTPRIO), `loop`
-is the core on the HTTP server's event loop with CPython's default 5 ms switch interval (the layout before).
+Layouts: `thread` is the daemon's default (the core on its own thread and event loop, GIL switch interval 0.5 ms,
+the REST API in a process of its own), `+fifo` adds SCHED_FIFO for the core's thread (HEXAPOD_CORE_FIFO_PRIORITY;
+needs CAP_SYS_NICE or an RLIMIT_RTPRIO), `+inline` serves HTTP on the daemon's main event loop instead of in its own
+process (HEXAPOD_HTTP=inline, the layout before), `loop` puts the core on the main event loop with CPython's default
+5 ms switch interval (`loop+inline`: the core and HTTP on one event loop, the first layout).
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ sys.path.insert(0, str(ROOT))
 from tests.net import free_port  # noqa: E402
 
 HTTP_LOAD_HZ = 200.0
+DEFAULT_LAYOUTS = "thread+fifo,thread+fifo+inline,thread,loop+inline"
 LOAD_THREADS = 4
 # Two goals the default robot reaches easily; alternating between them keeps it moving.
 GOALS = ({"x": 10.0, "y": 5.0, "z": 155.0, "roll": 2.0, "pitch": -2.0, "yaw": 4.0},
@@ -231,12 +234,14 @@ class Run:
         script = Path(sys.executable).with_name("hexapod")
         # `hexapod serve`; the same entry point through -m when this interpreter has no console script beside it.
         hexapod = [str(script)] if script.exists() else [sys.executable, "-m", "service.cli"]
-        spec = self.core.removesuffix("+fifo")
+        spec, *flags = self.core.split("+")
+        if unknown := set(flags) - {"fifo", "inline"}:
+            raise ValueError(f"unknown layout flag(s) {sorted(unknown)} in {self.core!r}")
         layout, _, interval = spec.partition("@")
-        env = dict(os.environ, HEXAPOD_CONTROL_CORE=layout)
+        env = dict(os.environ, HEXAPOD_CONTROL_CORE=layout, HEXAPOD_HTTP="inline" if "inline" in flags else "process")
         if interval:
             env["HEXAPOD_SWITCH_INTERVAL_MS"] = interval
-        if self.core.endswith("+fifo"):
+        if "fifo" in flags:
             env["HEXAPOD_CORE_FIFO_PRIORITY"] = "10"
         self.log = self.log_path.open("w")
         self.daemon = subprocess.Popen(
@@ -429,11 +434,12 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=10.0, help="length of each window (default 10)")
     parser.add_argument("--quick", action="store_true", help="3 s windows")
     parser.add_argument("--rates", default="500,1000", help="loop rates, comma-separated (default 500,1000)")
-    parser.add_argument("--cores", default="thread+fifo,thread,loop",
-                        help="control-core layouts to compare, comma-separated: thread (own thread and event "
-                             "loop), loop (the HTTP server's event loop); thread@MS also sets the GIL switch "
-                             "interval in ms; a trailing +fifo puts the core's thread under SCHED_FIFO "
-                             "(default thread+fifo,thread,loop)")
+    parser.add_argument("--cores", default=DEFAULT_LAYOUTS,
+                        help="layouts to compare, comma-separated: thread (the core on its own thread and event "
+                             "loop), loop (the core on the daemon's main event loop); thread@MS also sets the GIL "
+                             "switch interval in ms; +fifo puts the core's thread under SCHED_FIFO; +inline "
+                             f"serves HTTP on the daemon's main event loop, not in its own process "
+                             f"(default {DEFAULT_LAYOUTS})")
     args = parser.parse_args()
     if args.sim_child:
         return sim_child(args.sim_child)

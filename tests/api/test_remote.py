@@ -1,0 +1,253 @@
+"""The REST API in its own process (`service.api.remote`): a real worker process, a real uvicorn in it, the real
+controller in this process on the simulated STM32 over a pty, and httpx over loopback TCP.
+
+What is checked is what crossing the process boundary could break: every call reaches the controller, every
+refusal keeps its status and body, the token is enforced there, a dead worker comes back on the same port, the
+worker ignores SIGTERM and leaves when the daemon closes the socket, and a lost daemon is a 503.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import signal
+import socket
+from collections.abc import AsyncIterator
+from dataclasses import dataclass
+from typing import Any
+
+import httpx
+import pytest
+
+from kinematics import Geometry, UnreachablePose
+from service.api import create_app
+from service.api.remote import HttpProcess, RemoteController, WorkerConfig, pack_exception, unpack_exception
+from service.calibration import Calibration
+from service.controller import Controller
+from service.metrics import Metrics
+from service.model import ControllerError, CoreUnavailable, FaultLatched, Mode
+from service.reconnect import Backoff
+from service.sim import PtySimulator
+from service.trajectory import GoalTooFast, InvalidGoal, MotionLimits, PathRefused
+from tests.api.conftest import CONNECT_TIMEOUT_S, SETTINGS, TOKEN, wait_for
+
+HOME = {"x": 0.0, "y": 0.0, "z": 153.0, "roll": 0.0, "pitch": 0.0, "yaw": 0.0}
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+
+@dataclass
+class Remote:
+    controller: Controller
+    http: HttpProcess
+    client: httpx.AsyncClient
+
+
+def _config(port: int = 0, token: str | None = TOKEN) -> WorkerConfig:
+    return WorkerConfig(host="127.0.0.1", port=port, token=token, robot="remote-test", geometry=Geometry.default(),
+                        log_level="warning", log_format="text")
+
+
+@pytest.fixture
+async def remote() -> AsyncIterator[Remote]:
+    sim = PtySimulator().start()
+    controller = Controller(sim.port, geometry=Geometry.default(), calibration=Calibration.default(),
+                            limits=MotionLimits(), settings=SETTINGS)
+    http = HttpProcess(_config(), controller, Metrics(robot="remote-test").render_async,
+                       backoff=Backoff(minimum=0.05, maximum=0.2))
+    try:
+        await controller.start()
+
+        async def connected() -> bool:
+            return controller.mode is Mode.DISABLED and controller.snapshot().measured is not None
+
+        await wait_for(connected, timeout=CONNECT_TIMEOUT_S, what="controller connected to the simulator")
+        await http.start()
+        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{http.port}", timeout=20.0) as client:
+            yield Remote(controller, http, client)
+    finally:
+        await http.close()
+        await controller.close()
+        sim.stop()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+async def test_every_route_reaches_the_controller_across_the_process(remote: Remote) -> None:
+    client, controller = remote.client, remote.controller
+    assert remote.http.pid is not None and remote.http.pid != os.getpid()
+
+    first = (await client.get("/v1/state")).json()
+    assert first["mode"] == "disabled" and first["link"]["connected"] is True
+
+    async def advanced() -> bool:
+        return bool((await client.get("/v1/state")).json()["sequence"] > first["sequence"])
+
+    await wait_for(advanced, timeout=10.0, what="GET /v1/state to follow the controller's ticks")
+    pose = (await client.get("/v1/pose")).json()
+    assert pose["pose"]["z"] == pytest.approx(controller.geometry.home.position[2] * 1e3, abs=1.0)
+    assert (await client.get("/healthz")).json() == {"status": "ok", "mode": "disabled", "connected": True}
+    # The geometry went over once, at start; the stateless kinematics run on it in the HTTP process.
+    assert (await client.get("/v1/geometry")).json()["home"]["z"] == pytest.approx(pose["pose"]["z"], abs=1.0)
+    inverse = await client.post("/v1/kinematics/inverse", json={"pose": HOME})
+    assert inverse.status_code == 200 and len(inverse.json()["joints"]) == 6
+
+    # Refusals keep their status and body: the controller's exception is rebuilt in the HTTP process.
+    assert (await client.post("/v1/enable")).status_code == 401  # the token is checked there too
+    refused = await client.post("/v1/goal", json={"pose": HOME}, headers=AUTH)
+    assert refused.status_code == 409 and refused.json()["detail"]["error"] == "not_enabled"
+
+    enabled = await client.post("/v1/enable", headers=AUTH)
+    assert enabled.status_code == 200 and enabled.json() == {"mode": "enabled"}
+    assert controller.mode is Mode.ENABLED
+
+    far = await client.post("/v1/goal", json={"pose": {**HOME, "x": 500.0}}, headers=AUTH)
+    assert far.status_code == 422
+    detail = far.json()["detail"]
+    assert detail["error"] == "unreachable" and detail["arms"] and 0 < detail["at"] <= 1
+    assert all(reason.startswith(f"arm {arm}:") for arm, reason in zip(detail["arms"], detail["reasons"], strict=True))
+    too_fast = await client.post("/v1/goal", json={"pose": {**HOME, "x": 20.0}, "duration": 0.01}, headers=AUTH)
+    assert too_fast.status_code == 422 and too_fast.json()["detail"]["error"] == "too_fast"
+    assert controller.mode is Mode.ENABLED  # nothing of the refused goals reached the controller's path
+
+    accepted = await client.post("/v1/goal", json={"pose": {**HOME, "x": 5.0}}, headers=AUTH)
+    assert accepted.status_code == 202, accepted.text
+    goal = accepted.json()
+    assert goal["duration"] > 0
+    assert controller.snapshot().goal is not None and controller.snapshot().goal.id == goal["id"]  # type: ignore[union-attr]
+
+    metrics = await client.get("/metrics")
+    assert metrics.status_code == 200 and 'hexapod_info{robot="remote-test"' in metrics.text
+
+    disabled = await client.post("/v1/disable", headers=AUTH)
+    assert disabled.json() == {"mode": "disabled"} and controller.mode is Mode.DISABLED
+
+
+async def test_a_dead_http_process_is_restarted_on_the_same_port(remote: Remote) -> None:
+    old_pid, port = remote.http.pid, remote.http.port
+    assert old_pid is not None
+    os.kill(old_pid, signal.SIGKILL)
+
+    async def back() -> bool:
+        if remote.http.restarts < 1:
+            return False
+        with contextlib.suppress(httpx.TransportError):
+            return (await remote.client.get("/healthz")).status_code == 200
+        return False
+
+    await wait_for(back, timeout=30.0, what="the HTTP process to be restarted and to answer")
+    assert remote.http.port == port and remote.http.pid != old_pid and not _alive(old_pid)
+
+
+async def test_the_http_process_ignores_sigterm_and_leaves_when_the_socket_closes(remote: Remote) -> None:
+    pid = remote.http.pid
+    assert pid is not None
+    os.kill(pid, signal.SIGTERM)  # as systemd sends it to the whole control group: the daemon decides the order
+    await asyncio.sleep(0.5)
+    assert (await remote.client.get("/healthz")).status_code == 200
+    process = remote.http._process
+    assert process is not None
+    await remote.http.close()
+    # Exit status 0: it left on its own when the socket closed, not killed after the 5 s grace.
+    assert process.returncode == 0 and not _alive(pid)
+    with pytest.raises(httpx.ConnectError):
+        await remote.client.get("/healthz")
+
+
+async def test_a_taken_port_is_an_oserror_naming_it() -> None:
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        http = HttpProcess(_config(port=port), _NoController(), Metrics().render_async)
+        with pytest.raises(OSError, match=f"127.0.0.1:{port}"):
+            await http.start()
+        await http.close()
+
+
+class _NoController:
+    """Stands in where a test needs no controller call to succeed."""
+
+    robot = "none"
+    geometry = Geometry.default()
+
+    async def read_snapshot(self) -> Any:
+        raise FaultLatched("fault latched: mcu_watchdog: test")
+
+    async def enable(self) -> None: ...
+
+    async def disable(self) -> None: ...
+
+    async def stop(self) -> None: ...
+
+    async def reset(self) -> None: ...
+
+    async def submit_goal(self, pose: Any, *, duration: float | None = None, relative: bool = False) -> Any: ...
+
+
+@contextlib.asynccontextmanager
+async def _pair() -> AsyncIterator[tuple[RemoteController, asyncio.StreamReader, asyncio.StreamWriter]]:
+    a, b = socket.socketpair()
+    reader, writer = await asyncio.open_unix_connection(sock=a)
+    peer_reader, peer_writer = await asyncio.open_unix_connection(sock=b)
+    remote = RemoteController(reader, writer, robot="r", geometry=Geometry.default())
+    try:
+        yield remote, peer_reader, peer_writer
+    finally:
+        writer.close()
+        peer_writer.close()
+
+
+async def test_a_lost_daemon_is_a_503_for_pending_and_later_requests() -> None:
+    async with _pair() as (remote, peer_reader, peer_writer):
+        runner = asyncio.create_task(remote.run(lambda message: None))
+        pending = asyncio.create_task(remote.enable())
+        await peer_reader.readexactly(4)  # the call went out; the daemon dies before answering
+        peer_writer.close()
+        await runner
+        with pytest.raises(CoreUnavailable, match="gone"):
+            await pending
+        app = create_app(remote)
+        async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://t") as client:
+            response = await client.get("/v1/state")
+        assert response.status_code == 503 and response.json()["detail"]["error"] == "core_unavailable"
+
+
+async def test_the_daemon_refuses_calls_outside_the_api() -> None:
+    http = HttpProcess(_config(), _NoController(), Metrics().render_async)
+    async with _pair() as (remote, peer_reader, peer_writer):
+        http._writer = peer_writer  # the daemon's end, without a worker process
+        serving = asyncio.create_task(http._serve(peer_reader))
+        runner = asyncio.create_task(remote.run(lambda message: None))
+        with pytest.raises(ControllerError, match="unknown call 'close'"):
+            await remote._call("close")
+        with pytest.raises(FaultLatched, match="mcu_watchdog"):  # a real call's refusal, rebuilt
+            await remote.read_snapshot()
+        serving.cancel()
+        runner.cancel()
+        await asyncio.gather(serving, runner, return_exceptions=True)
+
+
+@pytest.mark.parametrize(
+    "exc",
+    [
+        PathRefused("unreachable", [2, 5], ["arm 2: rod too short", "arm 5: rod too short"], 0.25),
+        GoalTooFast("linear_accel_mm_s2", 0.01, 0.3),
+        InvalidGoal("pose.x", float("nan")),
+        UnreachablePose((1,), ("arm 1: drive limit",)),
+        FaultLatched("fault latched: tracking_error: arm 3"),
+    ],
+    ids=lambda exc: type(exc).__name__,
+)
+def test_exceptions_cross_with_their_type_message_and_fields(exc: Exception) -> None:
+    import pickle
+
+    back = unpack_exception(pickle.loads(pickle.dumps(pack_exception(exc))))
+    assert type(back) is type(exc) and str(back) == str(exc)
+    assert {k: repr(v) for k, v in vars(back).items()} == {k: repr(v) for k, v in vars(exc).items()}
