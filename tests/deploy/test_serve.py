@@ -460,6 +460,35 @@ def test_stop_signal_with_drives_enabled_sends_disable_before_exit(
     assert f"{sig.name}: stopping" in d.stderr()
 
 
+def _children(pid: int) -> list[int]:
+    found: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found += [int(c) for c in (task / "children").read_text().split()]
+    return found
+
+
+def test_sigterm_to_the_whole_control_group_turns_the_drives_off_first_and_leaves_no_process(
+    serve: Callable[..., Served], sim: TcpSimulator
+) -> None:
+    """systemd's default KillMode sends SIGTERM to every process of the unit at once, the REST API's own too."""
+    d = serve(link=sim.url, zenoh=False)
+    d.ready()
+    assert d.post("/v1/enable")["mode"] == "enabled"
+    eventually(lambda: sim.mcu.enabled, 5.0, "the simulated MCU to report its drives on")
+    children = _children(d.proc.pid)
+    assert children, "the REST API should run in a process of its own"
+    for pid in children:
+        os.kill(pid, signal.SIGTERM)
+    d.signal(signal.SIGTERM)
+    assert d.wait(timeout=unit_seconds("TimeoutStopSec")) == 0, d.stderr()
+    log = d.stderr()
+    # The API process waited for the daemon: it went down after the drives were off, not at the SIGTERM.
+    assert log.index("disabled by request") < log.index("Shutting down"), log
+    assert not sim.mcu.enabled
+    for pid in children:
+        eventually(lambda pid=pid: not Path(f"/proc/{pid}").exists() or None, 5.0, f"process {pid} to exit")
+
+
 def test_a_second_sigint_forces_exit(serve: Callable[..., Served], sim: TcpSimulator) -> None:
     """With the clean stop wedged (Controller.close never returns), SIGINT waits and a second one exits."""
     d = serve(link=sim.url, patched=True, env={"HEXAPOD_TEST_WEDGE_CLOSE": "1"}, zenoh=False)
