@@ -212,7 +212,10 @@ class HttpProcess:
             raise OSError(f"HTTP process did not start listening on {where} in {_START_TIMEOUT_S:g} s") from None
         if first is None or first[0] != "listening":
             await self._end_process()
-            why = first[1] if first is not None and first[0] == "failed" else "it exited during start-up"
+            if first is None:
+                why = "it exited during start-up"
+            else:
+                why = first[1] if first[0] == "failed" else f"it sent {first[0]!r} before saying it listens"
             raise OSError(f"HTTP server could not listen on {where}: {why}")
         self.port = int(first[1])
         return reader
@@ -302,6 +305,13 @@ class RemoteController:
         self._ids = itertools.count()
         self._pending: dict[int, asyncio.Future[Any]] = {}
         self._lost: BaseException | None = None
+        # Closed until the daemon has heard ("listening", port): uvicorn accepts requests a moment before the
+        # worker sees that it started, and a call must not reach the daemon ahead of that first message.
+        self._open = asyncio.Event()
+
+    def open(self) -> None:
+        """Let calls go to the daemon (after the first message has been sent)."""
+        self._open.set()
 
     async def read_snapshot(self) -> StateSnapshot:
         snapshot: StateSnapshot = await self._call("read_snapshot")
@@ -346,6 +356,7 @@ class RemoteController:
                     on_message(message)
         finally:
             self._lost = CoreUnavailable("the daemon's control process is gone")
+            self._open.set()  # calls waiting to be let through fail now, not at their timeout
             for future in self._pending.values():
                 if not future.done():
                     future.set_exception(self._lost)
@@ -358,8 +369,12 @@ class RemoteController:
         future: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
         self._pending[call_id] = future  # before sending: the answer may come back before we await it
         try:
-            send_message(self._writer, ("call", call_id, method, kwargs))
-            return await asyncio.wait_for(future, _CALL_TIMEOUT_S)
+            async with asyncio.timeout(_CALL_TIMEOUT_S):
+                await self._open.wait()
+                if self._lost is not None:
+                    raise self._lost
+                send_message(self._writer, ("call", call_id, method, kwargs))
+                return await future
         except TimeoutError:
             raise CoreUnavailable(f"the control core did not answer {method} in {_CALL_TIMEOUT_S:g} s") from None
         finally:

@@ -62,6 +62,7 @@ async def serve(fd: int) -> int:
         await writer.drain()
         return 1
     send_message(writer, ("listening", bound_port(server)))
+    controller.open()
     try:
         await controller.run(on_message)
     finally:

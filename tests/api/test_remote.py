@@ -22,7 +22,15 @@ import pytest
 
 from kinematics import Geometry, UnreachablePose
 from service.api import create_app
-from service.api.remote import HttpProcess, RemoteController, WorkerConfig, pack_exception, unpack_exception
+from service.api.remote import (
+    HttpProcess,
+    RemoteController,
+    WorkerConfig,
+    pack_exception,
+    read_message,
+    send_message,
+    unpack_exception,
+)
 from service.calibration import Calibration
 from service.controller import Controller
 from service.metrics import Metrics
@@ -192,16 +200,37 @@ class _NoController:
 
 
 @contextlib.asynccontextmanager
-async def _pair() -> AsyncIterator[tuple[RemoteController, asyncio.StreamReader, asyncio.StreamWriter]]:
+async def _pair(
+    *, opened: bool = True
+) -> AsyncIterator[tuple[RemoteController, asyncio.StreamReader, asyncio.StreamWriter]]:
     a, b = socket.socketpair()
     reader, writer = await asyncio.open_unix_connection(sock=a)
     peer_reader, peer_writer = await asyncio.open_unix_connection(sock=b)
     remote = RemoteController(reader, writer, robot="r", geometry=Geometry.default())
+    if opened:
+        remote.open()
     try:
         yield remote, peer_reader, peer_writer
     finally:
         writer.close()
         peer_writer.close()
+
+
+async def test_no_call_reaches_the_daemon_before_the_worker_said_it_listens() -> None:
+    """uvicorn accepts requests a moment before the worker sees it started; the daemon must hear
+    ("listening", port) first, so such a request's call waits until `open()`."""
+    async with _pair(opened=False) as (remote, peer_reader, peer_writer):
+        runner = asyncio.create_task(remote.run(lambda message: None))
+        early = asyncio.create_task(remote.read_snapshot())
+        with pytest.raises(TimeoutError):
+            await asyncio.wait_for(peer_reader.readexactly(4), 0.3)
+        remote.open()
+        message = await read_message(peer_reader)
+        assert message is not None and message[:3] == ("call", 0, "read_snapshot")
+        send_message(peer_writer, ("result", 0, "snapshot"))
+        assert await early == "snapshot"
+        runner.cancel()
+        await asyncio.gather(runner, return_exceptions=True)
 
 
 async def test_a_lost_daemon_is_a_503_for_pending_and_later_requests() -> None:
