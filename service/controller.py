@@ -755,8 +755,10 @@ class Controller:
         # Safety net under the path check: never command past the drive limits or faster than the drive limit.
         step = self.limits.drive_speed * self.period * 1.05
         lo, hi = self.geometry.drive_limits
-        target = np.clip(np.clip(target, self._cmd_angles - step, self._cmd_angles + step), lo, hi)
-        setpoint = Setpoint(tuple(float(a) for a in target))  # type: ignore[arg-type]
+        # np.clip, spelled as its ufuncs: its Python wrapper cost ~7 µs a call, twice a tick.
+        target = np.minimum(np.maximum(target, self._cmd_angles - step), self._cmd_angles + step)
+        target = np.minimum(np.maximum(target, lo), hi)
+        setpoint = Setpoint(tuple(target.tolist()))  # type: ignore[arg-type]
         return _Command(t, basis, trajectory, t0, took_pending, done, pose, twist, joints, target, setpoint, None)
 
     def _command_tick(self, state: State) -> float | None:
@@ -815,7 +817,7 @@ class Controller:
                 self._fk = None
                 return
         self._measured_pose = fk.pose
-        self._measured = PoseReading(fk.pose, tuple(float(a) for a in angles))
+        self._measured = PoseReading(fk.pose, tuple(angles.tolist()))
         self._fk = FKInfo(fk.iterations, fk.residual)
 
     def _check_mcu(self, state: State) -> None:
@@ -851,7 +853,8 @@ class Controller:
     def _tracking_error(self) -> float | None:
         if self._cmd_angles is None or self._measured is None or self._mode not in (Mode.ENABLED, Mode.MOVING):
             return None
-        return float(np.max(np.abs(self._cmd_angles - np.asarray(self._measured.drive_angles))))
+        # Scalar: for six numbers numpy's per-call overhead was ~12 µs of every tick.
+        return max(abs(c - m) for c, m in zip(self._cmd_angles.tolist(), self._measured.drive_angles, strict=True))
 
     # ------------------------------------------------------------------ mode machine
 
@@ -925,7 +928,7 @@ class Controller:
         goal = None
         enabled = self._mode in (Mode.ENABLED, Mode.MOVING)
         if enabled and self._cmd_pose is not None and self._cmd_angles is not None:
-            commanded = PoseReading(self._cmd_pose, tuple(float(a) for a in self._cmd_angles))
+            commanded = PoseReading(self._cmd_pose, tuple(self._cmd_angles.tolist()))
         if self._goal is not None and self._trajectory is not None:
             duration = self._trajectory.duration
             progress = 1.0 if duration <= 0 else min(1.0, max(0.0, (self._cmd_time - self._traj_t0) / duration))

@@ -198,10 +198,11 @@ class Daemon:
 
     async def _run(self, url: str) -> None:
         cfg = self.config
-        self.metrics = metrics = Metrics(robot=cfg.robot, version=_version())
         self.controller = controller = build_controller(cfg, cfg.link.url if self.sim is None else url)
         controller.url = url
-        self._cleanups.append(controller.add_listener(on_state=metrics.observe_snapshot,
+        # Gauges and totals are read at each scrape; only what counts ticks is fed on every tick.
+        self.metrics = metrics = Metrics(robot=cfg.robot, version=_version(), source=controller.snapshot)
+        self._cleanups.append(controller.add_listener(on_state=metrics.observe_tick,
                                                       on_event=metrics.observe_event))
         controller.add_latency_observer(metrics.observe_response_latency)
 

@@ -63,7 +63,8 @@ class _Total:
 class Metrics:
     """The daemon's metrics, in a registry of their own.
 
-    Feed it from the controller: `observe_snapshot` from an `on_state` listener, `observe_event` (or
+    Feed it from the controller: `observe_snapshot` from an `on_state` listener (or, cheaper for the loop,
+    `observe_tick` there and a `source` that `render` reads the latest snapshot from), `observe_event` (or
     `count_fault`) from an `on_event` listener, `observe_response_latency` from the control loop after each
     SETPOINT is written. Safe to call from the control loop's thread while the HTTP server renders.
 
@@ -74,9 +75,13 @@ class Metrics:
     Args:
         robot: the configured robot name, exported as a label of `hexapod_info`.
         version: the daemon's version, likewise.
+        source: the latest snapshot (`Controller.snapshot`), observed at every `render`.
     """
 
-    def __init__(self, robot: str = "default", version: str = "") -> None:
+    def __init__(
+        self, robot: str = "default", version: str = "", source: Callable[[], StateSnapshot] | None = None
+    ) -> None:
+        self._source = source
         self.registry = CollectorRegistry(auto_describe=True)
         r = self.registry
         self._lock = threading.Lock()
@@ -183,11 +188,24 @@ class Metrics:
             self._sync_reconnects()
             if snapshot.tracking_error is not None:
                 self.tracking_error.set(snapshot.tracking_error)
-            # The histogram counts ticks: a snapshot re-read between ticks must not count its FK again.
-            if snapshot.fk is not None and snapshot.sequence != self._last_sequence:
-                self.fk_iterations.observe(snapshot.fk.iterations)
+            self._observe_fk(snapshot)
+            if snapshot.fk is not None:
                 self.fk_residual.set(snapshot.fk.residual)
-            self._last_sequence = snapshot.sequence
+
+    def observe_tick(self, snapshot: StateSnapshot) -> None:
+        """The part of `observe_snapshot` that cannot wait for a scrape: FK iterations, counted per tick.
+
+        For an `on_state` listener when the rest comes from `source` at each scrape: all of `observe_snapshot`
+        on every tick cost the control loop ~55 µs (bench/loop.py's profile), this ~5 µs.
+        """
+        with self._lock:
+            self._observe_fk(snapshot)
+
+    def _observe_fk(self, snapshot: StateSnapshot) -> None:
+        # The histogram counts ticks: a snapshot re-read between ticks must not count its FK again.
+        if snapshot.fk is not None and snapshot.sequence != self._last_sequence:
+            self.fk_iterations.observe(snapshot.fk.iterations)
+        self._last_sequence = snapshot.sequence
 
     def observe_response_latency(self, seconds: float) -> None:
         """Record one STATE-received to SETPOINT-written time (seconds)."""
@@ -209,7 +227,10 @@ class Metrics:
             self._sync_reconnects()
 
     def render(self) -> tuple[bytes, str]:
-        """The exposition text and its content type, for an HTTP response."""
+        """The exposition text and its content type, for an HTTP response (after `observe_snapshot` of the
+        `source`'s latest snapshot, if there is a source)."""
+        if self._source is not None:
+            self.observe_snapshot(self._source())
         return generate_latest(self.registry), CONTENT_TYPE_LATEST
 
     async def render_async(self) -> tuple[bytes, str]:

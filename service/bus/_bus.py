@@ -83,6 +83,10 @@ class StateBus:
         self._state_pub: zenoh.Publisher | None = None
         self._event_pub: zenoh.Publisher | None = None
         self._queryable: zenoh.Queryable[None] | None = None
+        self._matching_listener: Any = None
+        # Whether any subscriber listens on the state key, kept by a matching listener: asking the publisher
+        # on every tick (`matching_status`) cost ~15 µs of the control loop's time.
+        self._listened = False
         self._latest: StateSnapshot | None = None
         self._source: Callable[[], StateSnapshot | None] = lambda: self._latest
         self._seen = 0
@@ -119,6 +123,9 @@ class StateBus:
                     priority=zenoh.Priority.DATA_HIGH,
                 )
                 self._queryable = self._session.declare_queryable(self.state_key, self._answer)
+                # Listener first, then the current status: a change in between is reported, not lost.
+                self._matching_listener = self._state_pub.declare_matching_listener(self._on_matching)
+                self._listened = _matching(self._state_pub)
             except zenoh.ZError as exc:
                 self._undeclare()
                 raise BusError(f"cannot declare {self.state_key} / {self.events_key}: {exc}") from exc
@@ -129,15 +136,20 @@ class StateBus:
         with self._lock:
             self._undeclare()
 
+    def _on_matching(self, status: Any) -> None:
+        # Called on a Zenoh thread; a bool store is atomic, and publish_state reads it under no lock.
+        self._listened = bool(getattr(status, "matching", status))
+
     def _undeclare(self) -> None:
-        for entity in (self._queryable, self._event_pub, self._state_pub):
+        self._listened = False
+        for entity in (self._matching_listener, self._queryable, self._event_pub, self._state_pub):
             if entity is None:
                 continue
             try:
                 entity.undeclare()  # type: ignore[no-untyped-call]
             except zenoh.ZError as exc:  # already gone with a closed session: nothing left to release
                 log.debug("undeclare on %s: %s", self.state_key, exc)
-        self._queryable = self._event_pub = self._state_pub = None
+        self._matching_listener = self._queryable = self._event_pub = self._state_pub = None
 
     def __enter__(self) -> StateBus:
         return self.start()
@@ -166,8 +178,8 @@ class StateBus:
             if pub is None:
                 return
             try:
-                # Asking costs under a microsecond; serialising a sample nobody listens to costs tens.
-                if not _matching(pub):
+                # Serialising a sample nobody listens to costs tens of microseconds.
+                if not self._listened:
                     return
                 pub.put(json.dumps(state_dict(snapshot, full=False)))
             except Exception as exc:  # a publishing fault must never reach the control loop
@@ -215,13 +227,9 @@ class StateBus:
 
     @property
     def has_subscribers(self) -> bool:
-        """Whether some subscriber on the network matches the state key (False before `start`)."""
-        with self._lock:
-            pub = self._state_pub
-            try:
-                return pub is not None and _matching(pub)
-            except zenoh.ZError:
-                return False
+        """Whether some subscriber on the network matches the state key (False before `start`), as the
+        matching listener last heard: what `publish_state` goes by."""
+        return self._listened
 
     @property
     def stats(self) -> BusStats:

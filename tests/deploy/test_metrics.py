@@ -9,6 +9,7 @@ import httpx
 from fastapi import FastAPI
 from hypothesis import given
 from hypothesis import strategies as st
+from prometheus_client import generate_latest
 from prometheus_client.parser import text_string_to_metric_families
 
 from service.metrics import Metrics, add_metrics_route
@@ -120,6 +121,26 @@ def test_fk_iterations_counted_once_per_tick() -> None:
     assert value(m, "hexapod_fk_iterations_count") == 2
     assert value(m, "hexapod_fk_iterations_bucket", le="3.0") == 1
     assert value(m, "hexapod_fk_iterations_bucket", le="15.0") == 2
+
+
+def test_with_a_source_a_scrape_reads_the_latest_snapshot_and_ticks_count_fk_once() -> None:
+    latest = [snapshot(1, frames_rx=10)]
+    m = Metrics(source=lambda: latest[-1])
+    m.observe_tick(latest[-1])
+    unscraped = {s.name: s.value for f in text_string_to_metric_families(generate_latest(m.registry).decode())
+                 for s in f.samples}
+    assert unscraped["hexapod_link_frames_rx_total"] == 0  # ticks feed only the FK histogram
+    assert unscraped["hexapod_fk_iterations_count"] == 1
+    body, _ = m.render()
+    parsed = {s.name: s.value for f in text_string_to_metric_families(body.decode()) for s in f.samples}
+    assert parsed["hexapod_link_frames_rx_total"] == 10
+    assert parsed["hexapod_fk_iterations_count"] == 1  # the scrape saw the tick's snapshot: not counted again
+    latest.append(snapshot(2, frames_rx=25, mode=Mode.FAULT))
+    m.observe_tick(latest[-1])
+    m.render()
+    assert value(m, "hexapod_link_frames_rx_total") == 25
+    assert value(m, "hexapod_mode", mode="fault") == 1
+    assert value(m, "hexapod_fk_iterations_count") == 2
 
 
 def test_faults_by_code_from_calls_and_events() -> None:
