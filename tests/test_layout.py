@@ -33,3 +33,14 @@ def test_package_imports_no_io(package: str) -> None:
     for path in files:
         bad = imported_modules(path) & FORBIDDEN[package]
         assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+def test_the_command_line_starts_without_the_compiled_kinematics() -> None:
+    """`hexapod state`, `move`, `watch` ... talk to a daemon: they must not pay the ~0.7 s of loading numba's
+    kernels (and the daemon's modules) before doing anything."""
+    import subprocess
+    import sys
+
+    probe = "import sys, service.cli; print(sorted(m for m in ('kinematics', 'numba', 'fastapi') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -7,7 +7,8 @@ Keys, namespaced by robot name so that two daemons on one network never mix:
 - ``hexapod/<robot>/events``: JSON of ``views.event_dict(robot, event)``, every event.
 """
 
-from service.bus._bus import BusStats, StateBus, StateSource, attach
+from typing import TYPE_CHECKING, Any
+
 from service.bus._config import (
     DEFAULT_ENDPOINT,
     check_robot_name,
@@ -18,6 +19,22 @@ from service.bus._config import (
 )
 from service.bus._errors import BusConfigError, BusError, InvalidRobotName, SessionOpenError
 from service.bus._watch import add_parser, format_event, format_sample, run
+
+if TYPE_CHECKING:
+    from service.bus._bus import BusStats, StateBus, StateSource, attach
+
+# The publishing side imports the snapshot views and with them the compiled kinematics (~0.7 s): loaded on first
+# use, so that `hexapod watch` and the other client commands start at once.
+_LAZY = frozenset({"BusStats", "StateBus", "StateSource", "attach"})
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        from service.bus import _bus
+
+        return getattr(_bus, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "DEFAULT_ENDPOINT",
