@@ -112,8 +112,17 @@ async def read_message(reader: asyncio.StreamReader) -> tuple[Any, ...] | None:
     return message
 
 
+# Exceptions of these packages (and builtins) cross as they are; the HTTP process can import their classes.
+_OUR_PACKAGES = ("builtins", "kinematics", "protocol", "service")
+
+
 def pack_exception(exc: BaseException) -> tuple[type[BaseException], tuple[Any, ...], dict[str, Any]]:
-    return type(exc), exc.args, dict(vars(exc))
+    """(class, args, attributes) of ``exc``; an exception of another package becomes a RuntimeError naming it
+    (the REST layer's 500), since its class may not unpickle on the other side."""
+    cls = type(exc)
+    if cls.__module__.split(".")[0] not in _OUR_PACKAGES or "<locals>" in cls.__qualname__:
+        return RuntimeError, (f"{cls.__module__}.{cls.__qualname__}: {exc}",), {}
+    return cls, exc.args, dict(vars(exc))
 
 
 def unpack_exception(packed: tuple[type[BaseException], tuple[Any, ...], dict[str, Any]]) -> BaseException:
@@ -196,6 +205,9 @@ class HttpProcess:
                 sys.executable, "-m", "service.api.worker", str(theirs.fileno()),
                 pass_fds=(theirs.fileno(),), env=env,
             )
+        except BaseException:
+            ours.close()
+            raise
         finally:
             theirs.close()
         self._process = process
@@ -342,7 +354,15 @@ class RemoteController:
     async def run(self, on_message: Callable[[tuple[Any, ...]], None]) -> None:
         """Read the daemon's replies (and pass anything else to `on_message`) until it closes the socket."""
         try:
-            while (message := await read_message(self._reader)) is not None:
+            while True:
+                try:
+                    message = await read_message(self._reader)
+                except (pickle.UnpicklingError, AttributeError, ImportError, TypeError, ValueError) as exc:
+                    # One reply we cannot read: its call times out (503); the others go on.
+                    log.error("unreadable message from the daemon: %s: %s", type(exc).__name__, exc)
+                    continue
+                if message is None:
+                    break
                 kind = message[0]
                 if kind in ("result", "error"):
                     future = self._pending.pop(message[1], None)

@@ -63,13 +63,16 @@ async def serve(fd: int) -> int:
         return 1
     send_message(writer, ("listening", bound_port(server)))
     controller.open()
+    reading = asyncio.create_task(controller.run(on_message), name="daemon-link")
     try:
-        await controller.run(on_message)
+        # Until the daemon closes the socket, or uvicorn stops by itself (then exit, and the daemon restarts us).
+        done, _ = await asyncio.wait({reading, serving}, return_when=asyncio.FIRST_COMPLETED)
     finally:
+        reading.cancel()
         server.should_exit = True
         with contextlib.suppress(Exception):
             await asyncio.wait_for(serving, 5.0)
-    return 0
+    return 0 if reading in done else 1
 
 
 def main(argv: list[str]) -> int:

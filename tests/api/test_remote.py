@@ -249,7 +249,14 @@ async def test_a_lost_daemon_is_a_503_for_pending_and_later_requests() -> None:
 
 
 async def test_the_daemon_refuses_calls_outside_the_api() -> None:
-    http = HttpProcess(_config(), _NoController(), Metrics().render_async)
+    class Unpicklable(Exception):  # defined here: the HTTP process could not import it
+        pass
+
+    class Controller(_NoController):
+        async def stop(self) -> None:
+            raise Unpicklable("somewhere deep")
+
+    http = HttpProcess(_config(), Controller(), Metrics().render_async)
     async with _pair() as (remote, peer_reader, peer_writer):
         http._writer = peer_writer  # the daemon's end, without a worker process
         serving = asyncio.create_task(http._serve(peer_reader))
@@ -257,6 +264,11 @@ async def test_the_daemon_refuses_calls_outside_the_api() -> None:
         with pytest.raises(ControllerError, match="unknown call 'close'"):
             await remote._call("close")
         with pytest.raises(FaultLatched, match="mcu_watchdog"):  # a real call's refusal, rebuilt
+            await remote.read_snapshot()
+        # A foreign exception crosses as a RuntimeError naming it (the REST layer's 500), and the link survives.
+        with pytest.raises(RuntimeError, match="Unpicklable: somewhere deep"):
+            await remote.stop()
+        with pytest.raises(FaultLatched):
             await remote.read_snapshot()
         serving.cancel()
         runner.cancel()
