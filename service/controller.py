@@ -122,6 +122,7 @@ class _Command:
     target: np.ndarray
     setpoint: Setpoint | None  # None when IK failed (`error`)
     error: KinematicsError | None
+    encoded: tuple[int, bytes] | None = None  # the SETPOINT's frame, encoded ahead (`Link.encode_next`)
 
     def computed_from(self, basis: tuple[object, ...]) -> bool:
         return all(a is b for a, b in zip(self.basis, basis, strict=True))
@@ -704,7 +705,6 @@ class Controller:
                 self._mcu_step = step
         self._mcu_raw = raw
         self._mcu_time_us = raw
-        self._recorder.tick(t_rx, self._mcu_clock)
         if self._first_state is not None and not self._first_state.done():
             self._first_state.set_result(state)
 
@@ -719,14 +719,18 @@ class Controller:
                 for observe in self._latency_observers:
                     observe(latency)
 
+        self._recorder.tick(t_rx, self._mcu_clock)  # after the answer: it only needs t_rx, taken on arrival
         self._measure(state)
         self._check_mcu(state)
         self._sequence += 1
         self._refresh_snapshot()
         # Work out the next tick's SETPOINT now, while the MCU is between ticks, so that the next STATE is answered
         # with a write alone (the trajectory sample and IK are most of a tick's response time otherwise).
-        if self._mode in (Mode.ENABLED, Mode.MOVING) and self._cmd_angles is not None and self._link is not None:
-            self._prepared = self._compute_command(self._mcu_clock + self._mcu_step)
+        link = self._link
+        if self._mode in (Mode.ENABLED, Mode.MOVING) and self._cmd_angles is not None and link is not None:
+            self._prepared = prepared = self._compute_command(self._mcu_clock + self._mcu_step)
+            if prepared.setpoint is not None:
+                prepared.encoded = link.encode_next(prepared.setpoint)
         self._recorder.computed(time.perf_counter() - started)
 
     def _command_basis(self) -> tuple[object, ...]:
@@ -773,7 +777,11 @@ class Controller:
         trajectory = cmd.trajectory
         sent = None
         if cmd.setpoint is not None:
-            link.send(cmd.setpoint)  # the wire first; the bookkeeping below can wait a few microseconds
+            # The wire first; the bookkeeping below can wait a few microseconds.
+            if cmd.encoded is not None:
+                link.send_encoded(cmd.encoded, cmd.setpoint)
+            else:
+                link.send(cmd.setpoint)
             sent = time.perf_counter()
         if cmd.took_pending:
             self._trajectory, self._traj_t0 = cmd.trajectory, cmd.traj_t0

@@ -99,12 +99,28 @@ class Link:
 
     def send(self, message: Message) -> int:
         """Encode and write one message; returns the sequence number it went out with."""
+        return self._write(self._seq, self.encoder.encode(message, self._seq))
+
+    def encode_next(self, message: Message) -> tuple[int, bytes]:
+        """(sequence number, bytes) that `send(message)` would write now, for `send_encoded` later.
+
+        The control loop encodes the next tick's SETPOINT while the MCU is between ticks, so that answering a
+        STATE is a write alone.
+        """
+        return self._seq, self.encoder.encode(message, self._seq)
+
+    def send_encoded(self, encoded: tuple[int, bytes], message: Message) -> int:
+        """Write bytes from `encode_next`; if another frame went out since, encode `message` afresh."""
+        seq, data = encoded
+        if seq != self._seq:
+            return self.send(message)
+        return self._write(seq, data)
+
+    def _write(self, seq: int, data: bytes) -> int:
         transport = self._transport
         if transport is None or self._closed:
             raise LinkError(f"{self.url}: link is not open")
-        seq = self._seq
         self._seq = (seq + 1) % SEQ_MOD
-        data = self.encoder.encode(message, seq)
         transport.write(data)  # type: ignore[attr-defined]
         self.counters.frames_tx += 1
         self.counters.bytes_tx += len(data)
