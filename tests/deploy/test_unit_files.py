@@ -146,3 +146,31 @@ def test_udev_rule_matches_the_documented_adapter() -> None:
                  'SYMLINK+="hexapod-mcu"', 'GROUP="dialout"'):
         assert part in rule
     assert "udevadm info" in RULE.read_text()
+
+
+_MDWE_PROBE = """
+import ctypes, sys
+libc = ctypes.CDLL(None, use_errno=True)
+PR_SET_MDWE, PR_MDWE_REFUSE_EXEC_GAIN = 65, 1  # what systemd uses for MemoryDenyWriteExecute=yes (Linux >= 6.3)
+if libc.prctl(PR_SET_MDWE, PR_MDWE_REFUSE_EXEC_GAIN, 0, 0, 0) != 0:
+    sys.exit(77)
+from kinematics import Geometry, forward, inverse
+g = Geometry.default()
+forward(g, inverse(g, g.home).drive_angles, seed=g.home)
+"""
+
+
+def test_the_unit_lets_the_compiled_kinematics_run() -> None:
+    """MemoryDenyWriteExecute=yes stops numba from mapping its machine code: the daemon would not start.
+
+    The probe applies what systemd applies for that setting and imports the kinematics. If it ever passes
+    (numba no longer needs executable memory), the unit can deny it again, and this test says so.
+    """
+    probe = subprocess.run([sys.executable, "-c", _MDWE_PROBE], capture_output=True, text=True, timeout=120,
+                           cwd=DEPLOY.parent)
+    if probe.returncode == 77:
+        pytest.skip("this kernel has no PR_SET_MDWE (Linux < 6.3)")
+    assert probe.returncode != 0 and "executable memory" in probe.stderr, (
+        "the kinematics ran with write-xor-execute memory enforced: MemoryDenyWriteExecute=yes is possible again"
+    )
+    assert directives(UNIT.read_text()).get("MemoryDenyWriteExecute", ["no"]) != ["yes"]
