@@ -77,7 +77,7 @@ async def serve(fd: int) -> int:
 
 def main(argv: list[str]) -> int:
     # Only the daemon ends this process (by closing the socket), after the drives are off; a terminal's Ctrl-C
-    # or systemd's SIGTERM to the whole control group must not take the API down first.
+    # or a SIGTERM to every process of the unit (`systemctl kill`) must not take the API down first.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     if len(argv) != 1 or not argv[0].isdigit():

@@ -156,7 +156,7 @@ async def test_a_dead_http_process_is_restarted_on_the_same_port(remote: Remote)
 async def test_the_http_process_ignores_sigterm_and_leaves_when_the_socket_closes(remote: Remote) -> None:
     pid = remote.http.pid
     assert pid is not None
-    os.kill(pid, signal.SIGTERM)  # as systemd sends it to the whole control group: the daemon decides the order
+    os.kill(pid, signal.SIGTERM)  # as `systemctl kill` would: the daemon decides the order
     await asyncio.sleep(0.5)
     assert (await remote.client.get("/healthz")).status_code == 200
     process = remote.http._process

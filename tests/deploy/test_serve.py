@@ -470,7 +470,7 @@ def _children(pid: int) -> list[int]:
 def test_sigterm_to_the_whole_control_group_turns_the_drives_off_first_and_leaves_no_process(
     serve: Callable[..., Served], sim: TcpSimulator
 ) -> None:
-    """systemd's default KillMode sends SIGTERM to every process of the unit at once, the REST API's own too."""
+    """`systemctl kill`, or a unit without KillMode=mixed, sends SIGTERM to every process at once, the API's too."""
     d = serve(link=sim.url, zenoh=False)
     d.ready()
     assert d.post("/v1/enable")["mode"] == "enabled"
