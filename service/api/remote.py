@@ -256,8 +256,8 @@ class HttpProcess:
         while True:
             try:
                 message = await read_message(reader)
-            except (ConnectionError, pickle.UnpicklingError, EOFError) as exc:
-                log.error("dropping the HTTP process's connection: %s", exc)
+            except Exception as exc:  # a broken stream: end this process and start a new one, never stop serving
+                log.error("dropping the HTTP process's connection: %s: %s", type(exc).__name__, exc)
                 return
             if message is None:
                 return
@@ -281,7 +281,8 @@ class HttpProcess:
             try:
                 send_message(writer, reply)
             except (pickle.PicklingError, TypeError, AttributeError) as exc:
-                send_message(writer, ("error", call_id, pack_exception(ControllerError(f"{method}: {exc}"))))
+                why = RuntimeError(f"{method}: its result cannot be sent to the HTTP process: {exc}")
+                send_message(writer, ("error", call_id, pack_exception(why)))
 
     async def _end_process(self) -> int | None:
         writer, process = self._writer, self._process
