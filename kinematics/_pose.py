@@ -132,6 +132,12 @@ class Pose:
         pose._fill(buffer)
         return pose
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # One buffer, rebuilt into read-only views as every pose is. The dataclass default pickles the four views
+        # as four separate, writable arrays, and took most of the ~50 µs of pickling a state snapshot (the daemon
+        # does that for every REST read: its API runs in another process).
+        return _pose_from_bytes, (self._flat.tobytes() + self.rpy.tobytes(),)
+
     @classmethod
     def from_xyzrpy(cls, x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> Pose:
         """Pose from a position in metres and roll, pitch, yaw in radians (R = Rz(yaw)·Ry(pitch)·Rx(roll)).
@@ -219,3 +225,8 @@ class Pose:
             f"Pose(x={x:.3f} mm, y={y:.3f} mm, z={z:.3f} mm, "
             f"roll={roll:.3f}°, pitch={pitch:.3f}°, yaw={yaw:.3f}°)"
         )
+
+
+def _pose_from_bytes(data: bytes) -> Pose:
+    """Unpickle a :class:`Pose` (see ``Pose.__reduce__``): 15 float64, read-only like every pose's buffer."""
+    return Pose._from_buffer(np.frombuffer(data, dtype=np.float64))

@@ -83,3 +83,22 @@ def test_xyzrpy_and_views(geometry: object) -> None:
 def test_bad_poses_are_refused(build: object, words: str) -> None:
     with pytest.raises(PoseError, match=words):
         build()  # type: ignore[operator]
+
+
+def test_a_pickled_pose_comes_back_as_poses_are_built() -> None:
+    """Poses cross to the REST API's process inside every snapshot: the same values, read-only, on one buffer."""
+    import pickle
+
+    from kinematics import Geometry, forward, inverse
+
+    geometry = Geometry.default()
+    built = Pose.from_xyzrpy(0.01, -0.02, 0.15, 0.1, -0.05, 0.2)
+    measured = forward(geometry, inverse(geometry, built).drive_angles, seed=built).pose  # on the FK buffer
+    for pose in (built, measured):
+        back = pickle.loads(pickle.dumps(pose))
+        assert back == pose and hash(back) == hash(pose)
+        assert np.array_equal(back.rotation, pose.rotation)
+        for array in (back.position, back.rpy, back.rotation):
+            assert not array.flags.writeable
+        # Views of one buffer, as `_fill` makes them (the inverse kinematics reads it whole).
+        assert np.shares_memory(back._flat, back.rotation) and np.shares_memory(back._flat, back.position)
