@@ -8,7 +8,7 @@ daemon only pickles a snapshot or runs a command, tens of microseconds.
 Two ends, one module so they cannot drift apart:
 
 - `HttpProcess`, in the daemon: starts ``python -m service.api.worker``, answers its calls with the real controller,
-  restarts it (with backoff) if it dies, and ends it after the drives are off.
+  restarts it (with backoff) if it dies or stops answering pings, and ends it after the drives are off.
 - `RemoteController`, in the HTTP process: the `ControllerAPI` the routes use, each method a call to the daemon.
 
 Wire: each message is a 4-byte big-endian length and a pickle. Both ends are this package, started together over
@@ -137,13 +137,15 @@ def unpack_exception(packed: tuple[type[BaseException], tuple[Any, ...], dict[st
 
 
 class HttpProcess:
-    """The REST API's process, seen from the daemon: start, serve its calls, restart if it dies, close.
+    """The REST API's process, seen from the daemon: start, serve its calls, restart if it dies or hangs, close.
 
     Args:
         config: host, port, token, robot, geometry and logging for the HTTP process.
         controller: what the calls run on (the daemon's `Controller`).
         render_metrics: the Prometheus exposition, for GET /metrics.
         backoff: delays between restarts of an HTTP process that died.
+        ping_interval: seconds between liveness pings; an HTTP process that answers none for `ping_timeout`
+            seconds is hung (its event loop stuck) and is killed and restarted like one that died.
     """
 
     def __init__(
@@ -153,8 +155,12 @@ class HttpProcess:
         render_metrics: MetricsRender,
         *,
         backoff: Backoff | None = None,
+        ping_interval: float = 5.0,
+        ping_timeout: float = 20.0,
     ) -> None:
         self.config = config
+        self.ping_interval = ping_interval
+        self.ping_timeout = ping_timeout
         self.controller = controller
         self.render_metrics = render_metrics
         self.backoff = backoff or Backoff(minimum=0.5, maximum=10.0)
@@ -165,6 +171,7 @@ class HttpProcess:
         self._supervisor: asyncio.Task[None] | None = None
         self._calls: set[asyncio.Task[None]] = set()
         self._closing = False
+        self._last_pong = 0.0
 
     @property
     def pid(self) -> int | None:
@@ -234,9 +241,20 @@ class HttpProcess:
 
     async def _supervise(self, reader: asyncio.StreamReader) -> None:
         while True:
-            await self._serve(reader)
+            serving = asyncio.create_task(self._serve(reader))
+            watching = asyncio.create_task(self._watch())
+            try:
+                await asyncio.wait({serving, watching}, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                serving.cancel()
+                watching.cancel()
             if self._closing:
                 return
+            if watching.done() and not watching.cancelled():
+                log.error("HTTP process %s answered no ping for %g s: killing it", self.pid, self.ping_timeout)
+                with contextlib.suppress(ProcessLookupError):
+                    if self._process is not None:
+                        self._process.kill()
             code = await self._end_process()
             log.error("HTTP process exited unexpectedly (status %s); restarting it", code)
             while True:
@@ -251,6 +269,17 @@ class HttpProcess:
             self.backoff.reset()
             log.info("HTTP process restarted (pid %s) on port %s", self.pid, self.port)
 
+    async def _watch(self) -> None:
+        """Ping the HTTP process; return when it has answered none for `ping_timeout` seconds."""
+        loop = asyncio.get_running_loop()
+        self._last_pong = loop.time()
+        for n in itertools.count():
+            await asyncio.sleep(self.ping_interval)
+            if loop.time() - self._last_pong > self.ping_timeout:
+                return
+            if self._writer is not None:
+                send_message(self._writer, ("ping", n))
+
     async def _serve(self, reader: asyncio.StreamReader) -> None:
         """Answer calls until the HTTP process closes its end."""
         while True:
@@ -261,6 +290,9 @@ class HttpProcess:
                 return
             if message is None:
                 return
+            if message[0] == "pong":
+                self._last_pong = asyncio.get_running_loop().time()
+                continue
             if message[0] != "call" or len(message) != 4:
                 log.error("unexpected message from the HTTP process: %r", message[0])
                 continue

@@ -43,6 +43,8 @@ async def serve(fd: int) -> int:
     def on_message(message: tuple[Any, ...]) -> None:
         if message[0] == "log":
             setup_logging(message[1], message[2])
+        elif message[0] == "ping":
+            send_message(writer, ("pong", message[1]))  # from this event loop: proof that it still runs
 
     async def run_server() -> bool:
         try:

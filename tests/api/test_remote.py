@@ -62,7 +62,7 @@ async def remote() -> AsyncIterator[Remote]:
     controller = Controller(sim.port, geometry=Geometry.default(), calibration=Calibration.default(),
                             limits=MotionLimits(), settings=SETTINGS)
     http = HttpProcess(_config(), controller, Metrics(robot="remote-test").render_async,
-                       backoff=Backoff(minimum=0.05, maximum=0.2))
+                       backoff=Backoff(minimum=0.05, maximum=0.2), ping_interval=0.1, ping_timeout=1.5)
     try:
         await controller.start()
 
@@ -150,6 +150,23 @@ async def test_a_dead_http_process_is_restarted_on_the_same_port(remote: Remote)
         return False
 
     await wait_for(back, timeout=30.0, what="the HTTP process to be restarted and to answer")
+    assert remote.http.port == port and remote.http.pid != old_pid and not _alive(old_pid)
+
+
+async def test_a_hung_http_process_is_killed_and_restarted(remote: Remote) -> None:
+    """Stopped, it answers no ping: the daemon must not wait forever for an API that is not there."""
+    old_pid, port = remote.http.pid, remote.http.port
+    assert old_pid is not None
+    os.kill(old_pid, signal.SIGSTOP)
+
+    async def back() -> bool:
+        if remote.http.restarts < 1:
+            return False
+        with contextlib.suppress(httpx.TransportError):
+            return (await remote.client.get("/healthz")).status_code == 200
+        return False
+
+    await wait_for(back, timeout=30.0, what="the hung HTTP process to be replaced")
     assert remote.http.port == port and remote.http.pid != old_pid and not _alive(old_pid)
 
 
