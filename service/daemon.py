@@ -29,17 +29,14 @@ from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
-import uvicorn
-
 from kinematics import Geometry
-from service.api import create_app
-from service.api.remote import HttpProcess, QuietServer, WorkerConfig, bound_port
+from service.api.remote import HttpProcess, QuietServer, WorkerConfig, bound_port, build_server, start_serving
 from service.bus import StateBus, attach, open_session, zenoh_config
 from service.calibration import Calibration
 from service.config import DaemonConfig, load_config
 from service.controller import Controller, ControllerSettings
 from service.logs import setup_logging
-from service.metrics import Metrics, add_metrics_route
+from service.metrics import Metrics
 from service.model import Event, EventKind, Mode
 from service.sdnotify import Notifier, watchdog_interval
 from service.sim import PtySimulator
@@ -277,29 +274,10 @@ class Daemon:
                     await asyncio.wait_for(server_task, timeout=5.0)
 
     async def _start_inline_http(self, controller: Controller, metrics: Metrics) -> asyncio.Task[None]:
-        cfg = self.config
-        app = create_app(controller, token=cfg.http.token or None)
-        add_metrics_route(app, metrics.render_async)
-        self.server = server = QuietServer(
-            uvicorn.Config(app, host=cfg.http.host, port=cfg.http.port, log_config=None, access_log=False,
-                           lifespan="off")
-        )
-        task = asyncio.create_task(self._serve_http(server), name="http")
-        while not server.started:
-            if task.done():
-                task.result()  # re-raises why uvicorn could not start
-                raise OSError(f"HTTP server stopped during start-up on {cfg.http.host}:{cfg.http.port}")
-            await asyncio.sleep(0.01)
-        return task
-
-    async def _serve_http(self, server: QuietServer) -> None:
-        try:
-            await server.serve()
-        except SystemExit:
-            # uvicorn logs the cause (address in use...) and exits; a SystemExit in a task would end the event
-            # loop at once, skipping the clean stop. Make it an ordinary start-up error.
-            cfg = self.config.http
-            raise OSError(f"HTTP server could not listen on {cfg.host}:{cfg.port}") from None
+        cfg = self.config.http
+        self.server = server = build_server(controller, metrics.render_async, host=cfg.host, port=cfg.port,
+                                            token=cfg.token or None)
+        return await start_serving(server)
 
     async def _wait_link_known(self, controller: Controller, timeout: float = 3.0) -> None:
         deadline = time.monotonic() + timeout

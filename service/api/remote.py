@@ -38,12 +38,22 @@ from typing import Any
 import uvicorn
 
 from kinematics import Geometry, Pose
+from service.api.app import create_app
 from service.api.deps import ControllerAPI
 from service.logs import LogFormat
+from service.metrics import add_metrics_route
 from service.model import ControllerError, CoreUnavailable, GoalAccepted, StateSnapshot
 from service.reconnect import Backoff
 
-__all__ = ["HttpProcess", "QuietServer", "RemoteController", "WorkerConfig", "bound_port"]
+__all__ = [
+    "HttpProcess",
+    "QuietServer",
+    "RemoteController",
+    "WorkerConfig",
+    "bound_port",
+    "build_server",
+    "start_serving",
+]
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +88,41 @@ class QuietServer(uvicorn.Server):
     @contextlib.contextmanager
     def capture_signals(self) -> Generator[None, None, None]:
         yield
+
+
+def build_server(
+    controller: ControllerAPI, render_metrics: MetricsRender, *, host: str, port: int, token: str | None
+) -> QuietServer:
+    """The REST app around `controller`, with GET /metrics, in uvicorn as the daemon runs it (in the HTTP process,
+    or inline on its own loop)."""
+    app = create_app(controller, token=token)
+    add_metrics_route(app, render_metrics)
+    return QuietServer(uvicorn.Config(app, host=host, port=port, log_config=None, access_log=False, lifespan="off"))
+
+
+async def start_serving(server: QuietServer) -> asyncio.Task[None]:
+    """Run `server` in a task and return the task once the server listens.
+
+    Raises:
+        OSError: it could not listen, naming the address (uvicorn logs the cause, such as the address in use).
+    """
+    where = f"{server.config.host}:{server.config.port}"
+
+    async def serve() -> None:
+        try:
+            await server.serve()
+        except SystemExit:
+            # uvicorn exits when it cannot bind; a SystemExit out of a task would end the event loop at once,
+            # skipping the clean stop. Make it an ordinary start-up error.
+            raise OSError(f"HTTP server could not listen on {where}") from None
+
+    task = asyncio.create_task(serve(), name="http")
+    while not server.started:
+        if task.done():
+            task.result()  # re-raises why uvicorn could not start
+            raise OSError(f"HTTP server could not listen on {where}: uvicorn stopped during start-up")
+        await asyncio.sleep(0.01)
+    return task
 
 
 def bound_port(server: uvicorn.Server) -> int | None:
@@ -231,10 +276,9 @@ class HttpProcess:
             raise OSError(f"HTTP process did not start listening on {where} in {_START_TIMEOUT_S:g} s") from None
         if first is None or first[0] != "listening":
             await self._end_process()
-            if first is None:
-                why = "it exited during start-up"
-            else:
-                why = first[1] if first[0] == "failed" else f"it sent {first[0]!r} before saying it listens"
+            if first is not None and first[0] == "failed":
+                raise OSError(first[1])  # the worker's `start_serving` error, which names the address
+            why = "it exited during start-up" if first is None else f"it sent {first[0]!r} before saying it listens"
             raise OSError(f"HTTP server could not listen on {where}: {why}")
         self.port = int(first[1])
         return reader

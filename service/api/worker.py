@@ -13,13 +13,16 @@ import socket
 import sys
 from typing import Any
 
-import uvicorn
-from fastapi import FastAPI
-
-from service.api.app import create_app
-from service.api.remote import QuietServer, RemoteController, WorkerConfig, bound_port, read_message, send_message
+from service.api.remote import (
+    RemoteController,
+    WorkerConfig,
+    bound_port,
+    build_server,
+    read_message,
+    send_message,
+    start_serving,
+)
 from service.logs import setup_logging
-from service.metrics import add_metrics_route
 
 __all__ = ["main"]
 
@@ -34,11 +37,8 @@ async def serve(fd: int) -> int:
     config: WorkerConfig = first[1]
     setup_logging(config.log_level, config.log_format)
     controller = RemoteController(reader, writer, robot=config.robot, geometry=config.geometry)
-    app: FastAPI = create_app(controller, token=config.token)
-    add_metrics_route(app, controller.render_metrics)
-    server = QuietServer(
-        uvicorn.Config(app, host=config.host, port=config.port, log_config=None, access_log=False, lifespan="off")
-    )
+    server = build_server(controller, controller.render_metrics, host=config.host, port=config.port,
+                          token=config.token)
 
     def on_message(message: tuple[Any, ...]) -> None:
         if message[0] == "log":
@@ -46,21 +46,10 @@ async def serve(fd: int) -> int:
         elif message[0] == "ping":
             send_message(writer, ("pong", message[1]))  # from this event loop: proof that it still runs
 
-    async def run_server() -> bool:
-        try:
-            await server.serve()
-        except SystemExit:
-            # uvicorn logs the cause (address in use...) and exits; a SystemExit out of a task would end the
-            # event loop at once. Make it a start-up failure the daemon hears about.
-            return False
-        return True
-
-    serving = asyncio.create_task(run_server(), name="http")
-    while not server.started and not serving.done():
-        await asyncio.sleep(0.01)
-    if not server.started:
-        why = "uvicorn stopped during start-up" if serving.result() else "address in use? (uvicorn's log says)"
-        send_message(writer, ("failed", why))
+    try:
+        serving = await start_serving(server)
+    except OSError as exc:
+        send_message(writer, ("failed", str(exc)))
         await writer.drain()
         return 1
     send_message(writer, ("listening", bound_port(server)))
