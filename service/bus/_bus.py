@@ -28,9 +28,8 @@ log = logging.getLogger(__name__)
 _LOG_EVERY = 1000
 
 
-def _matching(pub: zenoh.Publisher) -> bool:
+def _matching(status: Any) -> bool:
     # The stub says bool, but eclipse-zenoh 1.10 returns a MatchingStatus object, which is always truthy.
-    status: Any = pub.matching_status
     return bool(getattr(status, "matching", status))
 
 
@@ -125,7 +124,7 @@ class StateBus:
                 self._queryable = self._session.declare_queryable(self.state_key, self._answer)
                 # Listener first, then the current status: a change in between is reported, not lost.
                 self._matching_listener = self._state_pub.declare_matching_listener(self._on_matching)
-                self._listened = _matching(self._state_pub)
+                self._listened = _matching(self._state_pub.matching_status)
             except zenoh.ZError as exc:
                 self._undeclare()
                 raise BusError(f"cannot declare {self.state_key} / {self.events_key}: {exc}") from exc
@@ -138,7 +137,7 @@ class StateBus:
 
     def _on_matching(self, status: Any) -> None:
         # Called on a Zenoh thread; a bool store is atomic, and publish_state reads it under no lock.
-        self._listened = bool(getattr(status, "matching", status))
+        self._listened = _matching(status)
 
     def _undeclare(self) -> None:
         self._listened = False

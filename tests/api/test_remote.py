@@ -137,10 +137,17 @@ async def test_every_route_reaches_the_controller_across_the_process(remote: Rem
     assert disabled.json() == {"mode": "disabled"} and controller.mode is Mode.DISABLED
 
 
-async def test_a_dead_http_process_is_restarted_on_the_same_port(remote: Remote) -> None:
+@pytest.mark.parametrize(
+    ("sig", "what"),
+    [(signal.SIGKILL, "dead"), (signal.SIGSTOP, "hung")],  # stopped, it answers no ping
+    ids=["dead", "hung"],
+)
+async def test_a_dead_or_hung_http_process_is_replaced_on_the_same_port(
+    remote: Remote, sig: signal.Signals, what: str
+) -> None:
     old_pid, port = remote.http.pid, remote.http.port
     assert old_pid is not None
-    os.kill(old_pid, signal.SIGKILL)
+    os.kill(old_pid, sig)
 
     async def back() -> bool:
         if remote.http.restarts < 1:
@@ -149,24 +156,7 @@ async def test_a_dead_http_process_is_restarted_on_the_same_port(remote: Remote)
             return (await remote.client.get("/healthz")).status_code == 200
         return False
 
-    await wait_for(back, timeout=30.0, what="the HTTP process to be restarted and to answer")
-    assert remote.http.port == port and remote.http.pid != old_pid and not _alive(old_pid)
-
-
-async def test_a_hung_http_process_is_killed_and_restarted(remote: Remote) -> None:
-    """Stopped, it answers no ping: the daemon must not wait forever for an API that is not there."""
-    old_pid, port = remote.http.pid, remote.http.port
-    assert old_pid is not None
-    os.kill(old_pid, signal.SIGSTOP)
-
-    async def back() -> bool:
-        if remote.http.restarts < 1:
-            return False
-        with contextlib.suppress(httpx.TransportError):
-            return (await remote.client.get("/healthz")).status_code == 200
-        return False
-
-    await wait_for(back, timeout=30.0, what="the hung HTTP process to be replaced")
+    await wait_for(back, timeout=30.0, what=f"the {what} HTTP process to be replaced and to answer")
     assert remote.http.port == port and remote.http.pid != old_pid and not _alive(old_pid)
 
 
