@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import itertools
 import logging
 import os
@@ -244,7 +245,7 @@ class HttpProcess:
 
     def set_logging(self, level: str, fmt: LogFormat) -> None:
         """Pass a reloaded log level and format on (SIGHUP reaches the daemon only)."""
-        self.config = WorkerConfig(**{**vars(self.config), "log_level": level, "log_format": fmt})
+        self.config = dataclasses.replace(self.config, log_level=level, log_format=fmt)
         if self._writer is not None:
             send_message(self._writer, ("log", level, fmt))
 
@@ -266,7 +267,7 @@ class HttpProcess:
         reader, writer = await asyncio.open_unix_connection(sock=ours)
         self._writer = writer
         # After a restart, the port the first process got (port 0 would otherwise move the API).
-        config = self.config if self.port is None else WorkerConfig(**{**vars(self.config), "port": self.port})
+        config = self.config if self.port is None else dataclasses.replace(self.config, port=self.port)
         send_message(writer, ("config", config))
         where = f"{self.config.host}:{config.port}"
         try:
