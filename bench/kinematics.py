@@ -6,7 +6,9 @@
   each arm's three equations, arm by arm, from the same seed (what the paper did with Mathematica's FindRoot);
 - inverse_batch over the whole path, per pose, vs the same root baseline;
 - planning: ``service.trajectory.plan`` for a short and a long move, vs checking the same path sample by sample
-  (``Trajectory.sample`` and ``condition_number`` per sample, as plan() did before it was vectorised).
+  (``Trajectory.sample`` and ``condition_number`` per sample, as plan() did before it was vectorised);
+- the conditioning check alone: ``well_conditioned`` (one Cholesky factorisation of the stack) vs the condition
+  numbers themselves (eigenvalues of every pose) on the same samples.
 
 Absolute times depend on the machine; the ratios are what to compare between runs. A missed target is printed;
 the run fails only if a baseline and ours disagree.
@@ -32,10 +34,12 @@ from kinematics import (  # noqa: E402
     Geometry,
     Pose,
     condition_number,
+    condition_numbers,
     forward,
     inverse,
     inverse_batch,
     rotation_from_rpy,
+    well_conditioned,
 )
 from service.trajectory import MotionLimits, Trajectory, plan  # noqa: E402
 
@@ -219,10 +223,32 @@ def planning_rows(geometry: Geometry) -> list[tuple[str, float, float]]:
     return rows
 
 
+def conditioning_row(geometry: Geometry) -> tuple[int, float, float]:
+    """The planner's conditioning check on the 25 mm + 8° move's samples: `well_conditioned` against the
+    numbers themselves (`condition_numbers` ≤ bound, the eigenvalues of every pose), answers compared first."""
+    home = geometry.home
+    x, y, z, roll, pitch, yaw = home.xyzrpy().tolist()
+    goal = Pose.from_xyzrpy(x + 0.020, y - 0.015, z, roll + math.radians(8.0), pitch, yaw)
+    trajectory = plan(geometry, home, goal, MotionLimits())
+    times = np.linspace(0.0, trajectory.duration, math.ceil(trajectory.duration / 0.005) + 1)
+    poses = np.stack([trajectory.sample(float(t)).pose.xyzrpy() for t in times])
+    joints, _ = inverse_batch(geometry, poses)
+    bound = MotionLimits().max_condition
+    if not np.array_equal(well_conditioned(geometry, poses, bound, joints),
+                          condition_numbers(geometry, poses, joints) <= bound):
+        raise AssertionError("well_conditioned disagrees with condition_numbers")
+    best = interleaved({
+        "ours": lambda: well_conditioned(geometry, poses, bound, joints),
+        "baseline": lambda: condition_numbers(geometry, poses, joints) <= bound,
+    }, rounds=10)
+    return len(poses), 1e6 * best["ours"], 1e6 * best["baseline"]
+
+
 def main() -> int:
     geometry = Geometry.default()
     rows = kinematics_rows(geometry)
     planning = planning_rows(geometry)
+    conditioning = conditioning_row(geometry)
     print(f"{'operation':<34} {'ours µs':>10} {'baseline µs':>12} {'ratio':>8} {'target':>8}")
     failed = []
     for name, ours, baseline in rows:
@@ -238,6 +264,9 @@ def main() -> int:
     for name, ours, baseline in planning:
         print(f"{name:<34} {ours:>10.0f} {baseline:>12.0f} {baseline / ours:>7.1f}×")
     print("per-sample: the same path's check alone, sampled and conditioned one pose at a time")
+    count, ours, baseline = conditioning
+    print(f"{f'conditioning check, {count} poses':<34} {ours:>10.0f} {baseline:>12.0f} {baseline / ours:>7.1f}×")
+    print("baseline: condition_numbers() <= max_condition, the eigenvalues of every pose")
     if failed:
         # Reported, not fatal: `make bench` runs every benchmark and the figures are worth having anyway.
         print(f"targets missed: {', '.join(failed)}")

@@ -8,7 +8,7 @@ from ._errors import ForwardKinematicsDiverged, GeometryError, KinematicsError, 
 from ._forward import FKSolution, crank_tips, forward
 from ._geometry import ARMS, Geometry
 from ._inverse import IKSolution, inverse, inverse_batch
-from ._jacobian import condition_number, condition_numbers, jacobian
+from ._jacobian import condition_number, condition_numbers, jacobian, well_conditioned
 from ._pose import Pose, rotation_from_rpy, rotations_from_rpy
 
 __all__ = [
@@ -31,4 +31,5 @@ __all__ = [
     "jacobian",
     "rotation_from_rpy",
     "rotations_from_rpy",
+    "well_conditioned",
 ]

@@ -34,6 +34,7 @@ __all__ = [
     "inverse_closed",
     "inverse_newton",
     "kernel_input",
+    "normal_matrices_solve",
     "pose_buffer",
     "rotations_solve",
 ]
@@ -236,6 +237,49 @@ def inverse_batch_solve(
             if not lo <= theta1 <= hi:  # NaN too
                 every = False
         reachable[n] = every
+
+
+@_compile(types.void(_matrix_ro, types.float64, _matrix, _matrix, _stack))
+def normal_matrices_solve(
+    fk_params: FloatArray, inv_radius: float, poses: FloatArray, theta: FloatArray, out: FloatArray,
+) -> None:
+    """JᵀJ of the velocity Jacobian for (N, 6) poses and their drive angles (N, 6), into ``out`` (N, 6, 6).
+
+    Row i of J is ``[n_iᵀ, (M p_i × n_i)ᵀ · inv_radius] / (n_i · t_i)`` (see ``_jacobian.jacobian``; the ω
+    columns scaled to the platform joints' tangential speed). A pose with a row that is not finite (a rod
+    perpendicular to its crank tip's path, or a NaN angle) gets NaN throughout. ``fk_params`` as in
+    :func:`forward_solve`.
+    """
+    rot = np.empty(9)
+    rows = np.empty((6, 6))
+    for n in range(poses.shape[0]):
+        _rotation(poses[n, 3], poses[n, 4], poses[n, 5], rot)
+        finite = True
+        for arm in range(6):
+            px, py = fk_params[arm, 0], fk_params[arm, 1]
+            ux, uy, l1 = fk_params[arm, 5], fk_params[arm, 6], fk_params[arm, 7]
+            mx, my, mz = rot[0] * px + rot[1] * py, rot[3] * px + rot[4] * py, rot[6] * px + rot[7] * py
+            cos_t, sin_t = math.cos(theta[n, arm]), math.sin(theta[n, arm])
+            nx = mx + poses[n, 0] - fk_params[arm, 2] - l1 * cos_t * ux
+            ny = my + poses[n, 1] - fk_params[arm, 3] - l1 * cos_t * uy
+            nz = mz + poses[n, 2] - fk_params[arm, 4] - l1 * sin_t
+            scale = 1.0 / (l1 * (cos_t * nz - sin_t * (nx * ux + ny * uy)))  # 1 / (n_i · t_i)
+            if not math.isfinite(scale):
+                finite = False
+            rows[arm, 0], rows[arm, 1], rows[arm, 2] = nx * scale, ny * scale, nz * scale
+            scale *= inv_radius
+            rows[arm, 3] = (my * nz - mz * ny) * scale
+            rows[arm, 4] = (mz * nx - mx * nz) * scale
+            rows[arm, 5] = (mx * ny - my * nx) * scale
+        for i in range(6):
+            for j in range(i, 6):
+                total = 0.0
+                for arm in range(6):
+                    total += rows[arm, i] * rows[arm, j]
+                if not finite:
+                    total = math.nan
+                out[n, i, j] = total
+                out[n, j, i] = total
 
 
 FORWARD_CONVERGED, FORWARD_DIVERGED, FORWARD_FAR = 0, 1, 2

@@ -6,14 +6,19 @@ from typing import Any
 
 import numpy as np
 
+from ._compiled import kernel_input, normal_matrices_solve
 from ._errors import PoseError
 from ._forward import crank_tips
 from ._geometry import ARMS, Geometry
 from ._inverse import inverse, inverse_batch
-from ._pose import Pose, rotations_from_rpy
+from ._pose import Pose
 from ._types import BoolArray, FloatArray
 
-__all__ = ["condition_number", "condition_numbers", "jacobian"]
+__all__ = ["condition_number", "condition_numbers", "jacobian", "well_conditioned"]
+
+_IDENTITY = np.eye(6)
+# Above this bound the Cholesky shortcut of `_within` is not used: its shift would be too small against rounding.
+_CERTIFIABLE_CONDITION = 1e4
 
 
 def _jacobians(geometry: Geometry, rotations: FloatArray, positions: FloatArray, theta: FloatArray) -> FloatArray:
@@ -68,17 +73,45 @@ def jacobian(geometry: Geometry, pose: Pose) -> FloatArray:
     return result
 
 
-def _conditions(geometry: Geometry, matrices: FloatArray) -> FloatArray:
-    """2-norm condition numbers of a stack (N, 6, 6) after scaling ω to joint speed; inf where not finite."""
-    finite: BoolArray = np.all(np.isfinite(matrices), axis=(1, 2))
-    scaled = np.where(finite[:, None, None], matrices, 0.0)
-    scaled[:, :, 3:] /= float(np.mean(geometry.platform_radius))
+def _normal_matrices(geometry: Geometry, poses: FloatArray, theta: FloatArray) -> FloatArray:
+    """JᵀJ (N, 6, 6) of the Jacobians with ω scaled to joint speed, for poses (N, 6) and drive angles (N, 6);
+    NaN where a Jacobian is not finite."""
+    normal = np.empty((len(poses), ARMS, 6))
+    normal_matrices_solve(geometry._fk_params, 1.0 / float(np.mean(geometry.platform_radius)),
+                          kernel_input(poses), kernel_input(theta), normal)
+    return normal
+
+
+def _conditions(normal: FloatArray) -> FloatArray:
+    """2-norm condition numbers from a stack of :func:`_normal_matrices`; inf where not finite or singular."""
+    finite: BoolArray = np.isfinite(normal[:, 0, 0])
     # Squared singular values as the eigenvalues of JᵀJ: a third cheaper than an SVD for a stack of 6×6, and
     # the squaring costs precision only where the number is beyond 1e6 anyway (then it may come out inf).
-    squared = np.linalg.eigvalsh(np.matmul(scaled.transpose(0, 2, 1), scaled))  # (N, 6), ascending
+    squared = np.linalg.eigvalsh(np.where(finite[:, None, None], normal, 0.0))  # (N, 6), ascending
     with np.errstate(divide="ignore", invalid="ignore"):
         result: FloatArray = np.where(finite & (squared[:, 0] > 0.0), np.sqrt(squared[:, -1] / squared[:, 0]), np.inf)
     return result
+
+
+def _within(normal: FloatArray, bound: float) -> BoolArray:
+    """``_conditions(normal) <= bound``, settled by one Cholesky factorisation of the stack where it can be.
+
+    For positive semi-definite A, λmax ≤ trace(A), so if A − (trace(A) / bound²)·I is positive definite then
+    λmin > λmax / bound², that is κ < bound, with no eigenvalue computed. As trace(A) ≤ 6·λmax this settles
+    every κ below bound/√6 and maybe more. The whole stack is factorised at once (numpy raises if any one
+    fails); when it fails, every number is computed.
+    """
+    # Cholesky's rounding, about 6·ε·‖A‖, must stay far below the shift ‖A‖/bound² for the proof to hold.
+    if bound <= _CERTIFIABLE_CONDITION and np.isfinite(normal[:, 0, 0]).all():
+        shift = np.trace(normal, axis1=1, axis2=2) / (bound * bound)
+        try:
+            np.linalg.cholesky(normal - shift[:, None, None] * _IDENTITY)
+        except np.linalg.LinAlgError:
+            pass
+        else:
+            return np.ones(len(normal), dtype=np.bool_)
+    within: BoolArray = _conditions(normal) <= bound
+    return within
 
 
 def condition_number(geometry: Geometry, pose: Pose) -> float:
@@ -98,7 +131,8 @@ def condition_number(geometry: Geometry, pose: Pose) -> float:
     UnreachablePose
         If the pose is unreachable.
     """
-    return float(_conditions(geometry, jacobian(geometry, pose)[None])[0])
+    theta = inverse(geometry, pose).drive_angles
+    return float(_conditions(_normal_matrices(geometry, pose.xyzrpy()[None], theta[None]))[0])
 
 
 def condition_numbers(geometry: Geometry, xyzrpy: Any, joints: Any = None) -> FloatArray:
@@ -125,6 +159,34 @@ def condition_numbers(geometry: Geometry, xyzrpy: Any, joints: Any = None) -> Fl
     PoseError
         If ``xyzrpy`` does not have shape (N, 6) or is not finite, or ``joints`` does not match it.
     """
+    poses, theta, reaches = _reaching(geometry, xyzrpy, joints)
+    result = np.full(len(poses), np.nan)
+    if reaches.any():
+        result[reaches] = _conditions(_normal_matrices(geometry, poses[reaches], theta[reaches]))
+    return result
+
+
+def well_conditioned(geometry: Geometry, xyzrpy: Any, max_condition: float, joints: Any = None) -> BoolArray:
+    """``condition_numbers(geometry, xyzrpy, joints) <= max_condition``, without every number where it can.
+
+    Where a path stays well inside the bound, one Cholesky factorisation of the stack proves it for every
+    pose (see ``_within``), several times cheaper than the eigenvalues; otherwise the numbers are computed.
+    Arguments and errors as :func:`condition_numbers`.
+
+    Returns
+    -------
+    ndarray of bool, shape (N,)
+        False where the number is above ``max_condition``, infinite, or NaN (an arm cannot reach).
+    """
+    poses, theta, reaches = _reaching(geometry, xyzrpy, joints)
+    result = np.zeros(len(poses), dtype=np.bool_)
+    if reaches.any():
+        result[reaches] = _within(_normal_matrices(geometry, poses[reaches], theta[reaches]), max_condition)
+    return result
+
+
+def _reaching(geometry: Geometry, xyzrpy: Any, joints: Any) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """Checked poses (N, 6), their drive angles (N, 6), and where every arm reaches (N,)."""
     poses = np.asarray(xyzrpy, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 6:
         raise PoseError(f"xyzrpy must have shape (N, 6), got {poses.shape}")
@@ -137,9 +199,5 @@ def condition_numbers(geometry: Geometry, xyzrpy: Any, joints: Any = None) -> Fl
     if not np.all(np.isfinite(poses)):
         raise PoseError("xyzrpy must be finite")
     theta = joint_array[..., 0]
-    reaches = np.isfinite(theta).all(axis=1)
-    result = np.full(len(poses), np.nan)
-    if reaches.any():
-        rotations = rotations_from_rpy(poses[reaches, 3:])
-        result[reaches] = _conditions(geometry, _jacobians(geometry, rotations, poses[reaches, :3], theta[reaches]))
-    return result
+    reaches: BoolArray = np.asarray(np.isfinite(theta).all(axis=1))
+    return poses, theta, reaches

@@ -24,7 +24,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from kinematics import Geometry, Pose, UnreachablePose, condition_numbers, inverse, inverse_batch
+from kinematics import (
+    Geometry,
+    Pose,
+    UnreachablePose,
+    condition_numbers,
+    inverse,
+    inverse_batch,
+    well_conditioned,
+)
 
 __all__ = [
     "GoalTooFast",
@@ -706,11 +714,12 @@ def _check_path(
     bad = np.flatnonzero(~reachable)
     first_bad = int(bad[0]) if bad.size else len(xyzrpy)
     # Before the first unreachable sample every arm reaches, so every number is finite or inf (singular).
-    conditions = condition_numbers(geometry, xyzrpy[:first_bad], joints[:first_bad])
-    singular = np.flatnonzero(~(conditions <= limits.max_condition))
+    singular = np.flatnonzero(~well_conditioned(geometry, xyzrpy[:first_bad], limits.max_condition,
+                                                joints[:first_bad]))
     if singular.size:
         i = int(singular[0])
-        raise PathRefused("singular", (), (f"condition number {conditions[i]:.4g} > {limits.max_condition:.4g}",),
+        number = float(condition_numbers(geometry, xyzrpy[i:i + 1], joints[i:i + 1])[0])
+        raise PathRefused("singular", (), (f"condition number {number:.4g} > {limits.max_condition:.4g}",),
                           float(s[i]))
     if bad.size:
         pose = trajectory.goal if first_bad == len(xyzrpy) - 1 else Pose.from_xyzrpy(*xyzrpy[first_bad].tolist())

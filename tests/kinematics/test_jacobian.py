@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+import kinematics._jacobian
 from kinematics import (
     Geometry,
     Pose,
@@ -20,7 +21,9 @@ from kinematics import (
     inverse,
     inverse_batch,
     jacobian,
+    well_conditioned,
 )
+from kinematics._jacobian import _normal_matrices, _within
 
 from .conftest import random_poses
 
@@ -131,3 +134,52 @@ def test_batch_conditioning_rejects_bad_input(geometry: Geometry) -> None:
 def test_jacobian_of_an_unreachable_pose(geometry: Geometry) -> None:
     with pytest.raises(UnreachablePose):
         jacobian(geometry, Pose.from_xyzrpy(0, 0, 0.2, 0, 0, 0))
+
+
+def test_normal_matrices_are_the_scaled_jacobians_squared(geometry: Geometry) -> None:
+    rng = np.random.default_rng(24)
+    poses = random_poses(rng, 30)
+    theta = inverse_batch(geometry, poses)[0][..., 0]
+    normal = _normal_matrices(geometry, poses, theta)
+    for xyzrpy, matrix in zip(poses, normal, strict=True):
+        scaled = jacobian(geometry, Pose.from_xyzrpy(*xyzrpy))
+        scaled[:, 3:] /= float(np.mean(geometry.platform_radius))
+        np.testing.assert_allclose(matrix, scaled.T @ scaled, rtol=1e-12, atol=1e-12 * np.abs(matrix).max())
+    theta[3, 2] = math.nan  # an arm that does not reach: no matrix
+    assert np.isnan(_normal_matrices(geometry, poses, theta)[3]).all()
+
+
+@pytest.mark.parametrize("bound", [1.05, 8.0, 12.0, 25.0, 100.0, 1e5])
+def test_well_conditioned_agrees_with_the_numbers(geometry: Geometry, bound: float) -> None:
+    # Bounds below, among and far above this sample's numbers (~5-20), and one too large for the Cholesky
+    # shortcut: the answer must be the numbers' either way.
+    rng = np.random.default_rng(25)
+    poses = random_poses(rng, 80)
+    poses[::11, 2] = 0.20  # rod too short
+    joints, _ = inverse_batch(geometry, poses)
+    expected = condition_numbers(geometry, poses, joints) <= bound
+    np.testing.assert_array_equal(well_conditioned(geometry, poses, bound, joints), expected)
+    np.testing.assert_array_equal(well_conditioned(geometry, poses, bound), expected)
+    assert not well_conditioned(geometry, poses[::11], bound).any()
+
+
+def test_the_cholesky_shortcut_decides_alone_well_inside_the_bound(
+    geometry: Geometry, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    poses = random_poses(np.random.default_rng(26), 40)
+    normal = _normal_matrices(geometry, poses, inverse_batch(geometry, poses)[0][..., 0])
+    largest = float(condition_numbers(geometry, poses).max())
+
+    def no_eigenvalues(matrices: np.ndarray) -> np.ndarray:
+        raise AssertionError("eigenvalues computed although the bound settles it")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(kinematics._jacobian, "_conditions", no_eigenvalues)
+        assert _within(normal, 3.0 * largest).all()  # trace ≤ 6·λmax: settled whenever κ < bound/√6
+    # One matrix past the bound fails the factorisation; every number is then computed, and only it is out.
+    worst = int(np.argmax(condition_numbers(geometry, poses)))
+    result = _within(normal, 0.999 * largest)
+    assert not result[worst] and result.sum() == len(poses) - 1
+    singular = normal.copy()
+    singular[5] = 0.0
+    assert _within(singular, 3.0 * largest).tolist() == [i != 5 for i in range(len(poses))]
