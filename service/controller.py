@@ -350,6 +350,14 @@ class Controller:
 
         return await self._on_core(go)
 
+    async def run_on_core(self, fn: Callable[[], None]) -> None:
+        """Call ``fn`` on the control core's event loop (its thread, with `own_thread`), and return after it has run."""
+
+        async def call() -> None:
+            fn()
+
+        await self._on_core(call)
+
     async def _on_core(self, fn: Callable[[], Coroutine[Any, Any, T]]) -> T:
         loop = self._loop
         if loop is None or loop is asyncio.get_running_loop():

@@ -245,7 +245,7 @@ class Daemon:
                     WorkerConfig(host=cfg.http.host, port=cfg.http.port, token=cfg.http.token or None,
                                  robot=cfg.robot, geometry=controller.geometry, log_level=cfg.log.level,
                                  log_format=cfg.log.format),
-                    controller, metrics.render_async,
+                    controller, metrics.render_async, snapshots=controller,
                 )
                 await self.http.start()
             else:

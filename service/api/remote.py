@@ -34,7 +34,7 @@ import struct
 import sys
 from collections.abc import Awaitable, Callable, Generator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import uvicorn
 
@@ -50,6 +50,9 @@ __all__ = [
     "HttpProcess",
     "QuietServer",
     "RemoteController",
+    "SnapshotReader",
+    "SnapshotServer",
+    "SnapshotSource",
     "WorkerConfig",
     "bound_port",
     "build_server",
@@ -179,6 +182,157 @@ def unpack_exception(packed: tuple[type[BaseException], tuple[Any, ...], dict[st
     return exc
 
 
+# ------------------------------------------------------------------------------------------ the snapshot channel
+#
+# GET /v1/state, /v1/pose and /healthz read the latest snapshot, at up to hundreds of requests per second. On the
+# main channel each one was work for the daemon's main thread (read, unpickle the call, a task, pickle, write),
+# and that Python work held the GIL the control core needed to answer a STATE: under 200 GET/s the core's
+# response p99 was about twice what the same load of requests the daemon never sees gave (docs/performance.md).
+# So reads have a channel of their own, served on the control core's event loop, between its ticks, by the
+# thread that builds the snapshots: one SOCK_SEQPACKET message per request (its number) and per reply (the
+# number and the pickled snapshot). The core never waits on it: a reply that does not fit is dropped, and that
+# request times out in the HTTP process.
+
+_REQUEST = struct.Struct("!Q")
+# Largest reply read; a snapshot pickles to about 1 kB. (A bigger buffer would be allocated on every read.)
+_MAX_SNAPSHOT = 64 * 1024
+# Requests handled per wake-up of the core's loop; the rest wait for the next, so a burst cannot hold a tick.
+_REQUESTS_PER_WAKE = 16
+
+
+class SnapshotSource(Protocol):
+    """What serves snapshots from the control core's thread (`service.controller.Controller`)."""
+
+    def snapshot(self) -> StateSnapshot: ...
+
+    async def run_on_core(self, fn: Callable[[], None]) -> None: ...
+
+
+class SnapshotServer:
+    """The daemon's end of the snapshot channel; `start` and `close` run on the control core's event loop."""
+
+    def __init__(self, sock: socket.socket, snapshot: Callable[[], StateSnapshot]) -> None:
+        sock.setblocking(False)
+        self._sock = sock
+        self._snapshot = snapshot
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    def start(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(self._sock.fileno(), self._on_readable)
+
+    def close(self) -> None:
+        if self._loop is not None and self._sock.fileno() >= 0:
+            self._loop.remove_reader(self._sock.fileno())
+        self._sock.close()
+
+    def _on_readable(self) -> None:
+        for _ in range(_REQUESTS_PER_WAKE):
+            try:
+                request = self._sock.recv(_REQUEST.size)
+            except BlockingIOError:
+                return
+            except OSError:
+                self.close()
+                return
+            if not request:  # the HTTP process has gone; a new one gets a new channel
+                self.close()
+                return
+            if len(request) != _REQUEST.size:
+                log.error("snapshot channel: a request of %d bytes, not %d; ignored", len(request), _REQUEST.size)
+                continue
+            try:
+                reply = request + pickle.dumps(self._snapshot(), protocol=pickle.HIGHEST_PROTOCOL)
+            except Exception:  # never out of the core's loop; that request times out (503)
+                log.exception("snapshot channel: the snapshot could not be sent")
+                continue
+            try:
+                self._sock.send(reply)
+            except BlockingIOError:
+                log.warning("snapshot channel full: a reply dropped (is the HTTP process stuck?)")
+            except OSError:
+                self.close()
+                return
+
+
+class SnapshotReader:
+    """The HTTP process's end of the snapshot channel: `read` asks for the latest snapshot and waits for it."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        sock.setblocking(False)
+        self._sock = sock
+        self._ids = itertools.count()
+        self._pending: dict[int, asyncio.Future[StateSnapshot]] = {}
+        self._lost: CoreUnavailable | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    def start(self) -> None:
+        self._loop = asyncio.get_running_loop()
+        self._loop.add_reader(self._sock.fileno(), self._on_readable)
+
+    def close(self) -> None:
+        self._fail(CoreUnavailable("the daemon's control process is gone"))
+
+    async def read(self, timeout: float = _CALL_TIMEOUT_S) -> StateSnapshot:
+        if self._lost is not None:
+            raise self._lost
+        loop = asyncio.get_running_loop()
+        request_id = next(self._ids)
+        future: asyncio.Future[StateSnapshot] = loop.create_future()
+        self._pending[request_id] = future
+        try:
+            try:
+                self._sock.send(_REQUEST.pack(request_id))
+            except BlockingIOError:
+                raise CoreUnavailable("the control core is not taking snapshot requests (channel full)") from None
+            except OSError as exc:
+                self._fail(CoreUnavailable(f"the daemon's control process is gone: {exc}"))
+                raise
+            async with asyncio.timeout(timeout):
+                return await future
+        except TimeoutError:
+            raise CoreUnavailable(f"the control core did not answer read_snapshot in {timeout:g} s") from None
+        except OSError:
+            assert self._lost is not None
+            raise self._lost from None
+        finally:
+            self._pending.pop(request_id, None)
+
+    def _on_readable(self) -> None:
+        while True:
+            try:
+                reply = self._sock.recv(_MAX_SNAPSHOT)
+            except BlockingIOError:
+                return
+            except OSError as exc:
+                self._fail(CoreUnavailable(f"the daemon's control process is gone: {exc}"))
+                return
+            if not reply:
+                self._fail(CoreUnavailable("the daemon's control process is gone"))
+                return
+            (request_id,) = _REQUEST.unpack_from(reply)
+            future = self._pending.pop(request_id, None)
+            if future is None or future.done():
+                continue  # that request timed out already
+            try:
+                snapshot = pickle.loads(reply[_REQUEST.size:])
+            except Exception as exc:  # one reply we cannot read: that request fails (503), the others go on
+                future.set_exception(CoreUnavailable(f"unreadable snapshot from the daemon: {exc}"))
+                continue
+            future.set_result(snapshot)
+
+    def _fail(self, why: CoreUnavailable) -> None:
+        if self._lost is None:
+            self._lost = why
+            if self._loop is not None and self._sock.fileno() >= 0:
+                self._loop.remove_reader(self._sock.fileno())
+            self._sock.close()
+        for future in self._pending.values():
+            if not future.done():
+                future.set_exception(self._lost)
+        self._pending.clear()
+
+
 # ---------------------------------------------------------------------------------------------------- daemon side
 
 
@@ -189,6 +343,8 @@ class HttpProcess:
         config: host, port, token, robot, geometry and logging for the HTTP process.
         controller: what the calls run on (the daemon's `Controller`).
         render_metrics: the Prometheus exposition, for GET /metrics.
+        snapshots: where the snapshot channel is served from (the daemon's `Controller`, on its core's loop);
+            without it, state reads are calls on the main channel like the rest.
         backoff: delays between restarts of an HTTP process that died.
         ping_interval: seconds between liveness pings; an HTTP process that answers none for `ping_timeout`
             seconds is hung (its event loop stuck) and is killed and restarted like one that died.
@@ -200,6 +356,7 @@ class HttpProcess:
         controller: ControllerAPI,
         render_metrics: MetricsRender,
         *,
+        snapshots: SnapshotSource | None = None,
         backoff: Backoff | None = None,
         ping_interval: float = 5.0,
         ping_timeout: float = 20.0,
@@ -209,6 +366,8 @@ class HttpProcess:
         self.ping_timeout = ping_timeout
         self.controller = controller
         self.render_metrics = render_metrics
+        self.snapshots = snapshots
+        self._snapshot_server: SnapshotServer | None = None
         self.backoff = backoff or Backoff(minimum=0.5, maximum=10.0)
         self.port: int | None = None
         self.restarts = 0
@@ -251,18 +410,26 @@ class HttpProcess:
 
     async def _spawn(self) -> asyncio.StreamReader:
         ours, theirs = socket.socketpair()
+        fds = [theirs]
+        if self.snapshots is not None:
+            snapshot_ours, snapshot_theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            fds.append(snapshot_theirs)
+            self._snapshot_server = SnapshotServer(snapshot_ours, self.snapshots.snapshot)
+            await self.snapshots.run_on_core(self._snapshot_server.start)
         # Keep systemd's notify socket to the daemon: READY and WATCHDOG are its word alone.
         env = {k: v for k, v in os.environ.items() if k not in ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID")}
         try:
             process = await asyncio.create_subprocess_exec(
-                sys.executable, "-m", "service.api.worker", str(theirs.fileno()),
-                pass_fds=(theirs.fileno(),), env=env,
+                sys.executable, "-m", "service.api.worker", *(str(fd.fileno()) for fd in fds),
+                pass_fds=[fd.fileno() for fd in fds], env=env,
             )
         except BaseException:
             ours.close()
+            await self._close_snapshot_server()
             raise
         finally:
-            theirs.close()
+            for fd in fds:
+                fd.close()
         self._process = process
         reader, writer = await asyncio.open_unix_connection(sock=ours)
         self._writer = writer
@@ -361,7 +528,17 @@ class HttpProcess:
                 why = RuntimeError(f"{method}: its result cannot be sent to the HTTP process: {exc}")
                 send_message(writer, ("error", call_id, pack_exception(why)))
 
+    async def _close_snapshot_server(self) -> None:
+        server, self._snapshot_server = self._snapshot_server, None
+        if server is None or self.snapshots is None:
+            return
+        try:
+            await self.snapshots.run_on_core(server.close)
+        except ControllerError:  # the core's thread has stopped, and its loop with it
+            server.close()
+
     async def _end_process(self) -> int | None:
+        await self._close_snapshot_server()
         writer, process = self._writer, self._process
         self._writer = None
         if writer is not None:
@@ -386,10 +563,12 @@ class RemoteController:
     """`ControllerAPI` in the HTTP process: each method is a call to the daemon, which runs it on its controller."""
 
     def __init__(
-        self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *, robot: str, geometry: Geometry
+        self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *, robot: str, geometry: Geometry,
+        snapshots: SnapshotReader | None = None,
     ) -> None:
         self.robot = robot
         self.geometry = geometry
+        self._snapshots = snapshots
         self._reader = reader
         self._writer = writer
         self._ids = itertools.count()
@@ -404,6 +583,8 @@ class RemoteController:
         self._open.set()
 
     async def read_snapshot(self) -> StateSnapshot:
+        if self._snapshots is not None:
+            return await self._snapshots.read()
         snapshot: StateSnapshot = await self._call("read_snapshot")
         return snapshot
 
@@ -454,6 +635,8 @@ class RemoteController:
                     on_message(message)
         finally:
             self._lost = CoreUnavailable("the daemon's control process is gone")
+            if self._snapshots is not None:
+                self._snapshots.close()
             self._open.set()  # calls waiting to be let through fail now, not at their timeout
             for future in self._pending.values():
                 if not future.done():

@@ -1,7 +1,9 @@
-"""The HTTP process: ``python -m service.api.worker FD``, started by the daemon (`service.api.remote.HttpProcess`).
+"""The HTTP process: ``python -m service.api.worker FD [SNAPSHOT_FD]``, started by the daemon
+(`service.api.remote.HttpProcess`).
 
 FD is its end of a socket pair. The first message on it is a `WorkerConfig`; the process answers ("listening",
 port) once uvicorn listens, or ("failed", why), and serves the REST API until the daemon closes the socket.
+SNAPSHOT_FD, if given, is its end of the snapshot channel (`SnapshotReader`), which state reads take.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any
 
 from service.api.remote import (
     RemoteController,
+    SnapshotReader,
     WorkerConfig,
     bound_port,
     build_server,
@@ -27,8 +30,9 @@ from service.logs import setup_logging
 __all__ = ["main"]
 
 
-async def serve(fd: int) -> int:
+async def serve(fd: int, snapshot_fd: int | None = None) -> int:
     reader, writer = await asyncio.open_unix_connection(sock=socket.socket(fileno=fd))
+    snapshots = None if snapshot_fd is None else SnapshotReader(socket.socket(fileno=snapshot_fd))
     first = await read_message(reader)
     if first is None:
         return 0  # the daemon went away before configuring us
@@ -36,7 +40,9 @@ async def serve(fd: int) -> int:
         raise ConnectionError(f"expected a WorkerConfig first, got {first[0]!r}")
     config: WorkerConfig = first[1]
     setup_logging(config.log_level, config.log_format)
-    controller = RemoteController(reader, writer, robot=config.robot, geometry=config.geometry)
+    if snapshots is not None:
+        snapshots.start()
+    controller = RemoteController(reader, writer, robot=config.robot, geometry=config.geometry, snapshots=snapshots)
     server = build_server(controller, controller.render_metrics, host=config.host, port=config.port,
                           token=config.token)
 
@@ -71,10 +77,10 @@ def main(argv: list[str]) -> int:
     # or a SIGTERM to every process of the unit (`systemctl kill`) must not take the API down first.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    if len(argv) != 1 or not argv[0].isdigit():
-        print("usage: python -m service.api.worker FD  (started by hexapod serve)", file=sys.stderr)
+    if len(argv) not in (1, 2) or not all(arg.isdigit() for arg in argv):
+        print("usage: python -m service.api.worker FD [SNAPSHOT_FD]  (started by hexapod serve)", file=sys.stderr)
         return 2
-    return asyncio.run(serve(int(argv[0])))
+    return asyncio.run(serve(*(int(arg) for arg in argv)))
 
 
 if __name__ == "__main__":

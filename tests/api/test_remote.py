@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import os
+import pickle
 import signal
 import socket
+import threading
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
 from typing import Any
@@ -25,6 +28,8 @@ from service.api import create_app
 from service.api.remote import (
     HttpProcess,
     RemoteController,
+    SnapshotReader,
+    SnapshotServer,
     WorkerConfig,
     pack_exception,
     read_message,
@@ -57,14 +62,18 @@ def _config(port: int = 0, token: str | None = TOKEN) -> WorkerConfig:
 
 
 @pytest.fixture
-async def remote() -> AsyncIterator[Remote]:
+async def remote(request: pytest.FixtureRequest) -> AsyncIterator[Remote]:
+    # As the daemon runs it: the core on its own thread, state reads on the snapshot channel. A test may ask
+    # for the main channel instead (the fallback without a snapshot source) with indirect parametrization.
+    channel = getattr(request, "param", "snapshot channel")
     sim = PtySimulator().start()
     controller = Controller(sim.port, geometry=Geometry.default(), calibration=Calibration.default(),
                             limits=MotionLimits(), settings=SETTINGS)
     http = HttpProcess(_config(), controller, Metrics(robot="remote-test").render_async,
+                       snapshots=controller if channel == "snapshot channel" else None,
                        backoff=Backoff(minimum=0.05, maximum=0.2), ping_interval=0.1, ping_timeout=1.5)
     try:
-        await controller.start()
+        await controller.start(own_thread=True)
 
         async def connected() -> bool:
             return controller.mode is Mode.DISABLED and controller.snapshot().measured is not None
@@ -87,6 +96,7 @@ def _alive(pid: int) -> bool:
     return True
 
 
+@pytest.mark.parametrize("remote", ["snapshot channel", "main channel"], indirect=True)
 async def test_every_route_reaches_the_controller_across_the_process(remote: Remote) -> None:
     client, controller = remote.client, remote.controller
     assert remote.http.pid is not None and remote.http.pid != os.getpid()
@@ -299,3 +309,113 @@ def test_exceptions_cross_with_their_type_message_and_fields(exc: Exception) -> 
     back = unpack_exception(pickle.loads(pickle.dumps(pack_exception(exc))))
     assert type(back) is type(exc) and str(back) == str(exc)
     assert {k: repr(v) for k, v in vars(back).items()} == {k: repr(v) for k, v in vars(exc).items()}
+
+
+# ------------------------------------------------------------------------------------------ the snapshot channel
+
+
+async def test_state_reads_are_served_on_the_core_thread_not_by_the_main_channel(
+    remote: Remote, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    controller, server = remote.controller, remote.http._snapshot_server
+    assert server is not None
+    threads: set[int] = set()
+
+    def snapshot() -> Any:
+        threads.add(threading.get_ident())
+        return controller.snapshot()
+
+    async def not_here() -> Any:
+        raise AssertionError("a state read went over the main channel")
+
+    monkeypatch.setattr(server, "_snapshot", snapshot)
+    monkeypatch.setattr(controller, "read_snapshot", not_here)
+    replies = await asyncio.gather(*(remote.client.get(path) for path in ("/v1/state", "/v1/pose", "/healthz") * 5))
+    assert [r.status_code for r in replies] == [200] * 15
+    core = controller._thread
+    assert core is not None and threads == {core.ident} != {threading.get_ident()}
+
+
+async def test_a_new_http_process_gets_a_new_snapshot_channel(remote: Remote) -> None:
+    first = remote.http._snapshot_server
+    assert first is not None and (await remote.client.get("/v1/state")).status_code == 200
+    pid = remote.http.pid
+    assert pid is not None
+    os.kill(pid, signal.SIGKILL)
+
+    async def replaced() -> bool:
+        if remote.http.pid == pid or remote.http.restarts == 0:
+            return False
+        with contextlib.suppress(httpx.HTTPError):
+            return (await remote.client.get("/v1/state")).status_code == 200
+        return False
+
+    await wait_for(replaced, timeout=30.0, what="a new HTTP process serving state reads")
+    assert remote.http._snapshot_server is not first and first._sock.fileno() == -1  # the old one is closed
+
+
+@contextlib.asynccontextmanager
+async def _channel(snapshot: Any) -> AsyncIterator[tuple[SnapshotReader, SnapshotServer]]:
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    server, reader = SnapshotServer(ours, snapshot), SnapshotReader(theirs)
+    server.start()
+    reader.start()
+    try:
+        yield reader, server
+    finally:
+        server.close()
+        reader.close()
+
+
+async def test_snapshot_replies_find_their_requests() -> None:
+    count = itertools.count()
+    async with _channel(lambda: {"n": next(count)}) as (reader, _server):
+        replies = await asyncio.gather(*(reader.read(timeout=5.0) for _ in range(40)))
+    assert sorted(r["n"] for r in replies) == list(range(40))  # type: ignore[index]
+
+
+async def test_a_snapshot_that_fails_is_a_503_for_that_read_only() -> None:
+    fail = [True]
+
+    def snapshot() -> Any:
+        if fail[0]:
+            fail[0] = False
+            raise RuntimeError("no snapshot")
+        return "fine"
+
+    async with _channel(snapshot) as (reader, _server):
+        with pytest.raises(CoreUnavailable, match="did not answer"):
+            await reader.read(timeout=0.2)
+        assert await reader.read(timeout=5.0) == "fine"
+
+
+async def test_a_late_reply_is_dropped_and_the_next_read_gets_its_own() -> None:
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    reader = SnapshotReader(theirs)
+    reader.start()
+    try:
+        with pytest.raises(CoreUnavailable):
+            await reader.read(timeout=0.05)  # nobody answers request 0
+        late = ours.recv(64)
+        ours.send(late + pickle.dumps("stale"))
+        pending = asyncio.create_task(reader.read(timeout=5.0))
+        await asyncio.sleep(0.05)
+        request = ours.recv(64)
+        assert request != late
+        ours.send(request + pickle.dumps("fresh"))
+        assert await pending == "fresh"
+    finally:
+        reader.close()
+        ours.close()
+
+
+async def test_a_closed_channel_fails_reads_at_once() -> None:
+    async with _channel(lambda: "x") as (reader, server):
+        pending = asyncio.create_task(reader.read(timeout=30.0))
+        await asyncio.sleep(0)
+        server.close()  # the daemon's end goes: the pending read and later ones fail now, not in 30 s
+        async with asyncio.timeout(5.0):
+            with pytest.raises(CoreUnavailable, match="gone"):
+                await pending
+            with pytest.raises(CoreUnavailable, match="gone"):
+                await reader.read()
