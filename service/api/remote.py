@@ -11,6 +11,9 @@ Two ends, one module so they cannot drift apart:
   restarts it (with backoff) if it dies or stops answering pings, and ends it after the drives are off.
 - `RemoteController`, in the HTTP process: the `ControllerAPI` the routes use, each method a call to the daemon.
 
+State reads go over a channel of their own, answered on the control core's thread rather than the daemon's main
+one (`SnapshotServer`, `SnapshotReader`; why, at "the snapshot channel" below); commands go over the main one.
+
 Wire: each message is a 4-byte big-endian length and a pickle. Both ends are this package, started together over
 a socket pair no other process holds, so pickle is safe here; it keeps snapshots and poses as they are. Exceptions
 cross as (class, message, attributes) rebuilt without calling ``__init__``: most of ours take named fields there
