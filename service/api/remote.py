@@ -72,6 +72,8 @@ _CALLS = frozenset({"read_snapshot", "enable", "disable", "stop", "reset", "subm
 _START_TIMEOUT_S = 60.0
 # A call that takes longer than this means the core is wedged; the request is answered 503, not left hanging.
 _CALL_TIMEOUT_S = 30.0
+# Registering or removing the snapshot channel on the core's loop takes microseconds when the core runs.
+_CORE_CALL_TIMEOUT_S = 2.0
 
 MetricsRender = Callable[[], Awaitable[tuple[bytes, str]]]
 
@@ -536,8 +538,8 @@ class HttpProcess:
         if server is None or self.snapshots is None:
             return
         try:
-            await self.snapshots.run_on_core(server.close)
-        except ControllerError:  # the core's thread has stopped, and its loop with it
+            await asyncio.wait_for(self.snapshots.run_on_core(server.close), _CORE_CALL_TIMEOUT_S)
+        except (ControllerError, TimeoutError):  # the core's thread has stopped (or is stuck): its loop is no more
             server.close()
 
     async def _end_process(self) -> int | None:
