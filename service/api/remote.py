@@ -280,26 +280,23 @@ class SnapshotReader:
 
     async def read(self, timeout: float = _CALL_TIMEOUT_S) -> StateSnapshot:
         if self._lost is not None:
-            raise self._lost
-        loop = asyncio.get_running_loop()
+            raise CoreUnavailable(str(self._lost))  # a new one: raising one instance again grows its traceback
         request_id = next(self._ids)
-        future: asyncio.Future[StateSnapshot] = loop.create_future()
+        try:
+            self._sock.send(_REQUEST.pack(request_id))
+        except BlockingIOError:
+            raise CoreUnavailable("the control core is not taking snapshot requests (channel full)") from None
+        except OSError as exc:
+            self._fail(CoreUnavailable(f"the daemon's control process is gone: {exc}"))
+            raise CoreUnavailable(f"the daemon's control process is gone: {exc}") from None
+        # Registered after the send, which cannot be answered before this coroutine yields (one event loop).
+        future: asyncio.Future[StateSnapshot] = asyncio.get_running_loop().create_future()
         self._pending[request_id] = future
         try:
-            try:
-                self._sock.send(_REQUEST.pack(request_id))
-            except BlockingIOError:
-                raise CoreUnavailable("the control core is not taking snapshot requests (channel full)") from None
-            except OSError as exc:
-                self._fail(CoreUnavailable(f"the daemon's control process is gone: {exc}"))
-                raise
             async with asyncio.timeout(timeout):
                 return await future
         except TimeoutError:
             raise CoreUnavailable(f"the control core did not answer read_snapshot in {timeout:g} s") from None
-        except OSError:
-            assert self._lost is not None
-            raise self._lost from None
         finally:
             self._pending.pop(request_id, None)
 

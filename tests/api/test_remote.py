@@ -419,3 +419,13 @@ async def test_a_closed_channel_fails_reads_at_once() -> None:
                 await pending
             with pytest.raises(CoreUnavailable, match="gone"):
                 await reader.read()
+
+
+async def test_a_read_on_a_channel_whose_daemon_end_closed_fails_at_once() -> None:
+    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    reader = SnapshotReader(theirs)
+    reader.start()
+    ours.close()  # before the loop has seen the end of the stream: the request's own send fails
+    async with asyncio.timeout(5.0):
+        with pytest.raises(CoreUnavailable, match="gone"):
+            await reader.read()
