@@ -33,8 +33,8 @@ __all__ = [
     "inverse_batch_solve",
     "inverse_closed",
     "inverse_newton",
+    "jacobians_solve",
     "kernel_input",
-    "normal_matrices_solve",
     "pose_buffer",
     "rotations_solve",
 ]
@@ -108,6 +108,14 @@ def _closed_arm(a: float, b: float, c: float, params: FloatArray) -> tuple[float
     elif theta1 < -_PI:
         theta1 += _TWO_PI
     return theta1, math.atan2(-branch * math.sqrt(gap), k - l1), math.asin(b / l2)
+
+
+@_inline
+def _crank_tip(fk_params: FloatArray, arm: int, theta: float) -> tuple[float, float, float]:
+    """Crank tip C_i = D_i + l1 (cos θ u_i + sin θ z) of arm ``arm`` at drive angle ``theta``."""
+    reach = fk_params[arm, 7] * math.cos(theta)
+    return (fk_params[arm, 2] + reach * fk_params[arm, 5], fk_params[arm, 3] + reach * fk_params[arm, 6],
+            fk_params[arm, 4] + fk_params[arm, 7] * math.sin(theta))
 
 
 @_inline
@@ -239,47 +247,29 @@ def inverse_batch_solve(
         reachable[n] = every
 
 
-@_compile(types.void(_matrix_ro, types.float64, _matrix, _matrix, _stack))
-def normal_matrices_solve(
-    fk_params: FloatArray, inv_radius: float, poses: FloatArray, theta: FloatArray, out: FloatArray,
-) -> None:
-    """JᵀJ of the velocity Jacobian for (N, 6) poses and their drive angles (N, 6), into ``out`` (N, 6, 6).
-
-    Row i of J is ``[n_iᵀ, (M p_i × n_i)ᵀ · inv_radius] / (n_i · t_i)`` (see ``_jacobian.jacobian``; the ω
-    columns scaled to the platform joints' tangential speed). A pose with a row that is not finite (a rod
-    perpendicular to its crank tip's path, or a NaN angle) gets NaN throughout. ``fk_params`` as in
+@_compile(types.void(_matrix_ro, _matrix, _matrix, _stack))
+def jacobians_solve(fk_params: FloatArray, poses: FloatArray, theta: FloatArray, out: FloatArray) -> None:
+    """The velocity Jacobians (see ``_jacobian.jacobian``) of (N, 6) poses and their drive angles (N, 6), into
+    ``out`` (N, 6, 6): row i is ``[n_iᵀ, (M p_i × n_i)ᵀ] / (n_i · t_i)``, infinite or NaN where n_i · t_i = 0
+    (a rod perpendicular to its crank tip's path) and NaN for a NaN angle. ``fk_params`` as in
     :func:`forward_solve`.
     """
     rot = np.empty(9)
-    rows = np.empty((6, 6))
     for n in range(poses.shape[0]):
         _rotation(poses[n, 3], poses[n, 4], poses[n, 5], rot)
-        finite = True
         for arm in range(6):
             px, py = fk_params[arm, 0], fk_params[arm, 1]
-            ux, uy, l1 = fk_params[arm, 5], fk_params[arm, 6], fk_params[arm, 7]
             mx, my, mz = rot[0] * px + rot[1] * py, rot[3] * px + rot[4] * py, rot[6] * px + rot[7] * py
-            cos_t, sin_t = math.cos(theta[n, arm]), math.sin(theta[n, arm])
-            nx = mx + poses[n, 0] - fk_params[arm, 2] - l1 * cos_t * ux
-            ny = my + poses[n, 1] - fk_params[arm, 3] - l1 * cos_t * uy
-            nz = mz + poses[n, 2] - fk_params[arm, 4] - l1 * sin_t
-            scale = 1.0 / (l1 * (cos_t * nz - sin_t * (nx * ux + ny * uy)))  # 1 / (n_i · t_i)
-            if not math.isfinite(scale):
-                finite = False
-            rows[arm, 0], rows[arm, 1], rows[arm, 2] = nx * scale, ny * scale, nz * scale
-            scale *= inv_radius
-            rows[arm, 3] = (my * nz - mz * ny) * scale
-            rows[arm, 4] = (mz * nx - mx * nz) * scale
-            rows[arm, 5] = (mx * ny - my * nx) * scale
-        for i in range(6):
-            for j in range(i, 6):
-                total = 0.0
-                for arm in range(6):
-                    total += rows[arm, i] * rows[arm, j]
-                if not finite:
-                    total = math.nan
-                out[n, i, j] = total
-                out[n, j, i] = total
+            tip_x, tip_y, tip_z = _crank_tip(fk_params, arm, theta[n, arm])
+            nx, ny, nz = mx + poses[n, 0] - tip_x, my + poses[n, 1] - tip_y, mz + poses[n, 2] - tip_z
+            # t_i = ∂C_i/∂θ_i1 = l1 (−sin θ u_i + cos θ z)
+            l1, cos_t, sin_t = fk_params[arm, 7], math.cos(theta[n, arm]), math.sin(theta[n, arm])
+            scale = 1.0 / (l1 * (cos_t * nz - sin_t * (nx * fk_params[arm, 5] + ny * fk_params[arm, 6])))
+            row = out[n, arm]
+            row[0], row[1], row[2] = nx * scale, ny * scale, nz * scale
+            row[3] = (my * nz - mz * ny) * scale
+            row[4] = (mz * nx - mx * nz) * scale
+            row[5] = (mx * ny - my * nx) * scale
 
 
 FORWARD_CONVERGED, FORWARD_DIVERGED, FORWARD_FAR = 0, 1, 2
@@ -304,10 +294,7 @@ def forward_solve(
     """
     tips = np.empty((6, 3))
     for arm in range(6):
-        reach = fk_params[arm, 7] * math.cos(theta[arm])
-        tips[arm, 0] = fk_params[arm, 2] + reach * fk_params[arm, 5]
-        tips[arm, 1] = fk_params[arm, 3] + reach * fk_params[arm, 6]
-        tips[arm, 2] = fk_params[arm, 4] + fk_params[arm, 7] * math.sin(theta[arm])
+        tips[arm, 0], tips[arm, 1], tips[arm, 2] = _crank_tip(fk_params, arm, theta[arm])
     x, y, z = seed_flat[9], seed_flat[10], seed_flat[11]
     roll, pitch, yaw = seed_rpy[0], seed_rpy[1], seed_rpy[2]
     gradient = np.empty((6, 6))

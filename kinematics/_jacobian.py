@@ -6,9 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from ._compiled import kernel_input, normal_matrices_solve
+from ._compiled import jacobians_solve, kernel_input
 from ._errors import PoseError
-from ._forward import crank_tips
 from ._geometry import ARMS, Geometry
 from ._inverse import inverse, inverse_batch
 from ._pose import Pose
@@ -21,25 +20,10 @@ _IDENTITY = np.eye(6)
 _CERTIFIABLE_CONDITION = 1e4
 
 
-def _jacobians(geometry: Geometry, rotations: FloatArray, positions: FloatArray, theta: FloatArray) -> FloatArray:
-    """Row i of each (6, 6): ``[n_iᵀ, (M p_i × n_i)ᵀ] / (n_i · t_i)``, for stacks (N, 3, 3), (N, 3), (N, 6)."""
-    tips = crank_tips(geometry, theta)  # (N, 6, 3)
-    arms = np.einsum("nij,kj->nki", rotations, geometry.platform_joints)  # M p_i, (N, 6, 3)
-    rel = arms + positions[:, None, :] - tips
-    l1 = geometry.crank_length
-    tangent = (-l1 * np.sin(theta))[..., None] * geometry.crank_u
-    tangent[..., 2] = l1 * np.cos(theta)
-    along = np.einsum("nij,nij->ni", rel, tangent)
-    rows = np.empty((*rel.shape[:-1], 6))
-    rows[..., :3] = rel
-    # M p_i × n_i by components: np.cross spends longer checking its arguments than computing.
-    ax, ay, az = arms[..., 0], arms[..., 1], arms[..., 2]
-    nx, ny, nz = rel[..., 0], rel[..., 1], rel[..., 2]
-    rows[..., 3] = ay * nz - az * ny
-    rows[..., 4] = az * nx - ax * nz
-    rows[..., 5] = ax * ny - ay * nx
-    with np.errstate(divide="ignore", invalid="ignore"):
-        result: FloatArray = rows / along[..., None]
+def _jacobians(geometry: Geometry, poses: FloatArray, theta: FloatArray) -> FloatArray:
+    """:func:`jacobian` of poses (N, 6) at their drive angles (N, 6), as a stack (N, 6, 6)."""
+    result = np.empty((len(poses), ARMS, 6))
+    jacobians_solve(geometry._fk_params, kernel_input(poses), kernel_input(theta), result)
     return result
 
 
@@ -69,16 +53,18 @@ def jacobian(geometry: Geometry, pose: Pose) -> FloatArray:
         If the pose is unreachable (see :func:`kinematics.inverse`).
     """
     theta = inverse(geometry, pose).drive_angles
-    result: FloatArray = _jacobians(geometry, pose.rotation[None], pose.position[None], theta[None])[0]
+    result: FloatArray = _jacobians(geometry, pose.xyzrpy()[None], theta[None])[0]
     return result
 
 
 def _normal_matrices(geometry: Geometry, poses: FloatArray, theta: FloatArray) -> FloatArray:
     """JᵀJ (N, 6, 6) of the Jacobians with ω scaled to joint speed, for poses (N, 6) and drive angles (N, 6);
     NaN where a Jacobian is not finite."""
-    normal = np.empty((len(poses), ARMS, 6))
-    normal_matrices_solve(geometry._fk_params, 1.0 / float(np.mean(geometry.platform_radius)),
-                          kernel_input(poses), kernel_input(theta), normal)
+    scaled = _jacobians(geometry, poses, theta)
+    scaled[:, :, 3:] /= float(np.mean(geometry.platform_radius))
+    with np.errstate(invalid="ignore", over="ignore"):
+        normal: FloatArray = np.matmul(scaled.transpose(0, 2, 1), scaled)
+    normal[~np.isfinite(scaled).all(axis=(1, 2))] = np.nan
     return normal
 
 
