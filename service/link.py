@@ -99,7 +99,7 @@ class Link:
 
     def send(self, message: Message) -> int:
         """Encode and write one message; returns the sequence number it went out with."""
-        return self._write(self._seq, self.encoder.encode(message, self._seq))
+        return self._write(*self.encode_next(message))
 
     def encode_next(self, message: Message) -> tuple[int, bytes]:
         """(sequence number, bytes) that `send(message)` would write now, for `send_encoded` later.
