@@ -187,6 +187,34 @@ def unpack_exception(packed: tuple[type[BaseException], tuple[Any, ...], dict[st
     return exc
 
 
+class _Waiting:
+    """Requests awaiting their reply, by number: both ends of the HTTP process's side (calls, state reads)."""
+
+    def __init__(self) -> None:
+        self._ids = itertools.count()
+        self._futures: dict[int, asyncio.Future[Any]] = {}
+
+    def add(self) -> tuple[int, asyncio.Future[Any]]:
+        request_id = next(self._ids)
+        future: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
+        self._futures[request_id] = future
+        return request_id, future
+
+    def take(self, request_id: int) -> asyncio.Future[Any] | None:
+        """The future still waiting for reply ``request_id``, no longer kept; None if that request has ended."""
+        future = self._futures.pop(request_id, None)
+        return None if future is None or future.done() else future
+
+    def discard(self, request_id: int) -> None:
+        self._futures.pop(request_id, None)
+
+    def fail_all(self, exc: BaseException) -> None:
+        for future in self._futures.values():
+            if not future.done():
+                future.set_exception(exc)
+        self._futures.clear()
+
+
 # ------------------------------------------------------------------------------------------ the snapshot channel
 #
 # GET /v1/state, /v1/pose and /healthz read the latest snapshot, at up to hundreds of requests per second. On the
@@ -266,8 +294,7 @@ class SnapshotReader:
     def __init__(self, sock: socket.socket) -> None:
         sock.setblocking(False)
         self._sock = sock
-        self._ids = itertools.count()
-        self._pending: dict[int, asyncio.Future[StateSnapshot]] = {}
+        self._waiting = _Waiting()
         self._lost: CoreUnavailable | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
 
@@ -281,24 +308,22 @@ class SnapshotReader:
     async def read(self, timeout: float = _CALL_TIMEOUT_S) -> StateSnapshot:
         if self._lost is not None:
             raise CoreUnavailable(str(self._lost))  # a new one: raising one instance again grows its traceback
-        request_id = next(self._ids)
+        request_id, future = self._waiting.add()
         try:
             self._sock.send(_REQUEST.pack(request_id))
+            async with asyncio.timeout(timeout):
+                snapshot: StateSnapshot = await future
+                return snapshot
+        except TimeoutError:  # before OSError, of which it is a subclass
+            raise CoreUnavailable(f"the control core did not answer read_snapshot in {timeout:g} s") from None
         except BlockingIOError:
             raise CoreUnavailable("the control core is not taking snapshot requests (channel full)") from None
-        except OSError as exc:
+        except OSError as exc:  # the send: the daemon's end is closed
+            self._waiting.discard(request_id)  # first: `_fail` would fail this future, and nobody awaits it now
             self._fail(CoreUnavailable(f"the daemon's control process is gone: {exc}"))
-            raise CoreUnavailable(f"the daemon's control process is gone: {exc}") from None
-        # Registered after the send, which cannot be answered before this coroutine yields (one event loop).
-        future: asyncio.Future[StateSnapshot] = asyncio.get_running_loop().create_future()
-        self._pending[request_id] = future
-        try:
-            async with asyncio.timeout(timeout):
-                return await future
-        except TimeoutError:
-            raise CoreUnavailable(f"the control core did not answer read_snapshot in {timeout:g} s") from None
+            raise CoreUnavailable(str(self._lost)) from None
         finally:
-            self._pending.pop(request_id, None)
+            self._waiting.discard(request_id)
 
     def _on_readable(self) -> None:
         while True:
@@ -313,8 +338,8 @@ class SnapshotReader:
                 self._fail(CoreUnavailable("the daemon's control process is gone"))
                 return
             (request_id,) = _REQUEST.unpack_from(reply)
-            future = self._pending.pop(request_id, None)
-            if future is None or future.done():
+            future = self._waiting.take(request_id)
+            if future is None:
                 continue  # that request timed out already
             try:
                 snapshot = pickle.loads(reply[_REQUEST.size:])
@@ -329,10 +354,7 @@ class SnapshotReader:
             if self._loop is not None and self._sock.fileno() >= 0:
                 self._loop.remove_reader(self._sock.fileno())
             self._sock.close()
-        for future in self._pending.values():
-            if not future.done():
-                future.set_exception(self._lost)
-        self._pending.clear()
+        self._waiting.fail_all(self._lost)
 
 
 # ---------------------------------------------------------------------------------------------------- daemon side
@@ -573,8 +595,7 @@ class RemoteController:
         self._snapshots = snapshots
         self._reader = reader
         self._writer = writer
-        self._ids = itertools.count()
-        self._pending: dict[int, asyncio.Future[Any]] = {}
+        self._waiting = _Waiting()
         self._lost: BaseException | None = None
         # Closed until the daemon has heard ("listening", port): uvicorn accepts requests a moment before the
         # worker sees that it started, and a call must not reach the daemon ahead of that first message.
@@ -626,8 +647,8 @@ class RemoteController:
                     break
                 kind = message[0]
                 if kind in ("result", "error"):
-                    future = self._pending.pop(message[1], None)
-                    if future is None or future.done():
+                    future = self._waiting.take(message[1])
+                    if future is None:
                         continue  # the call timed out already
                     if kind == "result":
                         future.set_result(message[2])
@@ -640,17 +661,12 @@ class RemoteController:
             if self._snapshots is not None:
                 self._snapshots.close()
             self._open.set()  # calls waiting to be let through fail now, not at their timeout
-            for future in self._pending.values():
-                if not future.done():
-                    future.set_exception(self._lost)
-            self._pending.clear()
+            self._waiting.fail_all(self._lost)
 
     async def _call(self, method: str, **kwargs: Any) -> Any:
         if self._lost is not None:
             raise self._lost
-        call_id = next(self._ids)
-        future: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
-        self._pending[call_id] = future  # before sending: the answer may come back before we await it
+        call_id, future = self._waiting.add()  # before sending: the answer may come back before we await it
         try:
             async with asyncio.timeout(_CALL_TIMEOUT_S):
                 await self._open.wait()
@@ -661,4 +677,4 @@ class RemoteController:
         except TimeoutError:
             raise CoreUnavailable(f"the control core did not answer {method} in {_CALL_TIMEOUT_S:g} s") from None
         finally:
-            self._pending.pop(call_id, None)
+            self._waiting.discard(call_id)
