@@ -486,6 +486,11 @@ class _Shape:
     def blending(self) -> bool:
         return self.tau_lin > 0.0 or self.tau_ang > 0.0
 
+    @property
+    def straight(self) -> bool:
+        """Whether the path parameter drives any motion (a straight line or a rotation), beside the blend."""
+        return bool(np.any(self.dp) or np.any(self.c))
+
     def trajectory(self, profile: _Profile) -> Trajectory:
         final = TrajectorySample(self.goal, Twist.zero(), True)
         return Trajectory(
@@ -545,6 +550,11 @@ def _caps(shape: _Shape, limits: MotionLimits, drive_rate_cap: float) -> _Caps:
 def _profile(shape: _Shape, caps: _Caps, duration: float | None) -> _Profile:
     """The trapezoid for these caps; with a blend, decelerating at the full rate only after the blend."""
     blend_end = max(shape.tau_lin, shape.tau_ang)
+    if not shape.straight:
+        # Only the blend moves (a replan to where the old path was heading): s(t) drives nothing, its caps are
+        # infinite and a trapezoid would divide by zero. Any s from 0 to 1 will do; it lasts the blend.
+        length = blend_end if duration is None else duration
+        return _Profile(((0.0, 0.0, 1.0 / length, 0.0),), length)
     profile = _trapezoid(caps.rate, caps.accel_up, caps.accel_down, duration)
     if blend_end > 0.0 and profile.segments[2][0] < blend_end:
         profile = _trapezoid(caps.rate, caps.accel_up, caps.accel_up, duration)
@@ -650,7 +660,7 @@ def plan(
         raise InvalidGoal("check_step", check_step, "must be positive and finite")
 
     shape = _shape(start, goal, limits, v0, w0)
-    if not shape.blending and not np.any(shape.dp) and not np.any(shape.c):
+    if not shape.blending and not shape.straight:
         return shape.trajectory(_Profile(((0.0, 0.0, 0.0, 0.0),), 0.0))
 
     drive_rate_cap = math.inf

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
@@ -450,6 +450,9 @@ def mm_deg_pose(values: tuple[float, ...]) -> Pose:
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(a=workspace_pose, b=workspace_pose, c=workspace_pose, switch=st.floats(0.05, 0.95))
+# Found by a CI run: a replan whose only motion is the blend (see the test below).
+@example(a=(0.0, 0.0, 143.0, 0.0, 0.0, 0.0), b=(0.0, 0.0, 143.0, 0.0, 1e-09, 0.0),
+         c=(0.0, 0.0, 143.0, 0.0, 1e-09, 0.0), switch=0.40625)
 def test_random_moves_and_replans_keep_limits_and_continuity(
     geometry: Geometry, a: tuple[float, ...], b: tuple[float, ...], c: tuple[float, ...], switch: float
 ) -> None:
@@ -486,6 +489,23 @@ def test_a_replan_shorter_than_its_blend_still_ends_on_the_goal(geometry: Geomet
     with pytest.raises(GoalTooFast) as info:
         plan(geometry, switch.pose, goal, LIMITS, start_twist=switch.twist, duration=0.3)
     assert info.value.limit == "linear_accel_mm_s2"
+
+
+def test_a_replan_whose_only_motion_is_the_blend_lasts_the_blend(geometry: Geometry) -> None:
+    # A move of 1e-9° re-sent to its own goal while moving: what is left of the straight line is below rounding
+    # (taken as none), so only the fade-out of the current velocity moves. That planned a trapezoid with
+    # infinite caps and divided by zero; it must give a path that lasts the blend and ends on the goal.
+    start, goal = mm_deg_pose((0.0, 0.0, 143.0, 0.0, 0.0, 0.0)), mm_deg_pose((0.0, 0.0, 143.0, 0.0, 1e-9, 0.0))
+    first = plan(geometry, start, goal, LIMITS)
+    second, dense = replan_at(geometry, first, 0.4 * first.duration, goal)
+    switch = first.sample(0.4 * first.duration)
+    blend = 3.0 * float(np.linalg.norm(switch.twist.angular)) / LIMITS.angular_accel
+    assert second.duration == pytest.approx(blend, rel=1e-9)
+    assert second.sample(second.duration).pose == goal
+    np.testing.assert_allclose(second.sample(second.duration * (1 - 1e-9)).pose.rotation, goal.rotation, atol=1e-12)
+    assert_within_limits(dense, LIMITS, BLEND_ANGULAR_SLACK)
+    stretched = plan(geometry, switch.pose, goal, LIMITS, start_twist=switch.twist, duration=2.0 * blend)
+    assert stretched.duration == pytest.approx(2.0 * blend, rel=1e-12)
 
 
 # ---------------------------------------------------------------------------------------------- path check
