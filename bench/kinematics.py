@@ -7,8 +7,10 @@
 - inverse_batch over the whole path, per pose, vs the same root baseline;
 - planning: ``service.trajectory.plan`` for a short and a long move, vs checking the same path sample by sample
   (``Trajectory.sample`` and ``condition_number`` per sample, as plan() did before it was vectorised);
-- the conditioning check alone: ``well_conditioned`` (one Cholesky factorisation of the stack) vs the condition
-  numbers themselves (eigenvalues of every pose) on the same samples.
+- the conditioning check alone: ``well_conditioned`` (a compiled Cholesky certificate per pose) vs the condition
+  numbers themselves (eigenvalues of every pose) on the same samples; and the path check as ``plan`` makes it,
+  ``inverse_batch_conditioned`` (closed form and certificate in one compiled pass), vs ``inverse_batch`` followed by
+  the condition numbers.
 
 Absolute times depend on the machine; the ratios are what to compare between runs. A missed target is printed;
 the run fails only if a baseline and ours disagree.
@@ -38,6 +40,7 @@ from kinematics import (  # noqa: E402
     forward,
     inverse,
     inverse_batch,
+    inverse_batch_conditioned,
     rotation_from_rpy,
     well_conditioned,
 )
@@ -223,7 +226,7 @@ def planning_rows(geometry: Geometry) -> list[tuple[str, float, float]]:
     return rows
 
 
-def conditioning_row(geometry: Geometry) -> tuple[int, float, float]:
+def conditioning_row(geometry: Geometry) -> tuple[int, float, float, float, float]:
     """The planner's conditioning check on the 25 mm + 8° move's samples: `well_conditioned` against the
     numbers themselves (`condition_numbers` ≤ bound, the eigenvalues of every pose), answers compared first."""
     home = geometry.home
@@ -237,11 +240,21 @@ def conditioning_row(geometry: Geometry) -> tuple[int, float, float]:
     if not np.array_equal(well_conditioned(geometry, poses, bound, joints),
                           condition_numbers(geometry, poses, joints) <= bound):
         raise AssertionError("well_conditioned disagrees with condition_numbers")
+    if not np.array_equal(inverse_batch_conditioned(geometry, poses, bound)[2],
+                          condition_numbers(geometry, poses, joints) <= bound):
+        raise AssertionError("inverse_batch_conditioned disagrees with condition_numbers")
+
+    def separately() -> None:
+        found, _ = inverse_batch(geometry, poses)
+        condition_numbers(geometry, poses, found) <= bound  # noqa: B015 (the work is the point)
+
     best = interleaved({
         "ours": lambda: well_conditioned(geometry, poses, bound, joints),
         "baseline": lambda: condition_numbers(geometry, poses, joints) <= bound,
+        "fused": lambda: inverse_batch_conditioned(geometry, poses, bound),
+        "separately": separately,
     }, rounds=10)
-    return len(poses), 1e6 * best["ours"], 1e6 * best["baseline"]
+    return len(poses), 1e6 * best["ours"], 1e6 * best["baseline"], 1e6 * best["fused"], 1e6 * best["separately"]
 
 
 def main() -> int:
@@ -264,9 +277,10 @@ def main() -> int:
     for name, ours, baseline in planning:
         print(f"{name:<34} {ours:>10.0f} {baseline:>12.0f} {baseline / ours:>7.1f}×")
     print("per-sample: the same path's check alone, sampled and conditioned one pose at a time")
-    count, ours, baseline = conditioning
+    count, ours, baseline, fused, separately = conditioning
     print(f"{f'conditioning check, {count} poses':<34} {ours:>10.0f} {baseline:>12.0f} {baseline / ours:>7.1f}×")
-    print("baseline: condition_numbers() <= max_condition, the eigenvalues of every pose")
+    print(f"{f'IK + conditioning, {count} poses':<34} {fused:>10.0f} {separately:>12.0f} {separately / fused:>7.1f}×")
+    print("baseline: condition_numbers() <= max_condition, the eigenvalues of every pose (after inverse_batch)")
     if failed:
         # Reported, not fatal: `make bench` runs every benchmark and the figures are worth having anyway.
         print(f"targets missed: {', '.join(failed)}")

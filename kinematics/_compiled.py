@@ -29,6 +29,7 @@ __all__ = [
     "FORWARD_CONVERGED",
     "FORWARD_DIVERGED",
     "FORWARD_FAR",
+    "certify_solve",
     "forward_solve",
     "inverse_batch_solve",
     "inverse_closed",
@@ -55,14 +56,20 @@ _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 
 
-def _compile(signature: Any) -> Callable[[_F], _F]:
-    """numba.njit with a signature (compiled at import), cached on disk where numba can write."""
+def _compile(signature: Any, *, nogil: bool = False) -> Callable[[_F], _F]:
+    """numba.njit with a signature (compiled at import), cached on disk where numba can write.
+
+    ``nogil`` only for the batch kernels, which the planner calls off the control core's thread: there, letting go
+    of the GIL lets the core run during the batch. A per-tick kernel keeps it, since taking it back after a call
+    could mean waiting for another thread's switch interval inside a tick.
+    """
 
     def decorate(function: _F) -> _F:
+        options: dict[str, Any] = {"error_model": "numpy", "nogil": True} if nogil else {"error_model": "numpy"}
         try:
-            compiled = numba.njit(signature, cache=True, error_model="numpy")(function)
+            compiled = numba.njit(signature, cache=True, **options)(function)
         except RuntimeError:  # numba has nowhere to write its cache: compile in this process only
-            compiled = numba.njit(signature, error_model="numpy")(function)
+            compiled = numba.njit(signature, **options)(function)
         return cast(_F, compiled)
 
     return decorate
@@ -226,50 +233,124 @@ def inverse_newton(
     return most
 
 
-@_compile(types.void(_matrix_ro, _vector_ro, _matrix_ro, _vector_ro, _matrix, _stack, _flags))
+@_inline
+def _jacobian_rows(
+    fk_params: FloatArray, pose: FloatArray, rot: FloatArray, theta: FloatArray, out: FloatArray
+) -> None:
+    """The velocity Jacobian (see ``_jacobian.jacobian``) of one pose [x, y, z, …] with rotation ``rot`` (9,)
+    at drive angles ``theta`` (6,), into ``out`` (6, 6): row i is ``[n_iᵀ, (M p_i × n_i)ᵀ] / (n_i · t_i)``,
+    infinite or NaN where n_i · t_i = 0 (a rod perpendicular to its crank tip's path), NaN for a NaN angle."""
+    for arm in range(6):
+        px, py = fk_params[arm, 0], fk_params[arm, 1]
+        mx, my, mz = rot[0] * px + rot[1] * py, rot[3] * px + rot[4] * py, rot[6] * px + rot[7] * py
+        tip_x, tip_y, tip_z = _crank_tip(fk_params, arm, theta[arm])
+        nx, ny, nz = mx + pose[0] - tip_x, my + pose[1] - tip_y, mz + pose[2] - tip_z
+        # t_i = ∂C_i/∂θ_i1 = l1 (−sin θ u_i + cos θ z)
+        l1, cos_t, sin_t = fk_params[arm, 7], math.cos(theta[arm]), math.sin(theta[arm])
+        scale = 1.0 / (l1 * (cos_t * nz - sin_t * (nx * fk_params[arm, 5] + ny * fk_params[arm, 6])))
+        row = out[arm]
+        row[0], row[1], row[2] = nx * scale, ny * scale, nz * scale
+        row[3] = (my * nz - mz * ny) * scale
+        row[4] = (mz * nx - mx * nz) * scale
+        row[5] = (mx * ny - my * nx) * scale
+
+
+@_inline
+def _certified(jac: FloatArray, inv_radius: float, inv_bound_sq: float, normal: FloatArray) -> bool:
+    """Whether the Cholesky certificate proves κ < bound for one Jacobian (6, 6) (see ``_jacobian._within``).
+
+    A = JᵀJ with the ω columns scaled by ``inv_radius``, built into ``normal`` (6, 6); then A − trace(A)·I/bound²
+    is factorised in place, and the answer is whether every pivot is positive (NaN is not: a Jacobian that is not
+    finite is never certified). Written out because numba's ``np.linalg.cholesky`` raises on the first matrix
+    that is not positive definite and allocates per call; here a "no" is an answer, not an error.
+    """
+    for i in range(6):
+        scale_i = inv_radius if i >= 3 else 1.0
+        for j in range(i + 1):
+            scale = scale_i * (inv_radius if j >= 3 else 1.0)
+            total = 0.0
+            for arm in range(6):
+                total += jac[arm, i] * jac[arm, j]
+            normal[i, j] = total * scale
+    shift = 0.0
+    for i in range(6):
+        shift += normal[i, i]
+    shift *= inv_bound_sq
+    for j in range(6):
+        pivot = normal[j, j] - shift
+        for k in range(j):
+            pivot -= normal[j, k] * normal[j, k]
+        if not pivot > 0.0:
+            return False
+        pivot = math.sqrt(pivot)
+        normal[j, j] = pivot
+        for i in range(j + 1, 6):
+            value = normal[i, j]
+            for k in range(j):
+                value -= normal[i, k] * normal[j, k]
+            normal[i, j] = value / pivot
+    return True
+
+
+@_compile(types.void(_matrix_ro, _vector_ro, _matrix_ro, _vector_ro, _matrix_ro, types.float64, types.float64,
+                     _matrix, _stack, _flags, _flags), nogil=True)
 def inverse_batch_solve(
     plane_map: FloatArray, plane_offset: FloatArray, arm_params: FloatArray, limits: FloatArray,
-    poses: FloatArray, joints: FloatArray, reachable: BoolArray,
+    fk_params: FloatArray, inv_radius: float, inv_bound_sq: float,
+    poses: FloatArray, joints: FloatArray, reachable: BoolArray, certified: BoolArray,
 ) -> None:
-    """The closed form for (N, 6) poses [x, y, z, roll, pitch, yaw] into ``joints`` (N, 6, 3) and ``reachable``."""
+    """The closed form for (N, 6) poses [x, y, z, roll, pitch, yaw] into ``joints`` (N, 6, 3) and ``reachable``,
+    and, where every arm reaches (drive limits aside) and ``inv_bound_sq`` (1/bound²) is positive, the conditioning
+    certificate of :func:`_certified` into ``certified`` (False where not tried). ``fk_params`` as in
+    :func:`forward_solve`; ``inv_radius`` is 1 / the mean platform radius.
+    """
     lo, hi = limits[0], limits[1]
     flat = np.empty(12)
+    jac = np.empty((6, 6))
+    normal = np.empty((6, 6))
     for n in range(poses.shape[0]):
         _rotation(poses[n, 3], poses[n, 4], poses[n, 5], flat)
         flat[9], flat[10], flat[11] = poses[n, 0], poses[n, 1], poses[n, 2]
         every = True
+        reaches = True
         for arm in range(6):
             a, b, c = _plane(plane_map, plane_offset, flat, arm)
             theta1, theta2, theta3 = _closed_arm(a, b, c, arm_params[arm])
             joints[n, arm, 0], joints[n, arm, 1], joints[n, arm, 2] = theta1, theta2, theta3
             if not lo <= theta1 <= hi:  # NaN too
                 every = False
+            if theta1 != theta1:
+                reaches = False
         reachable[n] = every
+        certified[n] = False
+        if reaches and inv_bound_sq > 0.0:
+            _jacobian_rows(fk_params, poses[n], flat, joints[n, :, 0], jac)
+            certified[n] = _certified(jac, inv_radius, inv_bound_sq, normal)
 
 
-@_compile(types.void(_matrix_ro, _matrix, _matrix, _stack))
+@_compile(types.void(_matrix_ro, types.float64, types.float64, _matrix, _matrix, _flags), nogil=True)
+def certify_solve(
+    fk_params: FloatArray, inv_radius: float, inv_bound_sq: float, poses: FloatArray, theta: FloatArray,
+    certified: BoolArray,
+) -> None:
+    """The conditioning certificate of :func:`_certified` for (N, 6) poses at their drive angles (N, 6)."""
+    rot = np.empty(9)
+    jac = np.empty((6, 6))
+    normal = np.empty((6, 6))
+    for n in range(poses.shape[0]):
+        _rotation(poses[n, 3], poses[n, 4], poses[n, 5], rot)
+        _jacobian_rows(fk_params, poses[n], rot, theta[n], jac)
+        certified[n] = _certified(jac, inv_radius, inv_bound_sq, normal)
+
+
+@_compile(types.void(_matrix_ro, _matrix, _matrix, _stack), nogil=True)
 def jacobians_solve(fk_params: FloatArray, poses: FloatArray, theta: FloatArray, out: FloatArray) -> None:
-    """The velocity Jacobians (see ``_jacobian.jacobian``) of (N, 6) poses and their drive angles (N, 6), into
-    ``out`` (N, 6, 6): row i is ``[n_iᵀ, (M p_i × n_i)ᵀ] / (n_i · t_i)``, infinite or NaN where n_i · t_i = 0
-    (a rod perpendicular to its crank tip's path) and NaN for a NaN angle. ``fk_params`` as in
-    :func:`forward_solve`.
-    """
+    """The velocity Jacobians of :func:`_jacobian_rows` for (N, 6) poses at their drive angles (N, 6), into
+    ``out`` (N, 6, 6). ``fk_params`` as in :func:`forward_solve`."""
     rot = np.empty(9)
     for n in range(poses.shape[0]):
         _rotation(poses[n, 3], poses[n, 4], poses[n, 5], rot)
-        for arm in range(6):
-            px, py = fk_params[arm, 0], fk_params[arm, 1]
-            mx, my, mz = rot[0] * px + rot[1] * py, rot[3] * px + rot[4] * py, rot[6] * px + rot[7] * py
-            tip_x, tip_y, tip_z = _crank_tip(fk_params, arm, theta[n, arm])
-            nx, ny, nz = mx + poses[n, 0] - tip_x, my + poses[n, 1] - tip_y, mz + poses[n, 2] - tip_z
-            # t_i = ∂C_i/∂θ_i1 = l1 (−sin θ u_i + cos θ z)
-            l1, cos_t, sin_t = fk_params[arm, 7], math.cos(theta[n, arm]), math.sin(theta[n, arm])
-            scale = 1.0 / (l1 * (cos_t * nz - sin_t * (nx * fk_params[arm, 5] + ny * fk_params[arm, 6])))
-            row = out[n, arm]
-            row[0], row[1], row[2] = nx * scale, ny * scale, nz * scale
-            row[3] = (my * nz - mz * ny) * scale
-            row[4] = (mz * nx - mx * nz) * scale
-            row[5] = (mx * ny - my * nx) * scale
+        _jacobian_rows(fk_params, poses[n], rot, theta[n], out[n])
 
 
 FORWARD_CONVERGED, FORWARD_DIVERGED, FORWARD_FAR = 0, 1, 2

@@ -110,6 +110,8 @@ class Geometry:
     _arm_params: FloatArray = field(init=False, repr=False)
     _fk_params: FloatArray = field(init=False, repr=False)
     _shortest_rod: float = field(init=False, repr=False)
+    # 1 / mean platform radius: the scale that turns ω into joint speed for the conditioning measure.
+    _inv_mean_radius: float = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         for key in (*_LENGTHS, *_ANGLES):
@@ -152,6 +154,7 @@ class Geometry:
         object.__setattr__(self, "_fk_params", _readonly(np.column_stack(
             (self.platform_joints[:, :2], self.drive_positions, self.crank_u[:, :2], l1, l2, 0.5 * l2 * l2))))
         object.__setattr__(self, "_shortest_rod", float(self.rod_length.min()))
+        object.__setattr__(self, "_inv_mean_radius", 1.0 / float(np.mean(self.platform_radius)))
         plane_map = np.zeros((3 * ARMS, 12))
         plane_offset = np.zeros(3 * ARMS)
         z_axis = np.array([0.0, 0.0, 1.0])

@@ -161,13 +161,28 @@ def inverse_batch(geometry: Geometry, xyzrpy: Any) -> tuple[FloatArray, BoolArra
     PoseError
         If ``xyzrpy`` does not have shape (N, 6) or is not finite.
     """
+    joints, reachable, _ = _inverse_batch(geometry, checked_poses(xyzrpy), 0.0)
+    return joints, reachable
+
+
+def checked_poses(xyzrpy: Any) -> FloatArray:
+    """``xyzrpy`` as a float array of shape (N, 6), finite; PoseError otherwise."""
     poses = np.asarray(xyzrpy, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 6:
         raise PoseError(f"xyzrpy must have shape (N, 6), got {poses.shape}")
     if not np.all(np.isfinite(poses)):
         raise PoseError("xyzrpy must be finite")
+    return poses
+
+
+def _inverse_batch(
+    geometry: Geometry, poses: FloatArray, inv_bound_sq: float
+) -> tuple[FloatArray, BoolArray, BoolArray]:
+    """The batch kernel: joints, reachable, and (for ``inv_bound_sq`` > 0) the conditioning certificate."""
     joints = np.empty((len(poses), ARMS, 3))
     reachable = np.empty(len(poses), dtype=np.bool_)
+    certified = np.empty(len(poses), dtype=np.bool_)
     inverse_batch_solve(geometry._plane_map, geometry._plane_offset, geometry._arm_params, geometry.drive_limits,
-                        kernel_input(poses), joints, reachable)
-    return joints, reachable
+                        geometry._fk_params, geometry._inv_mean_radius, inv_bound_sq, kernel_input(poses), joints,
+                        reachable, certified)
+    return joints, reachable, certified

@@ -6,17 +6,17 @@ from typing import Any
 
 import numpy as np
 
-from ._compiled import jacobians_solve, kernel_input
+from ._compiled import certify_solve, jacobians_solve, kernel_input
 from ._errors import PoseError
 from ._geometry import ARMS, Geometry
-from ._inverse import inverse, inverse_batch
+from ._inverse import _inverse_batch, checked_poses, inverse, inverse_batch
 from ._pose import Pose
 from ._types import BoolArray, FloatArray
 
-__all__ = ["condition_number", "condition_numbers", "jacobian", "well_conditioned"]
+__all__ = ["condition_number", "condition_numbers", "inverse_batch_conditioned", "jacobian", "well_conditioned"]
 
-_IDENTITY = np.eye(6)
-# Above this bound the Cholesky shortcut of `_within` is not used: its shift would be too small against rounding.
+# Above this bound the Cholesky certificate (``_compiled._certified``) is not used: its shift would be too small
+# against rounding.
 _CERTIFIABLE_CONDITION = 1e4
 
 
@@ -61,7 +61,7 @@ def _normal_matrices(geometry: Geometry, poses: FloatArray, theta: FloatArray) -
     """JᵀJ (N, 6, 6) of the Jacobians with ω scaled to joint speed, for poses (N, 6) and drive angles (N, 6);
     NaN where a Jacobian is not finite."""
     scaled = _jacobians(geometry, poses, theta)
-    scaled[:, :, 3:] /= float(np.mean(geometry.platform_radius))
+    scaled[:, :, 3:] *= geometry._inv_mean_radius
     with np.errstate(invalid="ignore", over="ignore"):
         normal: FloatArray = np.matmul(scaled.transpose(0, 2, 1), scaled)
     normal[~np.isfinite(scaled).all(axis=(1, 2))] = np.nan
@@ -79,25 +79,25 @@ def _conditions(normal: FloatArray) -> FloatArray:
     return result
 
 
-def _within(normal: FloatArray, bound: float) -> BoolArray:
-    """``_conditions(normal) <= bound``, settled by one Cholesky factorisation of the stack where it can be.
+def _inv_bound_sq(bound: float) -> float:
+    """What the kernels take for the certificate's bound: 1/bound², or 0 (no certificate) where it cannot hold.
 
-    For positive semi-definite A, λmax ≤ trace(A), so if A − (trace(A) / bound²)·I is positive definite then
-    λmin > λmax / bound², that is κ < bound, with no eigenvalue computed. As trace(A) ≤ 6·λmax this settles
-    every κ below bound/√6 and maybe more. The whole stack is factorised at once (numpy raises if any one
-    fails); when it fails, every number is computed.
+    The certificate: for positive semi-definite A = JᵀJ, λmax ≤ trace(A), so if A − (trace(A) / bound²)·I is
+    positive definite (its Cholesky factorisation succeeds) then λmin > λmax / bound², that is κ < bound, with no
+    eigenvalue computed. As trace(A) ≤ 6·λmax it settles every κ below bound/√6 and maybe more. Cholesky's
+    rounding, about 6·ε·‖A‖, must stay far below the shift ‖A‖/bound² for the proof to hold.
     """
-    # Cholesky's rounding, about 6·ε·‖A‖, must stay far below the shift ‖A‖/bound² for the proof to hold.
-    if bound <= _CERTIFIABLE_CONDITION and np.isfinite(normal[:, 0, 0]).all():
-        shift = np.trace(normal, axis1=1, axis2=2) / (bound * bound)
-        try:
-            np.linalg.cholesky(normal - shift[:, None, None] * _IDENTITY)
-        except np.linalg.LinAlgError:
-            pass
-        else:
-            return np.ones(len(normal), dtype=np.bool_)
-    within: BoolArray = _conditions(normal) <= bound
-    return within
+    return 1.0 / (bound * bound) if 1.0 <= bound <= _CERTIFIABLE_CONDITION else 0.0
+
+
+def _settle(geometry: Geometry, poses: FloatArray, theta: FloatArray, reaches: BoolArray, certified: BoolArray,
+            bound: float) -> BoolArray:
+    """κ ≤ bound per pose: the certificate where it holds, the number where it does not (and the pose reaches)."""
+    result = certified.copy()
+    open_ = np.flatnonzero(reaches & ~certified)
+    if open_.size:
+        result[open_] = _conditions(_normal_matrices(geometry, poses[open_], theta[open_])) <= bound
+    return result
 
 
 def condition_number(geometry: Geometry, pose: Pose) -> float:
@@ -155,9 +155,9 @@ def condition_numbers(geometry: Geometry, xyzrpy: Any, joints: Any = None) -> Fl
 def well_conditioned(geometry: Geometry, xyzrpy: Any, max_condition: float, joints: Any = None) -> BoolArray:
     """``condition_numbers(geometry, xyzrpy, joints) <= max_condition``, without every number where it can.
 
-    Where a path stays well inside the bound, one Cholesky factorisation of the stack proves it for every
-    pose (see ``_within``), several times cheaper than the eigenvalues; otherwise the numbers are computed.
-    Arguments and errors as :func:`condition_numbers`.
+    Each pose is first tried with a Cholesky certificate (see ``_inv_bound_sq``), several times cheaper than the
+    eigenvalues; only the poses it does not settle get their number computed. Arguments and errors as
+    :func:`condition_numbers`.
 
     Returns
     -------
@@ -165,25 +165,53 @@ def well_conditioned(geometry: Geometry, xyzrpy: Any, max_condition: float, join
         False where the number is above ``max_condition``, infinite, or NaN (an arm cannot reach).
     """
     poses, theta, reaches = _reaching(geometry, xyzrpy, joints)
-    result = np.zeros(len(poses), dtype=np.bool_)
-    if reaches.any():
-        result[reaches] = _within(_normal_matrices(geometry, poses[reaches], theta[reaches]), max_condition)
-    return result
+    certified = np.zeros(len(poses), dtype=np.bool_)
+    inv_bound_sq = _inv_bound_sq(max_condition)
+    if inv_bound_sq > 0.0 and reaches.any():
+        index = np.flatnonzero(reaches)
+        found = np.empty(len(index), dtype=np.bool_)
+        certify_solve(geometry._fk_params, geometry._inv_mean_radius, inv_bound_sq, kernel_input(poses[index]),
+                      kernel_input(theta[index]), found)
+        certified[index] = found
+    return _settle(geometry, poses, theta, reaches, certified, max_condition)
+
+
+def inverse_batch_conditioned(
+    geometry: Geometry, xyzrpy: Any, max_condition: float
+) -> tuple[FloatArray, BoolArray, BoolArray]:
+    """:func:`inverse_batch` and :func:`well_conditioned` of the same poses, in one pass over them.
+
+    What a path check needs: the closed form and the conditioning certificate run in one compiled loop, which
+    lets go of the GIL (a planner in a worker thread leaves the control thread free meanwhile).
+
+    Returns
+    -------
+    joints, reachable : as :func:`inverse_batch`
+    well_conditioned : ndarray of bool, shape (N,)
+        As :func:`well_conditioned`: False where an arm cannot reach or the condition number is above
+        ``max_condition``. A pose past a drive limit (not reachable) still gets its answer.
+
+    Raises
+    ------
+    PoseError
+        If ``xyzrpy`` does not have shape (N, 6) or is not finite.
+    """
+    poses = checked_poses(xyzrpy)
+    joints, reachable, certified = _inverse_batch(geometry, poses, _inv_bound_sq(max_condition))
+    theta = joints[..., 0]
+    reaches: BoolArray = np.asarray(np.isfinite(theta).all(axis=1))
+    return joints, reachable, _settle(geometry, poses, theta, reaches, certified, max_condition)
 
 
 def _reaching(geometry: Geometry, xyzrpy: Any, joints: Any) -> tuple[FloatArray, FloatArray, BoolArray]:
     """Checked poses (N, 6), their drive angles (N, 6), and where every arm reaches (N,)."""
-    poses = np.asarray(xyzrpy, dtype=np.float64)
-    if poses.ndim != 2 or poses.shape[1] != 6:
-        raise PoseError(f"xyzrpy must have shape (N, 6), got {poses.shape}")
+    poses = checked_poses(xyzrpy)
     if joints is None:
         joint_array, _ = inverse_batch(geometry, poses)
     else:
         joint_array = np.asarray(joints, dtype=np.float64)
         if joint_array.shape != (len(poses), ARMS, 3):
             raise PoseError(f"joints must have shape ({len(poses)}, {ARMS}, 3), got {joint_array.shape}")
-    if not np.all(np.isfinite(poses)):
-        raise PoseError("xyzrpy must be finite")
     theta = joint_array[..., 0]
     reaches: BoolArray = np.asarray(np.isfinite(theta).all(axis=1))
     return poses, theta, reaches

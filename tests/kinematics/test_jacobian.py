@@ -20,10 +20,11 @@ from kinematics import (
     condition_numbers,
     inverse,
     inverse_batch,
+    inverse_batch_conditioned,
     jacobian,
     well_conditioned,
 )
-from kinematics._jacobian import _normal_matrices, _within
+from kinematics._jacobian import _normal_matrices
 
 from .conftest import random_poses
 
@@ -163,23 +164,66 @@ def test_well_conditioned_agrees_with_the_numbers(geometry: Geometry, bound: flo
     assert not well_conditioned(geometry, poses[::11], bound).any()
 
 
-def test_the_cholesky_shortcut_decides_alone_well_inside_the_bound(
+def test_the_cholesky_certificate_decides_alone_well_inside_the_bound(
     geometry: Geometry, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     poses = random_poses(np.random.default_rng(26), 40)
-    normal = _normal_matrices(geometry, poses, inverse_batch(geometry, poses)[0][..., 0])
-    largest = float(condition_numbers(geometry, poses).max())
+    numbers = condition_numbers(geometry, poses)
+    largest = float(numbers.max())
+    computed: list[int] = []
+    exact = kinematics._jacobian._conditions
 
-    def no_eigenvalues(matrices: np.ndarray) -> np.ndarray:
-        raise AssertionError("eigenvalues computed although the bound settles it")
+    def counting(matrices: np.ndarray) -> np.ndarray:
+        computed.append(len(matrices))
+        return exact(matrices)
 
-    with monkeypatch.context() as patch:
-        patch.setattr(kinematics._jacobian, "_conditions", no_eigenvalues)
-        assert _within(normal, 3.0 * largest).all()  # trace ≤ 6·λmax: settled whenever κ < bound/√6
-    # One matrix past the bound fails the factorisation; every number is then computed, and only it is out.
-    worst = int(np.argmax(condition_numbers(geometry, poses)))
-    result = _within(normal, 0.999 * largest)
-    assert not result[worst] and result.sum() == len(poses) - 1
-    singular = normal.copy()
-    singular[5] = 0.0
-    assert _within(singular, 3.0 * largest).tolist() == [i != 5 for i in range(len(poses))]
+    monkeypatch.setattr(kinematics._jacobian, "_conditions", counting)
+    # trace ≤ 6·λmax: the certificate settles every pose whose number is below bound/√6, without eigenvalues.
+    assert well_conditioned(geometry, poses, 3.0 * largest).all()
+    assert inverse_batch_conditioned(geometry, poses, 3.0 * largest)[2].all()
+    assert computed == []
+    # Add one pose near a singularity (turned about z until rods line up with their cranks), past the bound: the
+    # certificate fails for it, which alone gets its number computed, and only it is out.
+    z = geometry.home.position[2]
+    near = np.array([[0.0, 0.0, z, 0.0, 0.0, math.radians(40.0)]])
+    assert condition_numbers(geometry, near)[0] > 3.0 * largest
+    computed.clear()
+    result = well_conditioned(geometry, np.vstack((poses, near)), 3.0 * largest)
+    assert result.tolist() == [True] * len(poses) + [False]
+    assert computed == [1]
+    # A singular Jacobian (a rod perpendicular to its crank's path makes its row infinite) is never certified.
+    theta = inverse_batch(geometry, poses)[0]
+    theta[5, 2, 0] = math.nan  # the Jacobian of a pose whose angle is not finite is NaN: not certified, not within
+    assert well_conditioned(geometry, poses, 3.0 * largest, theta).tolist() == [i != 5 for i in range(len(poses))]
+
+
+def test_the_certificate_is_not_used_where_rounding_could_break_it(
+    geometry: Geometry, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    poses = random_poses(np.random.default_rng(27), 10)
+    computed: list[int] = []
+    exact = kinematics._jacobian._conditions
+
+    def counting(matrices: np.ndarray) -> np.ndarray:
+        computed.append(len(matrices))
+        return exact(matrices)
+
+    monkeypatch.setattr(kinematics._jacobian, "_conditions", counting)
+    assert well_conditioned(geometry, poses, 1e5).all()
+    assert computed == [len(poses)]
+
+
+def test_inverse_batch_conditioned_is_inverse_batch_and_well_conditioned(geometry: Geometry) -> None:
+    rng = np.random.default_rng(28)
+    poses = random_poses(rng, 60)
+    poses[::9, 2] = 0.20  # rod too short: no arm angles
+    poses[4::13, 5] = math.radians(40.0)  # some of these pass a drive limit but still reach
+    joints, reachable = inverse_batch(geometry, poses)
+    for bound in (8.0, 15.0, 100.0, 1e5):
+        got_joints, got_reachable, got_conditioned = inverse_batch_conditioned(geometry, poses, bound)
+        np.testing.assert_array_equal(got_joints, joints)
+        np.testing.assert_array_equal(got_reachable, reachable)
+        np.testing.assert_array_equal(got_conditioned, well_conditioned(geometry, poses, bound))
+        np.testing.assert_array_equal(got_conditioned, condition_numbers(geometry, poses) <= bound)
+    with pytest.raises(PoseError, match="finite"):
+        inverse_batch_conditioned(geometry, [[0.0, 0.0, math.nan, 0.0, 0.0, 0.0]], 100.0)
