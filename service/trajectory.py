@@ -30,8 +30,7 @@ from kinematics import (
     UnreachablePose,
     condition_numbers,
     inverse,
-    inverse_batch,
-    well_conditioned,
+    inverse_batch_conditioned,
 )
 
 __all__ = [
@@ -465,7 +464,8 @@ def _check_pose(pose: Pose, prefix: str) -> FloatArray:
 
 def _rotvec_between(start: Pose, goal: Pose) -> FloatArray:
     """Rotation vector (3,) in the base frame taking start's orientation to goal's: R1 = Exp(c)·R0."""
-    rotvec: FloatArray = Rotation.from_matrix(goal.rotation @ start.rotation.T).as_rotvec()
+    # Both are a Pose's orthonormal matrices, so scipy's check of the product (a third of the call) is skipped.
+    rotvec: FloatArray = Rotation.from_matrix(goal.rotation @ start.rotation.T, assume_valid=True).as_rotvec()
     return rotvec
 
 
@@ -719,13 +719,12 @@ def _check_path(
     sampled, s_sampled = trajectory._path(times[:-1])
     xyzrpy = np.vstack((sampled, trajectory.goal.xyzrpy()))
     s = np.append(s_sampled, 1.0)
-    joints, reachable = inverse_batch(geometry, xyzrpy)
+    joints, reachable, conditioned = inverse_batch_conditioned(geometry, xyzrpy, limits.max_condition)
 
     bad = np.flatnonzero(~reachable)
     first_bad = int(bad[0]) if bad.size else len(xyzrpy)
     # Before the first unreachable sample every arm reaches, so every number is finite or inf (singular).
-    singular = np.flatnonzero(~well_conditioned(geometry, xyzrpy[:first_bad], limits.max_condition,
-                                                joints[:first_bad]))
+    singular = np.flatnonzero(~conditioned[:first_bad])
     if singular.size:
         i = int(singular[0])
         number = float(condition_numbers(geometry, xyzrpy[i:i + 1], joints[i:i + 1])[0])
