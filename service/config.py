@@ -68,8 +68,7 @@ class LoopSection(_Section):
     stale_min_ms: float = Field(50.0, gt=0, description="but never less than this, ms (host scheduling noise)")
     realtime_priority: int = Field(
         0, ge=0, le=99,
-        description="SCHED_FIFO priority of the control core's thread (its goal planner gets one less), 1-99; "
-        "0 = normal scheduling "
+        description="SCHED_FIFO priority of the control core's thread, 1-99; 0 = normal scheduling "
         "(needs LimitRTPRIO or CAP_SYS_NICE: see docs/deploy.md)",
     )
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
-import functools
 import logging
 import math
 import os
@@ -134,11 +133,6 @@ def _normal_priority() -> None:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
-def _planner_priority(priority: int) -> None:
-    with contextlib.suppress(OSError):  # the core's thread got SCHED_FIFO first; if it was refused, so is this
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-
-
 class HandshakeError(ConnectionError):
     """The MCU did not answer HELLO/CONFIG as the protocol says."""
 
@@ -167,7 +161,6 @@ class Controller:
         self.stale_timeout = max(settings.stale_periods * self.period, settings.stale_min)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
-        self._planner: concurrent.futures.ThreadPoolExecutor | None = None  # None: the loop's default executor
         self._closed = False
         self._supervisor: asyncio.Task[None] | None = None
         self._closing = False
@@ -246,20 +239,12 @@ class Controller:
             loop = asyncio.new_event_loop()
             asyncio.set_event_loop(loop)
             if fifo_priority is not None:
-                # Threads inherit their creator's policy: without this, the executor that opens serial ports would
-                # run at real-time priority too.
+                # Threads inherit their creator's policy: without this, the executor that plans goals (and opens
+                # serial ports) would run at real-time priority too, and a long plan could starve everything else.
                 loop.set_default_executor(
                     concurrent.futures.ThreadPoolExecutor(
                         max_workers=2, thread_name_prefix=f"hexapod-{self.robot}-worker", initializer=_normal_priority
                     )
-                )
-                # Planning a goal is on the goal's critical path (request → first SETPOINT): at normal priority its
-                # thread waited for a CPU behind every other process (about half of its wall time, measured). One
-                # thread one step below the core: the core still preempts it, and a plan is milliseconds (tens for
-                # a very long path), not long enough to starve anything, which the kernel's RT throttling bounds.
-                self._planner = concurrent.futures.ThreadPoolExecutor(
-                    max_workers=1, thread_name_prefix=f"hexapod-{self.robot}-planner",
-                    initializer=_planner_priority, initargs=(max(fifo_priority - 1, 1),),
                 )
             self._loop = loop
             self._supervisor = loop.create_task(self._supervise(), name=f"hexapod-{self.robot}-link")
@@ -268,8 +253,6 @@ class Controller:
                 loop.run_forever()
             finally:
                 loop.run_until_complete(loop.shutdown_default_executor())
-                if self._planner is not None:
-                    self._planner.shutdown(wait=True)
                 loop.close()
 
         self._thread = threading.Thread(target=run, name=f"hexapod-{self.robot}-core", daemon=True)
@@ -493,10 +476,9 @@ class Controller:
                     sample = old.sample(switch_at - self._traj_t0)
                     start_pose, start_twist = sample.pose, sample.twist
                 started = time.perf_counter()
-                assert self._loop is not None
-                trajectory = await self._loop.run_in_executor(self._planner, functools.partial(
+                trajectory = await asyncio.to_thread(
                     plan, self.geometry, start_pose, target, self.limits, start_twist=start_twist, duration=duration
-                ))
+                )
                 self._plan_time = time.perf_counter() - started
                 if self._mode not in (Mode.ENABLED, Mode.MOVING):
                     raise self._not_enabled_error()

@@ -292,9 +292,7 @@ def can_use_fifo() -> bool:
 
 
 @pytest.mark.skipif(not can_use_fifo(), reason="this user may not use SCHED_FIFO (needs RLIMIT_RTPRIO or root)")
-def test_realtime_priority_puts_only_the_control_core_and_its_planner_under_fifo(
-    tmp_path: Path, daemons: list[Served]
-) -> None:
+def test_realtime_priority_puts_only_the_control_core_under_fifo(tmp_path: Path, daemons: list[Served]) -> None:
     alpha = serve(tmp_path, "alpha", loop_config="realtime_priority = 7\n")
     daemons.append(alpha)
     tasks = Path(f"/proc/{alpha.proc.pid}/task")
@@ -309,10 +307,8 @@ def test_realtime_priority_puts_only_the_control_core_and_its_planner_under_fifo
 
     before = fifo_threads()
     assert list(before.values()) == [7] and alpha.proc.pid not in before, "the core alone, the HTTP side not"
-    # Planning a goal runs on a thread of its own, one step below the core; the core's other worker threads (the
-    # ones that open the serial port) do not inherit the real-time policy.
+    # Planning a goal runs on a worker thread the core starts: it must not inherit the real-time policy.
     assert alpha.request("POST", "/v1/enable")[0] == 200
     _, state = alpha.request("GET", "/v1/state")
     assert alpha.request("POST", "/v1/goal", {"pose": offset(state["commanded"]["pose"], z=3.0)})[0] == 202
-    after = fifo_threads()
-    assert sorted(after.values()) == [6, 7] and {tid for tid, p in after.items() if p == 7} == set(before)
+    assert fifo_threads() == before

@@ -275,32 +275,22 @@ async def test_core_on_its_own_thread_runs_goals_and_calls_listeners_there(sim: 
         await c.enable()
 
 
-async def test_fifo_priority_applies_to_the_core_thread_and_the_planner_alone_or_warns(
+async def test_fifo_priority_applies_to_the_core_thread_alone_or_warns(
     sim: PtySimulator, caplog: pytest.LogCaptureFixture
 ) -> None:
     c = make_controller(sim.port)
-    await c.start(own_thread=True, fifo_priority=5)
+    await c.start(own_thread=True, fifo_priority=1)
     try:
         await wait_until(lambda: c.mode is Mode.DISABLED, what="connected and disabled")
-        await c.enable()
-        await c.submit_goal(Pose.from_xyzrpy(0.004, 0.0, 0.150, 0.0, 0.0, 0.0))  # starts the planner's thread
-        threads = {t.name: t.native_id for t in threading.enumerate() if t.native_id is not None}
-        core, planner = threads["hexapod-default-core"], threads["hexapod-default-planner_0"]
-        others = [tid for name, tid in threads.items() if name.startswith("hexapod-default-worker")]
-        if os.sched_getscheduler(core) == os.SCHED_FIFO:
-            assert os.sched_getparam(core).sched_priority == 5
-            # One step below the core, so a tick preempts a plan.
-            assert os.sched_getscheduler(planner) == os.SCHED_FIFO
-            assert os.sched_getparam(planner).sched_priority == 4
+        core = next(t for t in threading.enumerate() if t.name == "hexapod-default-core")
+        assert core.native_id is not None
+        if os.sched_getscheduler(core.native_id) == os.SCHED_FIFO:
+            assert os.sched_getparam(core.native_id).sched_priority == 1
         else:  # no CAP_SYS_NICE / RLIMIT_RTPRIO here: it must say so and run anyway
-            assert "SCHED_FIFO 5 refused" in caplog.text
-            assert os.sched_getscheduler(planner) != os.SCHED_FIFO
-        # The caller's thread and the executor that opens ports are untouched.
-        assert all(os.sched_getscheduler(tid) != os.SCHED_FIFO for tid in [threading.get_native_id(), *others])
-        await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached")
+            assert "SCHED_FIFO 1 refused" in caplog.text
+        assert os.sched_getscheduler(threading.get_native_id()) != os.SCHED_FIFO  # the caller's thread is untouched
     finally:
         await c.close()
-    assert not any(t.name.startswith("hexapod-default-planner") for t in threading.enumerate())
 
 
 async def test_a_config_the_mcu_refuses_is_named_and_the_robot_stays_disconnected(
