@@ -17,6 +17,9 @@ Figures:
     while its drives were enabled; ticks the simulator itself sent back to back, waking late, are counted apart),
     gaps in the MCU timestamps seen by the daemon, compute overruns. The simulator runs under SCHED_FIFO where
     allowed, as a hardware timer is not preempted.
+  - the host's floor, measured alone just before each run (the baseline for the missed ticks): a process under
+    SCHED_FIFO that only wakes up every period, counting its wake-ups more than half a period late and the periods
+    it lost (woke more than a period late).
   - compute per tick (STATE received → snapshot built, FK and IK included).
   - goal latency: POST /v1/goal request → first SETPOINT of the new path (logged by the controller with the planning
     time it contains), and the HTTP round trip of the POST.
@@ -131,6 +134,42 @@ def sim_child(listen: str) -> int:
             print(json.dumps(out), flush=True)
     finally:
         sim.stop()
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------- child: host floor
+
+def floor_child(rate: float, seconds: float) -> int:
+    """Wake up every period and do nothing else, under SCHED_FIFO where allowed; prints one JSON line.
+
+    The baseline for the missed ticks: how often this host delays a real-time process that has no work at all.
+    A wake-up more than a period late is a period that process could not have answered in; the control loop
+    needs two such processes (the simulator and the daemon's core) to wake on time every period.
+    """
+    fifo = True
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))  # the daemon's core's priority in the bench
+    except OSError:
+        fifo = False
+    period = 1.0 / rate
+    count = int(seconds * rate)
+    late: list[float] = []
+    lost = 0
+    deadline = time.perf_counter()
+    for _ in range(count):
+        deadline += period
+        wait = deadline - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+        lateness = time.perf_counter() - deadline
+        late.append(lateness)
+        if lateness > period:
+            lost += int(lateness / period)
+            deadline = time.perf_counter()  # like a timer that skips what it missed, not a burst of catch-ups
+    array = np.array(late)
+    print(json.dumps({"fifo": fifo, "wakeups": count, "p99_us": float(np.percentile(array, 99)) * 1e6,
+                      "max_us": float(array.max()) * 1e6, "over_half": int(np.sum(array > 0.5 * period)),
+                      "lost": lost}))
     return 0
 
 
@@ -398,7 +437,15 @@ ROWS = (
 RATIO_KEYS = {"lat_p50", "lat_p99", "lat_max", "rtt_p50", "rtt_p99", "rtt_max", "cmp_p50", "cmp_p99"}
 
 
-def report(rate: int, core: str, idle: dict[str, Any], loaded: dict[str, Any]) -> None:
+def host_floor(rate: int, seconds: float) -> dict[str, Any]:
+    """The host's own wake-up misses at `rate`, measured by `floor_child` alone, just before a run."""
+    out = subprocess.run([sys.executable, __file__, "--floor-child", str(rate), str(seconds)], capture_output=True,
+                         text=True, check=True, cwd=ROOT)
+    floor: dict[str, Any] = json.loads(out.stdout)
+    return floor
+
+
+def report(rate: int, core: str, idle: dict[str, Any], loaded: dict[str, Any], floor: dict[str, Any]) -> None:
     print(f"\n-- {rate} Hz, control core: {core}")
     print(f"{'':36s}{'idle':>12s}{'200 req/s':>12s}{'ratio':>8s}")
     for label, key, fmt in ROWS:
@@ -414,6 +461,11 @@ def report(rate: int, core: str, idle: dict[str, Any], loaded: dict[str, Any]) -
     print(f"{'HTTP GET /v1/state p50/p99/max (ms)':36s}{'':12s}"
           f"{loaded['http_p50']:.2f}/{loaded['http_p99']:.2f}/{loaded['http_max']:.2f}"
           f"   schedule lateness p99 {loaded['http_late_p99']:.2f} ms")
+    policy = "SCHED_FIFO" if floor["fifo"] else "normal priority"
+    print(f"{'host floor: probe that only wakes up':36s}{floor['wakeups']:>12d} wake-ups ({policy}), "
+          f"p99 {floor['p99_us']:.0f} µs late, max {floor['max_us']:.0f} µs")
+    print(f"{'  wake-ups > ½ period late':36s}{floor['over_half']:>12d}")
+    print(f"{'  periods lost (> 1 period late)':36s}{floor['lost']:>12d}")
     period_us = 1e6 / rate
     goal_target = period_us / 1e3 + 1
     verdict = {
@@ -431,6 +483,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sim-child", metavar="HOST:PORT", help=argparse.SUPPRESS)
     parser.add_argument("--load-child", nargs=3, metavar=("PORT", "RATE", "SECONDS"), help=argparse.SUPPRESS)
+    parser.add_argument("--floor-child", nargs=2, metavar=("RATE", "SECONDS"), help=argparse.SUPPRESS)
     parser.add_argument("--seconds", type=float, default=10.0, help="length of each window (default 10)")
     parser.add_argument("--quick", action="store_true", help="3 s windows")
     parser.add_argument("--rates", default="500,1000", help="loop rates, comma-separated (default 500,1000)")
@@ -446,15 +499,19 @@ def main() -> int:
     if args.load_child:
         port, rate, seconds = args.load_child
         return load_child(int(port), float(rate), float(seconds))
+    if args.floor_child:
+        rate_text, seconds_text = args.floor_child
+        return floor_child(float(rate_text), float(seconds_text))
     seconds = 3.0 if args.quick else args.seconds
     print(f"control loop: {seconds:g} s windows, HTTP load {HTTP_LOAD_HZ:g} req/s of GET /v1/state, "
           f"{os.cpu_count()} CPUs")
     for core in args.cores.split(","):
         for rate in (int(r) for r in args.rates.split(",")):
+            floor = host_floor(rate, seconds)
             with Run(rate, core) as run:
                 idle = run.window(seconds, load=False)
                 loaded = run.window(seconds, load=True)
-            report(rate, core, idle, loaded)
+            report(rate, core, idle, loaded, floor)
     return 0
 
 
