@@ -73,7 +73,15 @@ from service.model import (
     StateSnapshot,
 )
 from service.reconnect import Backoff
-from service.trajectory import MotionLimits, Trajectory, Twist, compose_relative, plan, stop_trajectory
+from service.trajectory import (
+    MotionLimits,
+    Trajectory,
+    TrajectoryError,
+    Twist,
+    compose_relative,
+    plan,
+    stop_trajectory,
+)
 
 __all__ = ["Controller", "ControllerSettings"]
 
@@ -126,6 +134,31 @@ class _Command:
 
     def computed_from(self, basis: tuple[object, ...]) -> bool:
         return all(a is b for a, b in zip(self.basis, basis, strict=True))
+
+
+@dataclass(frozen=True, slots=True)
+class _Basis:
+    """What a goal is planned from: the core's command state, as of one tick (or of now, on the core)."""
+
+    mode: Mode
+    trajectory: Trajectory | None
+    traj_t0: float
+    pending: tuple[Trajectory, float] | None
+    cmd_pose: Pose | None
+    cmd_time: float
+    goal: tuple[str, Pose] | None
+
+
+@dataclass(frozen=True, slots=True)
+class _Planned:
+    """A goal planned from `basis`: its trajectory, or the refusal (raised only while the basis is current)."""
+
+    basis: _Basis
+    target: Pose
+    switch_at: float | None  # MCU time the new trajectory takes over from the old one; None from rest
+    trajectory: Trajectory | None
+    error: TrajectoryError | None
+    seconds: float
 
 
 def _normal_priority() -> None:
@@ -207,6 +240,8 @@ class Controller:
         self._goal_timing: tuple[Trajectory, float, float] | None = None
         self.last_goal_latency: tuple[float, float] | None = None  # (request → first SETPOINT, planning), s
         self._goal_lock = asyncio.Lock()
+        # Published by the core after every tick, for planning on the caller's thread (see `submit_goal`).
+        self._basis: _Basis | None = None
         self._over_error_since: float | None = None
 
         self._state_listeners: list[Callable[[StateSnapshot], None]] = []
@@ -344,9 +379,17 @@ class Controller:
         self, pose: Pose, *, duration: float | None = None, relative: bool = False
     ) -> GoalAccepted:
         requested = time.perf_counter()
+        planned = None
+        basis = self._basis
+        if self._thread is not None and self._loop is not asyncio.get_running_loop() and basis is not None:
+            # The core has a thread of its own, and this is another one: plan right here, from the state the core
+            # published at its last tick, and hand the core only the result to install. A plan on the core's
+            # behalf would cost two more hand-overs between threads on the way to the first SETPOINT (measured:
+            # docs/performance.md); the core checks that its state is still the one planned from.
+            planned = self._plan_goal(basis, pose, duration, relative)
 
         async def go() -> GoalAccepted:
-            return await self._submit_goal(pose, duration, relative, requested)
+            return await self._submit_goal(pose, duration, relative, requested, planned)
 
         return await self._on_core(go)
 
@@ -454,39 +497,68 @@ class Controller:
         self._fault = None
         self._set_mode(Mode.DISABLED, "fault cleared by request")
 
+    def _basis_now(self) -> _Basis:
+        return _Basis(self._mode, self._trajectory, self._traj_t0, self._pending, self._cmd_pose, self._cmd_time,
+                      self._goal)
+
+    def _still(self, basis: _Basis) -> bool:
+        """Whether the command state is still what `basis` saw (on the core's loop): a plan from it may be used."""
+        return (self._trajectory is basis.trajectory and self._traj_t0 == basis.traj_t0
+                and self._pending is basis.pending and self._goal is basis.goal
+                and (basis.trajectory is not None or self._cmd_pose is basis.cmd_pose))
+
+    def _plan_goal(self, basis: _Basis, pose: Pose, duration: float | None, relative: bool) -> _Planned | None:
+        """Plan `pose` from `basis`, on any thread (it reads nothing else of the core's); None when not enabled."""
+        if basis.mode not in (Mode.ENABLED, Mode.MOVING) or basis.cmd_pose is None:
+            return None
+        old = basis.trajectory
+        switch_at = None if old is None else basis.cmd_time + max(0.02, 3.0 * self._plan_time)
+        started = time.perf_counter()
+        base = basis.goal[1] if basis.goal else basis.cmd_pose
+        target, trajectory, error = base, None, None
+        try:
+            target = compose_relative(base, pose.xyzrpy()) if relative else pose
+            if old is None or switch_at is None:
+                start_pose, start_twist = basis.cmd_pose, Twist.zero()
+            else:
+                sample = old.sample(switch_at - basis.traj_t0)
+                start_pose, start_twist = sample.pose, sample.twist
+            trajectory = plan(self.geometry, start_pose, target, self.limits, start_twist=start_twist,
+                              duration=duration)
+        except TrajectoryError as exc:
+            error = exc
+        return _Planned(basis, target, switch_at, trajectory, error, time.perf_counter() - started)
+
     async def _submit_goal(
-        self, pose: Pose, duration: float | None, relative: bool, requested: float
+        self, pose: Pose, duration: float | None, relative: bool, requested: float, planned: _Planned | None
     ) -> GoalAccepted:
-        # Checking a whole path takes milliseconds to tens of milliseconds: far longer than a tick, and it must not
-        # hold up the SETPOINTs (the MCU's watchdog is waiting). So the plan is made in a worker thread, starting
-        # from where the current trajectory *will be* at a switch time a little ahead; the old trajectory runs on
-        # until then, and the new one takes over at exactly that pose and velocity.
+        # Checking a whole path takes a millisecond or more: longer than a tick, and it must not hold up the
+        # SETPOINTs (the MCU's watchdog is waiting). So the plan is made on another thread (the caller's, see
+        # `submit_goal`, or else a worker's), starting from where the current trajectory *will be* at a switch
+        # time a little ahead; the old trajectory runs on until then, and the new one takes over at exactly that
+        # pose and velocity.
         async with self._goal_lock:
             for _attempt in range(5):
                 if self._mode not in (Mode.ENABLED, Mode.MOVING) or self._cmd_pose is None:
                     raise self._not_enabled_error()
-                base = self._goal[1] if self._goal else self._cmd_pose
-                target = compose_relative(base, pose.xyzrpy()) if relative else pose
-                old = self._trajectory
-                if old is None:
-                    switch_at = None
-                    start_pose, start_twist = self._cmd_pose, Twist.zero()
-                else:
-                    switch_at = self._cmd_time + max(0.02, 3.0 * self._plan_time)
-                    sample = old.sample(switch_at - self._traj_t0)
-                    start_pose, start_twist = sample.pose, sample.twist
-                started = time.perf_counter()
-                trajectory = await asyncio.to_thread(
-                    plan, self.geometry, start_pose, target, self.limits, start_twist=start_twist, duration=duration
-                )
-                self._plan_time = time.perf_counter() - started
-                if self._mode not in (Mode.ENABLED, Mode.MOVING):
-                    raise self._not_enabled_error()
-                if self._trajectory is not old or (switch_at is not None and self._cmd_time >= switch_at):
+                if planned is None or not self._still(planned.basis):
+                    assert self._loop is not None
+                    planned = await self._loop.run_in_executor(
+                        None, self._plan_goal, self._basis_now(), pose, duration, relative)
+                    if planned is None or self._mode not in (Mode.ENABLED, Mode.MOVING):
+                        raise self._not_enabled_error()
+                self._plan_time = planned.seconds
+                if not self._still(planned.basis) or (
+                        planned.switch_at is not None and self._cmd_time >= planned.switch_at):
+                    planned = None
                     continue  # the world moved on while we planned (a stop, or planning overran): plan again
                 break
             else:
                 raise ControllerError("could not plan the goal in time (the control loop kept moving); try again")
+            if planned.error is not None:
+                raise planned.error
+            trajectory, target, switch_at = planned.trajectory, planned.target, planned.switch_at
+            assert trajectory is not None
             goal_id = uuid.uuid4().hex[:12]
             if self._goal is not None:
                 self._emit(EventKind.GOAL_REPLACED, id=self._goal[0], by=goal_id)
@@ -498,6 +570,7 @@ class Controller:
             self._goal_timing = (trajectory, requested, self._plan_time)
             self._emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=trajectory.duration)
             self._set_mode(Mode.MOVING, f"goal {goal_id}")
+            self._prepare_next()  # so that the next STATE is answered on the new path with a write alone
             return GoalAccepted(goal_id, trajectory.duration)
 
     def _not_enabled_error(self) -> ControllerError:
@@ -732,14 +805,18 @@ class Controller:
         self._check_mcu(state)
         self._sequence += 1
         self._refresh_snapshot()
-        # Work out the next tick's SETPOINT now, while the MCU is between ticks, so that the next STATE is answered
-        # with a write alone (the trajectory sample and IK are most of a tick's response time otherwise).
+        self._prepare_next()
+        self._basis = self._basis_now()
+        self._recorder.computed(time.perf_counter() - started)
+
+    def _prepare_next(self) -> None:
+        """Work out the next tick's SETPOINT now, while the MCU is between ticks, so that the next STATE is answered
+        with a write alone (the trajectory sample and IK are most of a tick's response time otherwise)."""
         link = self._link
         if self._mode in (Mode.ENABLED, Mode.MOVING) and self._cmd_angles is not None and link is not None:
             self._prepared = prepared = self._compute_command(self._mcu_clock + self._mcu_step)
             if prepared.setpoint is not None:
                 prepared.encoded = link.encode_next(prepared.setpoint)
-        self._recorder.computed(time.perf_counter() - started)
 
     def _command_basis(self) -> tuple[object, ...]:
         """What a tick's SETPOINT is computed from, besides the MCU time: if any of it changed (a goal, a stop,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import math
 import os
 import threading
@@ -273,6 +274,64 @@ async def test_core_on_its_own_thread_runs_goals_and_calls_listeners_there(sim: 
     await c.close()
     with pytest.raises(ControllerError, match="thread has stopped"):
         await c.enable()
+
+
+async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_callers_thread(
+    sim: PtySimulator, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import service.controller
+
+    planned_on: list[str] = []
+    real_plan = service.controller.plan
+
+    def recording_plan(*args: object, **kwargs: object) -> object:
+        planned_on.append(threading.current_thread().name)
+        return real_plan(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(service.controller, "plan", recording_plan)
+    c = make_controller(sim.port)
+    await c.start(own_thread=True)
+    try:
+        await wait_until(lambda: c.mode is Mode.DISABLED, what="connected and disabled")
+        await c.enable()
+        await wait_until(lambda: c._basis is not None and c._basis.mode is Mode.ENABLED, what="a tick while enabled")
+        goal = Pose.from_xyzrpy(0.006, 0.004, 0.152, math.radians(2), 0.0, math.radians(-3))
+        await c.submit_goal(goal)
+        # Planned once, here, and installed as it was: no second plan on the core's behalf.
+        assert planned_on == [threading.current_thread().name]
+        # Replacing it while it moves: planned here from the core's last tick, taking over without a jump.
+        await asyncio.sleep(0.1)
+        await c.submit_goal(Pose.from_xyzrpy(-0.004, 0.0, 0.150, 0.0, 0.0, 0.0))
+        assert planned_on == [threading.current_thread().name] * 2
+        await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached")
+
+        # A plan from a state the core has left is not used: the core plans again, from where it is now. Here the
+        # stale state is a start the path cannot leave (rods too short at z = 0.25 m), so the stale plan is a
+        # refusal, which must not reach the caller either.
+        basis = c._basis
+        assert basis is not None and basis.cmd_pose is not None
+        stale = dataclasses.replace(basis, cmd_pose=Pose.from_xyzrpy(0.0, 0.0, 0.25, 0.0, 0.0, 0.0))
+        near = Pose.from_xyzrpy(0.002, 0.0, 0.150, 0.0, 0.0, 0.0)
+        refused = c._plan_goal(stale, near, None, False)
+        assert refused is not None and isinstance(refused.error, PathRefused)
+        planned_on.clear()
+
+        async def install() -> object:
+            return await c._submit_goal(near, None, False, time.perf_counter(), refused)
+
+        accepted = await c._on_core(install)
+        assert len(planned_on) == 1 and planned_on[0] not in (threading.current_thread().name, "hexapod-default-core")
+        assert accepted.duration > 0  # type: ignore[attr-defined]
+        await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached")
+
+        # From the current state, the same refusal is the answer, and nothing moves.
+        current = c._basis_now()
+        far = Pose.from_xyzrpy(0.0, 0.0, 0.25, 0.0, 0.0, 0.0)
+        with pytest.raises(PathRefused):
+            await c.submit_goal(far)
+        assert c.mode is Mode.ENABLED and c._trajectory is None and c._cmd_pose is current.cmd_pose
+    finally:
+        await c.close()
 
 
 async def test_fifo_priority_applies_to_the_core_thread_alone_or_warns(
