@@ -8,7 +8,14 @@ from ._errors import ForwardKinematicsDiverged, GeometryError, KinematicsError, 
 from ._forward import FKSolution, crank_tips, forward
 from ._geometry import ARMS, Geometry
 from ._inverse import IKSolution, inverse, inverse_batch
-from ._jacobian import condition_number, condition_numbers, inverse_batch_conditioned, jacobian, well_conditioned
+from ._jacobian import (
+    condition_number,
+    condition_numbers,
+    inverse_batch_conditioned,
+    inverse_displaced_conditioned,
+    jacobian,
+    well_conditioned,
+)
 from ._pose import Pose, rotation_from_rpy, rotations_from_rpy
 
 __all__ = [
@@ -29,6 +36,7 @@ __all__ = [
     "inverse",
     "inverse_batch",
     "inverse_batch_conditioned",
+    "inverse_displaced_conditioned",
     "jacobian",
     "rotation_from_rpy",
     "rotations_from_rpy",

@@ -30,6 +30,7 @@ __all__ = [
     "FORWARD_DIVERGED",
     "FORWARD_FAR",
     "certify_solve",
+    "displaced_batch_solve",
     "forward_solve",
     "inverse_batch_solve",
     "inverse_closed",
@@ -292,6 +293,31 @@ def _certified(jac: FloatArray, inv_radius: float, inv_bound_sq: float, normal: 
     return True
 
 
+@_inline
+def _solve_pose(
+    plane_map: FloatArray, plane_offset: FloatArray, arm_params: FloatArray, limits: FloatArray, fk_params: FloatArray,
+    inv_radius: float, inv_bound_sq: float, pose: FloatArray, flat: FloatArray, joints: FloatArray, jac: FloatArray,
+    normal: FloatArray,
+) -> tuple[bool, bool]:
+    """The closed form for one pose (``pose`` [x, y, z, …], ``flat`` its [R, P]) into ``joints`` (6, 3), then the
+    certificate where every arm reaches and ``inv_bound_sq`` > 0: (reachable, certified)."""
+    lo, hi = limits[0], limits[1]
+    every = True
+    reaches = True
+    for arm in range(6):
+        a, b, c = _plane(plane_map, plane_offset, flat, arm)
+        theta1, theta2, theta3 = _closed_arm(a, b, c, arm_params[arm])
+        joints[arm, 0], joints[arm, 1], joints[arm, 2] = theta1, theta2, theta3
+        if not lo <= theta1 <= hi:  # NaN too
+            every = False
+        if theta1 != theta1:
+            reaches = False
+    if not (reaches and inv_bound_sq > 0.0):
+        return every, False
+    _jacobian_rows(fk_params, pose, flat, joints[:, 0], jac)
+    return every, _certified(jac, inv_radius, inv_bound_sq, normal)
+
+
 @_compile(types.void(_matrix_ro, _vector_ro, _matrix_ro, _vector_ro, _matrix_ro, types.float64, types.float64,
                      _matrix, _stack, _flags, _flags), nogil=True)
 def inverse_batch_solve(
@@ -304,28 +330,60 @@ def inverse_batch_solve(
     certificate of :func:`_certified` into ``certified`` (False where not tried). ``fk_params`` as in
     :func:`forward_solve`; ``inv_radius`` is 1 / the mean platform radius.
     """
-    lo, hi = limits[0], limits[1]
     flat = np.empty(12)
     jac = np.empty((6, 6))
     normal = np.empty((6, 6))
     for n in range(poses.shape[0]):
         _rotation(poses[n, 3], poses[n, 4], poses[n, 5], flat)
         flat[9], flat[10], flat[11] = poses[n, 0], poses[n, 1], poses[n, 2]
-        every = True
-        reaches = True
-        for arm in range(6):
-            a, b, c = _plane(plane_map, plane_offset, flat, arm)
-            theta1, theta2, theta3 = _closed_arm(a, b, c, arm_params[arm])
-            joints[n, arm, 0], joints[n, arm, 1], joints[n, arm, 2] = theta1, theta2, theta3
-            if not lo <= theta1 <= hi:  # NaN too
-                every = False
-            if theta1 != theta1:
-                reaches = False
-        reachable[n] = every
-        certified[n] = False
-        if reaches and inv_bound_sq > 0.0:
-            _jacobian_rows(fk_params, poses[n], flat, joints[n, :, 0], jac)
-            certified[n] = _certified(jac, inv_radius, inv_bound_sq, normal)
+        reachable[n], certified[n] = _solve_pose(plane_map, plane_offset, arm_params, limits, fk_params, inv_radius,
+                                                 inv_bound_sq, poses[n], flat, joints[n], jac, normal)
+
+
+@_compile(types.void(_matrix_ro, _vector_ro, _matrix_ro, _vector_ro, _matrix_ro, types.float64, types.float64,
+                     _vector_ro, _matrix, _matrix, _matrix, _stack, _flags, _flags), nogil=True)
+def displaced_batch_solve(
+    plane_map: FloatArray, plane_offset: FloatArray, arm_params: FloatArray, limits: FloatArray,
+    fk_params: FloatArray, inv_radius: float, inv_bound_sq: float, start: FloatArray,
+    translations: FloatArray, rotvecs: FloatArray,
+    poses: FloatArray, joints: FloatArray, reachable: BoolArray, certified: BoolArray,
+) -> None:
+    """:func:`inverse_batch_solve` for the poses P = P0 + t, R = Exp(v)·R0 reached from ``start`` ([R0 (9), P0 (3)])
+    by translations t (N, 3) and base-frame rotation vectors v (N, 3); the poses go into ``poses`` (N, 6) as
+    [x, y, z, roll, pitch, yaw] (R = Rz(yaw)·Ry(pitch)·Rx(roll)).
+
+    Exp is Rodrigues' formula, written out because scipy cannot be called from here; ``Trajectory.sample`` has the
+    same formula for single poses, and the tests hold the two to each other.
+    """
+    flat = np.empty(12)
+    jac = np.empty((6, 6))
+    normal = np.empty((6, 6))
+    turn = np.empty(9)
+    for n in range(translations.shape[0]):
+        vx, vy, vz = rotvecs[n, 0], rotvecs[n, 1], rotvecs[n, 2]
+        theta_sq = vx * vx + vy * vy + vz * vz
+        if theta_sq < 1e-24:
+            a, b = 1.0, 0.5
+        else:
+            theta = math.sqrt(theta_sq)
+            a, b = math.sin(theta) / theta, (1.0 - math.cos(theta)) / theta_sq
+        turn[0], turn[1], turn[2] = 1.0 - b * (vy * vy + vz * vz), b * vx * vy - a * vz, b * vx * vz + a * vy
+        turn[3], turn[4], turn[5] = b * vx * vy + a * vz, 1.0 - b * (vx * vx + vz * vz), b * vy * vz - a * vx
+        turn[6], turn[7], turn[8] = b * vx * vz - a * vy, b * vy * vz + a * vx, 1.0 - b * (vx * vx + vy * vy)
+        for row in range(3):
+            for col in range(3):
+                flat[3 * row + col] = (turn[3 * row] * start[col] + turn[3 * row + 1] * start[3 + col]
+                                       + turn[3 * row + 2] * start[6 + col])
+        for k in range(3):
+            flat[9 + k] = start[9 + k] + translations[n, k]
+        pose = poses[n]
+        pose[0], pose[1], pose[2] = flat[9], flat[10], flat[11]
+        # The read-back of R = Rz(yaw)·Ry(pitch)·Rx(roll), as in ``Pose``.
+        pose[3] = math.atan2(flat[7], flat[8])
+        pose[4] = -math.asin(min(1.0, max(-1.0, flat[6])))
+        pose[5] = math.atan2(flat[3], flat[0])
+        reachable[n], certified[n] = _solve_pose(plane_map, plane_offset, arm_params, limits, fk_params, inv_radius,
+                                                 inv_bound_sq, pose, flat, joints[n], jac, normal)
 
 
 @_compile(types.void(_matrix_ro, types.float64, types.float64, _matrix, _matrix, _flags), nogil=True)

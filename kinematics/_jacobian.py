@@ -6,14 +6,21 @@ from typing import Any
 
 import numpy as np
 
-from ._compiled import certify_solve, jacobians_solve, kernel_input
+from ._compiled import certify_solve, displaced_batch_solve, jacobians_solve, kernel_input
 from ._errors import PoseError
 from ._geometry import ARMS, Geometry
 from ._inverse import _inverse_batch, checked_poses, inverse, inverse_batch
 from ._pose import Pose
 from ._types import BoolArray, FloatArray
 
-__all__ = ["condition_number", "condition_numbers", "inverse_batch_conditioned", "jacobian", "well_conditioned"]
+__all__ = [
+    "condition_number",
+    "condition_numbers",
+    "inverse_batch_conditioned",
+    "inverse_displaced_conditioned",
+    "jacobian",
+    "well_conditioned",
+]
 
 # Above this bound the Cholesky certificate (``_compiled._certified``) is not used: its shift would be too small
 # against rounding.
@@ -201,6 +208,50 @@ def inverse_batch_conditioned(
     theta = joints[..., 0]
     reaches: BoolArray = np.asarray(np.isfinite(theta).all(axis=1))
     return joints, reachable, _settle(geometry, poses, theta, reaches, certified, max_condition)
+
+
+def inverse_displaced_conditioned(
+    geometry: Geometry, start: Pose, translations: Any, rotvecs: Any, max_condition: float
+) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray]:
+    """:func:`inverse_batch_conditioned` of the poses reached from ``start`` by moving it: P_k = P + t_k and
+    R_k = Exp(v_k)·R, that is its origin translated by ``translations[k]`` (m) and the platform turned by the
+    rotation vector ``rotvecs[k]`` (rad), both in the base frame.
+
+    A path planner's samples in the form it has them: no rotation matrices or angles to build first, and one
+    compiled pass that lets go of the GIL.
+
+    Returns
+    -------
+    xyzrpy : ndarray, shape (N, 6)
+        The poses, [x, y, z, roll, pitch, yaw].
+    joints, reachable, well_conditioned : as :func:`inverse_batch_conditioned`
+
+    Raises
+    ------
+    PoseError
+        If ``translations`` or ``rotvecs`` is not (N, 3) and finite, or their lengths differ.
+    """
+    moves = []
+    for name, values in (("translations", translations), ("rotvecs", rotvecs)):
+        array = np.asarray(values, dtype=np.float64)
+        if array.ndim != 2 or array.shape[1] != 3:
+            raise PoseError(f"{name} must have shape (N, 3), got {array.shape}")
+        if not np.all(np.isfinite(array)):
+            raise PoseError(f"{name} must be finite")
+        moves.append(kernel_input(array))
+    if len(moves[0]) != len(moves[1]):
+        raise PoseError(f"translations and rotvecs differ in length: {len(moves[0])} and {len(moves[1])}")
+    count = len(moves[0])
+    poses = np.empty((count, 6))
+    joints = np.empty((count, ARMS, 3))
+    reachable = np.empty(count, dtype=np.bool_)
+    certified = np.empty(count, dtype=np.bool_)
+    displaced_batch_solve(geometry._plane_map, geometry._plane_offset, geometry._arm_params, geometry.drive_limits,
+                          geometry._fk_params, geometry._inv_mean_radius, _inv_bound_sq(max_condition), start._flat,
+                          moves[0], moves[1], poses, joints, reachable, certified)
+    theta = joints[..., 0]
+    reaches: BoolArray = np.asarray(np.isfinite(theta).all(axis=1))
+    return poses, joints, reachable, _settle(geometry, poses, theta, reaches, certified, max_condition)
 
 
 def _reaching(geometry: Geometry, xyzrpy: Any, joints: Any) -> tuple[FloatArray, FloatArray, BoolArray]:

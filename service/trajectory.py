@@ -30,7 +30,7 @@ from kinematics import (
     UnreachablePose,
     condition_numbers,
     inverse,
-    inverse_batch_conditioned,
+    inverse_displaced_conditioned,
 )
 
 __all__ = [
@@ -335,23 +335,16 @@ class Trajectory:
             return 1.0
         return self._profile.at(max(t, 0.0))[0]
 
-    def _path(self, times: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Poses (N, 6) as [x, y, z, roll, pitch, yaw] and path parameters (N,) at ``times`` (N,), each in
-        [0, duration): what `sample` and `path_parameter` give one time at a time, for the path check."""
+    def _moves(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """At ``times`` (N,), each in [0, duration]: the translations (N, 3) and base-frame rotation vectors (N, 3)
+        that take the start pose to the path's, and the path parameters (N,); what `sample` and `path_parameter`
+        give one time at a time, in the form `kinematics.inverse_displaced_conditioned` checks."""
         s = self._profile.at_many(times)
         lin_blend = _blend_many(times, self._lin_blend[3])
         ang_blend = _blend_many(times, self._ang_blend[3])
-        positions = (np.asarray(self._p0) + np.outer(s, self._dp)
-                     + np.outer(lin_blend, self._lin_blend[:3]))
+        translations = np.outer(s, self._dp) + np.outer(lin_blend, self._lin_blend[:3])
         rotvecs = np.outer(s, self._c) + np.outer(ang_blend, self._ang_blend[:3])
-        rotations = Rotation.from_rotvec(rotvecs).as_matrix() @ self._r0
-        # The same read-back of R = Rz(yaw)·Ry(pitch)·Rx(roll) as `_pose`, on the whole stack.
-        xyzrpy = np.empty((len(times), 6))
-        xyzrpy[:, :3] = positions
-        xyzrpy[:, 3] = np.arctan2(rotations[:, 2, 1], rotations[:, 2, 2])
-        xyzrpy[:, 4] = -np.arcsin(np.clip(rotations[:, 2, 0], -1.0, 1.0))
-        xyzrpy[:, 5] = np.arctan2(rotations[:, 1, 0], rotations[:, 0, 0])
-        return xyzrpy, s
+        return translations, rotvecs, s
 
     def _linear(self, t: float, s: float, sd: float) -> tuple[tuple[float, float, float], tuple[float, ...]]:
         (px, py, pz), (dx, dy, dz) = self._p0, self._dp
@@ -716,10 +709,10 @@ def _check_path(
         Largest |Δθ|/Δs, rad per unit path parameter (what the rate is per unit ṡ without a blend).
     """
     times = _sample_times(trajectory.duration, step)
-    sampled, s_sampled = trajectory._path(times[:-1])
-    xyzrpy = np.vstack((sampled, trajectory.goal.xyzrpy()))
-    s = np.append(s_sampled, 1.0)
-    joints, reachable, conditioned = inverse_batch_conditioned(geometry, xyzrpy, limits.max_condition)
+    translations, rotvecs, s = trajectory._moves(times)
+    s[-1] = 1.0  # the goal, not the profile's rounding of it
+    xyzrpy, joints, reachable, conditioned = inverse_displaced_conditioned(
+        geometry, trajectory.start, translations, rotvecs, limits.max_condition)
 
     bad = np.flatnonzero(~reachable)
     first_bad = int(bad[0]) if bad.size else len(xyzrpy)

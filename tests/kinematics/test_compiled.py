@@ -16,7 +16,8 @@ import pytest
 from kinematics import _compiled
 
 KERNELS = [_compiled.forward_solve, _compiled.inverse_closed, _compiled.inverse_newton, _compiled.inverse_batch_solve,
-           _compiled.pose_buffer, _compiled.rotations_solve, _compiled.jacobians_solve, _compiled.certify_solve]
+           _compiled.pose_buffer, _compiled.rotations_solve, _compiled.jacobians_solve, _compiled.certify_solve,
+           _compiled.displaced_batch_solve]
 
 
 @pytest.mark.parametrize("kernel", KERNELS, ids=lambda kernel: kernel.__name__)

@@ -21,6 +21,7 @@ from kinematics import (
     inverse,
     inverse_batch,
     inverse_batch_conditioned,
+    inverse_displaced_conditioned,
     jacobian,
     well_conditioned,
 )
@@ -227,3 +228,35 @@ def test_inverse_batch_conditioned_is_inverse_batch_and_well_conditioned(geometr
         np.testing.assert_array_equal(got_conditioned, condition_numbers(geometry, poses) <= bound)
     with pytest.raises(PoseError, match="finite"):
         inverse_batch_conditioned(geometry, [[0.0, 0.0, math.nan, 0.0, 0.0, 0.0]], 100.0)
+
+
+def test_inverse_displaced_conditioned_is_inverse_batch_conditioned_of_the_moved_poses(geometry: Geometry) -> None:
+    rng = np.random.default_rng(29)
+    start = Pose.from_xyzrpy(0.004, -0.003, 0.152, math.radians(3.0), math.radians(-2.0), math.radians(5.0))
+    translations = rng.uniform(-0.02, 0.02, (50, 3))
+    rotvecs = rng.uniform(-0.3, 0.3, (50, 3))
+    rotvecs[0] = 0.0  # no turn at all
+    rotvecs[1] = [1e-13, -2e-13, 5e-14]  # below Rodrigues' small-angle cut-off
+    translations[2], rotvecs[2] = 0.0, [0.0, 0.0, math.radians(50.0)]  # past the yaw singularity: rods too short
+    translations[3] = [0.0, 0.0, 0.1]  # out of reach
+    # The same poses built with scipy: R = Exp(v)·R0, P = P0 + t.
+    rotations = Rotation.from_rotvec(rotvecs).as_matrix() @ start.rotation
+    expected_poses = np.column_stack((start.position + translations,
+                                      Rotation.from_matrix(rotations).as_euler("ZYX")[:, ::-1]))
+    for bound in (12.0, 100.0):
+        xyzrpy, joints, reachable, conditioned = inverse_displaced_conditioned(
+            geometry, start, translations, rotvecs, bound)
+        np.testing.assert_allclose(xyzrpy, expected_poses, atol=1e-13)
+        expected = inverse_batch_conditioned(geometry, xyzrpy, bound)
+        # The kernel solves from R as built, the other from R rebuilt from the angles: equal to rounding.
+        np.testing.assert_allclose(joints, expected[0], rtol=0.0, atol=1e-12)
+        np.testing.assert_array_equal(reachable, expected[1])
+        np.testing.assert_array_equal(conditioned, expected[2])
+        np.testing.assert_array_equal(conditioned, condition_numbers(geometry, xyzrpy) <= bound)
+        assert not reachable[2] and not reachable[3] and reachable[:2].all()
+    with pytest.raises(PoseError, match="rotvecs must have shape"):
+        inverse_displaced_conditioned(geometry, start, translations, rotvecs[:, :2], 100.0)
+    with pytest.raises(PoseError, match="translations must be finite"):
+        inverse_displaced_conditioned(geometry, start, np.full((2, 3), math.nan), rotvecs[:2], 100.0)
+    with pytest.raises(PoseError, match="differ in length"):
+        inverse_displaced_conditioned(geometry, start, translations[:3], rotvecs[:2], 100.0)

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
-from kinematics import Geometry, Pose, condition_number, inverse, inverse_batch
+from kinematics import Geometry, Pose, condition_number, inverse, inverse_batch, inverse_displaced_conditioned
 from service.trajectory import (
     GoalTooFast,
     InvalidGoal,
@@ -520,8 +520,9 @@ def test_vectorised_path_sampling_is_what_sample_gives(geometry: Geometry, blend
         switch = trajectory.sample(0.4 * trajectory.duration)
         trajectory = plan(geometry, switch.pose, near_home(geometry, x=-6.0, pitch=3.0), LIMITS,
                           start_twist=switch.twist)
-    times = np.linspace(0.0, trajectory.duration, 97, endpoint=False)
-    xyzrpy, s = trajectory._path(times)
+    times = np.linspace(0.0, trajectory.duration, 97)
+    translations, rotvecs, s = trajectory._moves(times)
+    xyzrpy = inverse_displaced_conditioned(geometry, trajectory.start, translations, rotvecs, 100.0)[0]
     for t, row, s_t in zip(times, xyzrpy, s, strict=True):
         pose = trajectory.sample(float(t)).pose
         np.testing.assert_allclose(row[:3], pose.position, atol=1e-15)
