@@ -501,6 +501,12 @@ class _Shape:
         )
 
 
+def _norm(v: FloatArray) -> float:
+    # math.hypot, not np.linalg.norm: on a 3-vector numpy's dispatch is most of the cost, and planning runs with
+    # cold caches in the daemon, where every layer of code touched costs several times its warm figure.
+    return math.hypot(*v.tolist())
+
+
 def _triple(v: ArrayLike) -> tuple[float, float, float]:
     x, y, z = np.asarray(v, dtype=np.float64).tolist()
     return float(x), float(y), float(z)
@@ -518,8 +524,8 @@ class _Caps:
 
 
 def _caps(shape: _Shape, limits: MotionLimits, drive_rate_cap: float) -> _Caps:
-    length = float(np.linalg.norm(shape.dp))
-    angle = float(np.linalg.norm(shape.c))
+    length = _norm(shape.dp)
+    angle = _norm(shape.c)
     rates = {
         "linear_speed_mm_s": limits.linear_speed / length if length > 0 else math.inf,
         "angular_speed_deg_s": limits.angular_speed / angle if angle > 0 else math.inf,
@@ -677,15 +683,15 @@ def plan(
 
 
 def _shape(start: Pose, goal: Pose, limits: MotionLimits, v0: FloatArray, w0: FloatArray) -> _Shape:
-    tau_lin = 3.0 * float(np.linalg.norm(v0)) / limits.linear_accel  # 2|v0|/τ = (2/3)·a_max
-    tau_ang = 3.0 * float(np.linalg.norm(w0)) / limits.angular_accel
+    tau_lin = 3.0 * _norm(v0) / limits.linear_accel  # 2|v0|/τ = (2/3)·a_max
+    tau_ang = 3.0 * _norm(w0) / limits.angular_accel
     dp = goal.position - start.position - v0 * (tau_lin / 3.0)
     c = _rotvec_between(start, goal) - w0 * (tau_ang / 3.0)
     # Below a picometre or a picoradian the motion is rounding, and its reciprocal (the path parameter's
     # rate cap) would overflow: treat it as none.
-    if float(np.linalg.norm(dp)) < _NEGLIGIBLE:
+    if _norm(dp) < _NEGLIGIBLE:
         dp = np.zeros(3)
-    if float(np.linalg.norm(c)) < _NEGLIGIBLE:
+    if _norm(c) < _NEGLIGIBLE:
         c = np.zeros(3)
     return _Shape(start, goal, dp, c, v0, tau_lin, w0, tau_ang)
 
@@ -768,8 +774,8 @@ def stop_trajectory(start: Pose, twist: Twist, limits: MotionLimits) -> Trajecto
     _check_pose(start, "start")
     v0 = _finite(twist.linear, ("x", "y", "z"), "twist.linear")
     w0 = _finite(twist.angular, ("x", "y", "z"), "twist.angular")
-    duration = max(float(np.linalg.norm(v0)) / limits.linear_accel,
-                   float(np.linalg.norm(w0)) / limits.angular_accel)
+    duration = max(_norm(v0) / limits.linear_accel,
+                   _norm(w0) / limits.angular_accel)
     zero = np.zeros(3)
     if duration == 0.0:
         return _Shape(start, start, zero, zero, zero, 0.0, zero, 0.0).trajectory(
