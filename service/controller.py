@@ -147,6 +147,7 @@ class _Basis:
     cmd_pose: Pose | None
     cmd_time: float
     goal: tuple[str, Pose] | None
+    limits: MotionLimits  # replaced whole on a reload (SIGHUP): a plan under the old ones is not installed
 
 
 @dataclass(frozen=True, slots=True)
@@ -499,12 +500,12 @@ class Controller:
 
     def _basis_now(self) -> _Basis:
         return _Basis(self._mode, self._trajectory, self._traj_t0, self._pending, self._cmd_pose, self._cmd_time,
-                      self._goal)
+                      self._goal, self.limits)
 
     def _still(self, basis: _Basis) -> bool:
         """Whether the command state is still what `basis` saw (on the core's loop): a plan from it may be used."""
         return (self._trajectory is basis.trajectory and self._traj_t0 == basis.traj_t0
-                and self._pending is basis.pending and self._goal is basis.goal
+                and self._pending is basis.pending and self._goal is basis.goal and self.limits is basis.limits
                 and (basis.trajectory is not None or self._cmd_pose is basis.cmd_pose))
 
     def _plan_goal(self, basis: _Basis, pose: Pose, duration: float | None, relative: bool) -> _Planned | None:
@@ -523,7 +524,7 @@ class Controller:
             else:
                 sample = old.sample(switch_at - basis.traj_t0)
                 start_pose, start_twist = sample.pose, sample.twist
-            trajectory = plan(self.geometry, start_pose, target, self.limits, start_twist=start_twist,
+            trajectory = plan(self.geometry, start_pose, target, basis.limits, start_twist=start_twist,
                               duration=duration)
         except TrajectoryError as exc:
             error = exc

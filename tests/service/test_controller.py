@@ -324,6 +324,23 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
         assert accepted.duration > 0  # type: ignore[attr-defined]
         await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached")
 
+        # Limits reloaded (SIGHUP) after a plan was made: that plan is not installed, the goal is planned again
+        # under the new ones.
+        slow = MotionLimits(linear_speed=0.01)
+        back = Pose.from_xyzrpy(-0.004, 0.002, 0.150, 0.0, 0.0, 0.0)
+        before_reload = c._plan_goal(c._basis_now(), back, None, False)
+        assert before_reload is not None and before_reload.trajectory is not None
+        c.limits = slow
+        planned_on.clear()
+
+        async def install_after_reload() -> object:
+            return await c._submit_goal(back, None, False, time.perf_counter(), before_reload)
+
+        accepted = await c._on_core(install_after_reload)
+        assert len(planned_on) == 1
+        assert accepted.duration > 1.5 * before_reload.trajectory.duration  # type: ignore[attr-defined]
+        await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached", timeout=20.0)
+
         # From the current state, the same refusal is the answer, and nothing moves.
         current = c._basis_now()
         far = Pose.from_xyzrpy(0.0, 0.0, 0.25, 0.0, 0.0, 0.0)
