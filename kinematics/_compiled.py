@@ -258,7 +258,7 @@ def _jacobian_rows(
 
 @_inline
 def _certified(jac: FloatArray, inv_radius: float, inv_bound_sq: float, normal: FloatArray) -> bool:
-    """Whether the Cholesky certificate proves κ < bound for one Jacobian (6, 6) (see ``_jacobian._within``).
+    """Whether the Cholesky certificate proves κ < bound for one Jacobian (6, 6) (see ``_jacobian._inv_bound_sq``).
 
     A = JᵀJ with the ω columns scaled by ``inv_radius``, built into ``normal`` (6, 6); then A − trace(A)·I/bound²
     is factorised in place, and the answer is whether every pivot is positive (NaN is not: a Jacobian that is not
