@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import itertools
 import math
 import os
 import threading
@@ -347,6 +348,35 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
         with pytest.raises(PathRefused):
             await c.submit_goal(far)
         assert c.mode is Mode.ENABLED and c._trajectory is None and c._cmd_pose is current.cmd_pose
+    finally:
+        await c.close()
+
+
+async def test_goals_sent_together_to_a_core_on_its_own_thread_replace_each_other_without_a_jump(
+    sim: PtySimulator,
+) -> None:
+    c = make_controller(sim.port)
+    await c.start(own_thread=True)
+    try:
+        await wait_until(lambda: c.mode is Mode.DISABLED, what="connected and disabled")
+        await c.enable()
+        await wait_until(lambda: c._basis is not None and c._basis.mode is Mode.ENABLED, what="a tick while enabled")
+        rec = Recorder(c)  # its listener runs on the core's thread; list.append is safe from there
+        first = Pose.from_xyzrpy(0.008, 0.0, 0.150, 0.0, 0.0, math.radians(3))
+        second = Pose.from_xyzrpy(-0.006, 0.004, 0.152, math.radians(-2), 0.0, 0.0)
+        # Both are planned from the same published state; the second must be planned again from the first's path.
+        a, b = await asyncio.gather(c.submit_goal(first), c.submit_goal(second))
+        await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached")
+        replaced = [e.data for e in rec.events if e.kind is EventKind.GOAL_REPLACED]
+        assert replaced == [{"id": a.id, "by": b.id}]
+        finished = [e.data for e in rec.events if e.kind is EventKind.GOAL_FINISHED]
+        assert finished == [{"id": b.id, "result": "arrived"}]  # the first was replaced, not finished
+        # The commanded pose never jumps: per tick, no more than the speed limits allow (with slack for rounding).
+        commanded = [snap.commanded.pose for snap in rec.states if snap.commanded is not None]
+        steps = [np.linalg.norm(q.position - p.position) for p, q in itertools.pairwise(commanded)]
+        period = 1.0 / SETTINGS.rate_hz
+        assert max(steps) <= 1.05 * MotionLimits().linear_speed * period * 2  # two periods: a late tick
+        assert commanded[-1].position == pytest.approx(second.position, abs=1e-9)
     finally:
         await c.close()
 
