@@ -17,13 +17,14 @@ import concurrent.futures
 import contextlib
 import logging
 import math
+import operator
 import os
 import threading
 import time
 import uuid
 from collections.abc import Callable, Coroutine
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -133,12 +134,16 @@ class _Command:
     encoded: tuple[int, bytes] | None = None  # the SETPOINT's frame, encoded ahead (`Link.encode_next`)
 
     def computed_from(self, basis: tuple[object, ...]) -> bool:
-        return all(a is b for a, b in zip(self.basis, basis, strict=True))
+        # Identity, not equality: the basis holds numpy arrays. map() rather than a generator: this runs every tick.
+        return len(self.basis) == len(basis) and all(map(operator.is_, self.basis, basis))
 
 
-@dataclass(frozen=True, slots=True)
-class _Basis:
-    """What a goal is planned from: the core's command state, as of one tick (or of now, on the core)."""
+class _Basis(NamedTuple):
+    """What a goal is planned from: the core's command state, as of one tick (or of now, on the core).
+
+    A NamedTuple, not a frozen dataclass: the core builds one every tick, and a frozen dataclass's __init__ costs
+    several times as much (py-spy of the core at 1 kHz: 5.8 % of its GIL time).
+    """
 
     mode: Mode
     trajectory: Trajectory | None

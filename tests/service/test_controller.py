@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import dataclasses
 import itertools
 import math
 import os
@@ -311,7 +310,7 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
         # refusal, which must not reach the caller either.
         basis = c._basis
         assert basis is not None and basis.cmd_pose is not None
-        stale = dataclasses.replace(basis, cmd_pose=Pose.from_xyzrpy(0.0, 0.0, 0.25, 0.0, 0.0, 0.0))
+        stale = basis._replace(cmd_pose=Pose.from_xyzrpy(0.0, 0.0, 0.25, 0.0, 0.0, 0.0))
         near = Pose.from_xyzrpy(0.002, 0.0, 0.150, 0.0, 0.0, 0.0)
         refused = c._plan_goal(stale, near, None, False)
         assert refused is not None and isinstance(refused.error, PathRefused)
