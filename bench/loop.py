@@ -20,6 +20,8 @@ Figures:
   - the host's floor, measured alone just before each run (the baseline for the missed ticks): a process under
     SCHED_FIFO that only wakes up every period, counting its wake-ups more than half a period late and the periods
     it lost (woke more than a period late).
+  - the daemon's own answers later than half a period and than a period (STATE received → SETPOINT written, from
+    its /metrics histogram before and after the window), to tell its misses from the simulator's and the wire's.
   - compute per tick (STATE received → snapshot built, FK and IK included).
   - goal latency: POST /v1/goal request → first SETPOINT of the new path (logged by the controller with the planning
     time it contains), and the HTTP round trip of the POST.
@@ -66,6 +68,8 @@ LOAD_THREADS = 4
 # Two goals the default robot reaches easily; alternating between them keeps it moving.
 GOALS = ({"x": 10.0, "y": 5.0, "z": 155.0, "roll": 2.0, "pitch": -2.0, "yaw": 4.0},
          {"x": -10.0, "y": -5.0, "z": 150.0, "roll": -2.0, "pitch": 2.0, "yaw": -4.0})
+BUCKET_LINE = re.compile(r'^hexapod_response_latency_seconds_bucket\{[^}]*le="(?P<le>[^"]+)"[^}]*\} (?P<count>\S+)$',
+                         re.MULTILINE)
 GOAL_LINE = re.compile(r"first SETPOINT ([0-9.]+) ms after the request \(planning ([0-9.]+) ms\)")
 
 
@@ -330,6 +334,22 @@ class Run:
         result: dict[str, Any] = state["loop"]
         return result
 
+    def response_histogram(self) -> dict[float, float]:
+        """The daemon's cumulative response-latency histogram from /metrics: upper bound (s) → count."""
+        self.http.conn.request("GET", "/metrics")
+        resp = self.http.conn.getresponse()
+        text = resp.read().decode()
+        buckets = {}
+        for match in BUCKET_LINE.finditer(text):
+            bound = math.inf if match["le"] == "+Inf" else float(match["le"])
+            buckets[bound] = float(match["count"])
+        return buckets
+
+    def late_answers(self, before: dict[float, float], after: dict[float, float], limit: float) -> int:
+        """Answers in the window later than `limit` s (the largest bucket bound not above it), from two scrapes."""
+        bound = max(b for b in after if b <= limit)
+        return round((after[math.inf] - before.get(math.inf, 0.0)) - (after[bound] - before.get(bound, 0.0)))
+
     def window(self, seconds: float, load: bool) -> dict[str, Any]:
         """Move back and forth for `seconds`, optionally under HTTP load; returns the window's figures."""
         loader = None
@@ -340,6 +360,7 @@ class Run:
         log_pos = self.log_path.stat().st_size
         self.sim_stats()  # zero the simulator's counters
         first = self.loop_stats()
+        histogram = self.response_histogram()
         samples = [first]
         t_start = time.monotonic()
         next_poll = t_start + 1.5
@@ -365,6 +386,7 @@ class Run:
                     next_poll += 1.5
                 time.sleep(min(0.05, until - now))
         samples.append(self.loop_stats())
+        histogram_after = self.response_histogram()
         elapsed = time.monotonic() - t_start
         sim = self.sim_stats()
         last = samples[-1]
@@ -388,6 +410,8 @@ class Run:
             "rtt_max": max(sim["rtt"], default=math.nan) * 1e6,
             "enabled_ticks": sim["enabled_ticks"],
             "stale_ticks": sim["stale_ticks"],
+            "late_half": self.late_answers(histogram, histogram_after, 0.5 / self.rate),
+            "late_full": self.late_answers(histogram, histogram_after, 1.0 / self.rate),
             "burst_ticks": sim["burst_ticks"],
             "sim_late": sim["late_ticks"],
             "goals": len(goal_rtt),
@@ -419,6 +443,8 @@ ROWS = (
     ("MCU wait STATE→SETPOINT p99 (µs)", "rtt_p99", ".0f"),
     ("MCU wait STATE→SETPOINT max (µs)", "rtt_max", ".0f"),
     ("ticks without fresh SETPOINT", "stale_ticks", "d"),
+    ("  daemon answers > ½ period late", "late_half", "d"),
+    ("  daemon answers > 1 period late", "late_full", "d"),
     ("enabled MCU ticks", "enabled_ticks", "d"),
     ("  simulator's own late ticks", "burst_ticks", "d"),
     ("missed STATE (gaps)", "missed", "d"),
