@@ -63,6 +63,10 @@ _DRIVE_STRETCH_ATTEMPTS = 6
 # for rounding.
 _RTOL = 1e-9
 _NEGLIGIBLE = 1e-12
+# The most samples a path check takes: a trajectory longer than this many check steps (50 s at 5 ms) is sampled
+# proportionally coarser. Its samples stay close in space (10 000 over the whole workspace are ~0.02 mm and 0.01°
+# apart), and it moves slowly; without the cap a `duration` of days from the network would ask for gigabytes.
+_MAX_CHECK_SAMPLES = 10_000
 
 
 # ---------------------------------------------------------------------------------------------- errors
@@ -631,7 +635,8 @@ def plan(
     duration : float, optional
         Seconds; stretches the motion to this length.
     check_step : float
-        Seconds between the IK-checked samples.
+        Seconds between the IK-checked samples; longer for a trajectory of more than 10 000 of them, which is
+        checked at 10 000 evenly spaced samples.
 
     Returns
     -------
@@ -697,7 +702,7 @@ def _shape(start: Pose, goal: Pose, limits: MotionLimits, v0: FloatArray, w0: Fl
 
 
 def _sample_times(duration: float, step: float) -> FloatArray:
-    count = max(math.ceil(duration / step), 1)
+    count = min(max(math.ceil(duration / step), 1), _MAX_CHECK_SAMPLES)
     times: FloatArray = np.linspace(0.0, duration, count + 1)
     return times
 

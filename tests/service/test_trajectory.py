@@ -9,6 +9,7 @@ hand in each test.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -235,6 +236,31 @@ def test_goal_equal_to_start_is_done_at_once(geometry: Geometry) -> None:
 
 
 # ---------------------------------------------------------------------------------------------- durations
+
+
+def test_a_very_long_duration_is_checked_at_a_bounded_number_of_samples(
+    geometry: Geometry, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A duration of days (say, from the network) must not ask for gigabytes of samples: the check is capped and
+    # spreads its samples evenly, still end to end. A path through an unreachable pose is still refused.
+    import service.trajectory
+
+    counts: list[int] = []
+    check = service.trajectory.inverse_displaced_conditioned
+
+    def counting(*args: Any, **kwargs: Any) -> Any:
+        counts.append(len(args[2]))
+        return check(*args, **kwargs)
+
+    monkeypatch.setattr(service.trajectory, "inverse_displaced_conditioned", counting)
+    goal = near_home(geometry, x=10.0, yaw=5.0)
+    week = 7 * 24 * 3600.0
+    trajectory = plan(geometry, geometry.home, goal, LIMITS, duration=week)
+    assert trajectory.duration == pytest.approx(week)
+    assert counts == [service.trajectory._MAX_CHECK_SAMPLES + 1]
+    assert trajectory.sample(week).pose == goal
+    with pytest.raises(PathRefused):
+        plan(geometry, geometry.home, near_home(geometry, yaw=60.0), LIMITS, duration=week)
 
 
 def test_duration_stretches_the_motion(geometry: Geometry) -> None:
