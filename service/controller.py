@@ -514,7 +514,8 @@ class Controller:
                 and (basis.trajectory is not None or self._cmd_pose is basis.cmd_pose))
 
     def _plan_goal(self, basis: _Basis, pose: Pose, duration: float | None, relative: bool) -> _Planned | None:
-        """Plan `pose` from `basis`, on any thread (it reads nothing else of the core's); None when not enabled."""
+        """Plan `pose` from `basis`, on any thread: of the core's changing state it reads only `basis` and the last
+        planning time (a float, for the switch's lead). None when the basis is not enabled."""
         if basis.mode not in (Mode.ENABLED, Mode.MOVING) or basis.cmd_pose is None:
             return None
         old = basis.trajectory
