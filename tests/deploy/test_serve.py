@@ -391,9 +391,14 @@ def test_a_stalled_control_loop_stops_the_pings(serve: Callable[..., Served], si
     """
     flag = tmp_path / "stall"
     env = {"HEXAPOD_TEST_STALL_FILE": str(flag), **unit_environment()}
-    d = serve(link=sim.url, patched=True, env=env, zenoh=False)
+    # A latched fault counts as healthy (see above), so a stale-MCU fault from a host hiccup before the stall would
+    # keep the pings going and hide what this test looks for: give the daemon a stale limit no hiccup reaches.
+    config = tmp_path / "hexapod.toml"
+    config.write_text("[loop]\nstale_min_ms = 2500.0\n")
+    d = serve("--config", str(config), link=sim.url, patched=True, env=env, zenoh=False)
     d.ready()
-    d.notify.wait_for("WATCHDOG", "1", timeout=5.0)
+    ping = d.notify.wait_for("WATCHDOG", "1", timeout=5.0)
+    assert ping.get("STATUS") == "mode disabled", f"the daemon must be ticking before the stall, not {ping}"
 
     flag.touch()
     time.sleep(0.5)  # pings sent before the loop reached the stalled tick
