@@ -97,11 +97,16 @@ def _inv_bound_sq(bound: float) -> float:
     return 1.0 / (bound * bound) if 1.0 <= bound <= _CERTIFIABLE_CONDITION else 0.0
 
 
-def _settle(geometry: Geometry, poses: FloatArray, theta: FloatArray, reaches: BoolArray, certified: BoolArray,
-            bound: float) -> BoolArray:
+def _reaches(theta: FloatArray) -> BoolArray:
+    """Where every arm of a pose reaches (its drive angles (N, 6) are finite), drive limits aside."""
+    reaches: BoolArray = np.asarray(np.isfinite(theta).all(axis=1))
+    return reaches
+
+
+def _settle(geometry: Geometry, poses: FloatArray, theta: FloatArray, certified: BoolArray, bound: float) -> BoolArray:
     """κ ≤ bound per pose: the certificate where it holds, the number where it does not (and the pose reaches)."""
     result = certified.copy()
-    open_ = np.flatnonzero(reaches & ~certified)
+    open_ = np.flatnonzero(_reaches(theta) & ~certified)
     if open_.size:
         result[open_] = _conditions(_normal_matrices(geometry, poses[open_], theta[open_])) <= bound
     return result
@@ -180,7 +185,7 @@ def well_conditioned(geometry: Geometry, xyzrpy: Any, max_condition: float, join
         certify_solve(geometry._fk_params, geometry._inv_mean_radius, inv_bound_sq, kernel_input(poses[index]),
                       kernel_input(theta[index]), found)
         certified[index] = found
-    return _settle(geometry, poses, theta, reaches, certified, max_condition)
+    return _settle(geometry, poses, theta, certified, max_condition)
 
 
 def inverse_batch_conditioned(
@@ -205,9 +210,7 @@ def inverse_batch_conditioned(
     """
     poses = checked_poses(xyzrpy)
     joints, reachable, certified = _inverse_batch(geometry, poses, _inv_bound_sq(max_condition))
-    theta = joints[..., 0]
-    reaches: BoolArray = np.asarray(np.isfinite(theta).all(axis=1))
-    return joints, reachable, _settle(geometry, poses, theta, reaches, certified, max_condition)
+    return joints, reachable, _settle(geometry, poses, joints[..., 0], certified, max_condition)
 
 
 def inverse_displaced_conditioned(
@@ -249,9 +252,7 @@ def inverse_displaced_conditioned(
     displaced_batch_solve(geometry._plane_map, geometry._plane_offset, geometry._arm_params, geometry.drive_limits,
                           geometry._fk_params, geometry._inv_mean_radius, _inv_bound_sq(max_condition), start._flat,
                           moves[0], moves[1], poses, joints, reachable, certified)
-    theta = joints[..., 0]
-    reaches: BoolArray = np.asarray(np.isfinite(theta).all(axis=1))
-    return poses, joints, reachable, _settle(geometry, poses, theta, reaches, certified, max_condition)
+    return poses, joints, reachable, _settle(geometry, poses, joints[..., 0], certified, max_condition)
 
 
 def _reaching(geometry: Geometry, xyzrpy: Any, joints: Any) -> tuple[FloatArray, FloatArray, BoolArray]:
@@ -264,5 +265,4 @@ def _reaching(geometry: Geometry, xyzrpy: Any, joints: Any) -> tuple[FloatArray,
         if joint_array.shape != (len(poses), ARMS, 3):
             raise PoseError(f"joints must have shape ({len(poses)}, {ARMS}, 3), got {joint_array.shape}")
     theta = joint_array[..., 0]
-    reaches: BoolArray = np.asarray(np.isfinite(theta).all(axis=1))
-    return poses, theta, reaches
+    return poses, theta, _reaches(theta)
