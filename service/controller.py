@@ -519,17 +519,17 @@ class Controller:
         if basis.mode not in (Mode.ENABLED, Mode.MOVING) or basis.cmd_pose is None:
             return None
         old = basis.trajectory
-        switch_at = None if old is None else basis.cmd_time + max(0.02, 3.0 * self._plan_time)
         started = time.perf_counter()
+        if old is None:
+            switch_at, start_pose, start_twist = None, basis.cmd_pose, Twist.zero()
+        else:
+            switch_at = basis.cmd_time + max(0.02, 3.0 * self._plan_time)
+            sample = old.sample(switch_at - basis.traj_t0)
+            start_pose, start_twist = sample.pose, sample.twist
         base = basis.goal[1] if basis.goal else basis.cmd_pose
         target, trajectory, error = base, None, None
         try:
             target = compose_relative(base, pose.xyzrpy()) if relative else pose
-            if old is None or switch_at is None:
-                start_pose, start_twist = basis.cmd_pose, Twist.zero()
-            else:
-                sample = old.sample(switch_at - basis.traj_t0)
-                start_pose, start_twist = sample.pose, sample.twist
             trajectory = plan(self.geometry, start_pose, target, basis.limits, start_twist=start_twist,
                               duration=duration)
         except TrajectoryError as exc:
