@@ -165,20 +165,25 @@ def test_well_conditioned_agrees_with_the_numbers(geometry: Geometry, bound: flo
     assert not well_conditioned(geometry, poses[::11], bound).any()
 
 
-def test_the_cholesky_certificate_decides_alone_well_inside_the_bound(
-    geometry: Geometry, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    poses = random_poses(np.random.default_rng(26), 40)
-    numbers = condition_numbers(geometry, poses)
-    largest = float(numbers.max())
-    computed: list[int] = []
+@pytest.fixture
+def computed(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """The sizes of the stacks whose condition numbers get computed exactly (eigenvalues), call by call."""
+    sizes: list[int] = []
     exact = kinematics._jacobian._conditions
 
     def counting(matrices: np.ndarray) -> np.ndarray:
-        computed.append(len(matrices))
+        sizes.append(len(matrices))
         return exact(matrices)
 
     monkeypatch.setattr(kinematics._jacobian, "_conditions", counting)
+    return sizes
+
+
+def test_the_cholesky_certificate_decides_alone_well_inside_the_bound(geometry: Geometry, computed: list[int]) -> None:
+    poses = random_poses(np.random.default_rng(26), 40)
+    numbers = condition_numbers(geometry, poses)
+    largest = float(numbers.max())
+    computed.clear()  # the reference numbers above were computed exactly, as they should be
     # trace ≤ 6·λmax: the certificate settles every pose whose number is below bound/√6, without eigenvalues.
     assert well_conditioned(geometry, poses, 3.0 * largest).all()
     assert inverse_batch_conditioned(geometry, poses, 3.0 * largest)[2].all()
@@ -198,18 +203,8 @@ def test_the_cholesky_certificate_decides_alone_well_inside_the_bound(
     assert well_conditioned(geometry, poses, 3.0 * largest, theta).tolist() == [i != 5 for i in range(len(poses))]
 
 
-def test_the_certificate_is_not_used_where_rounding_could_break_it(
-    geometry: Geometry, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_the_certificate_is_not_used_where_rounding_could_break_it(geometry: Geometry, computed: list[int]) -> None:
     poses = random_poses(np.random.default_rng(27), 10)
-    computed: list[int] = []
-    exact = kinematics._jacobian._conditions
-
-    def counting(matrices: np.ndarray) -> np.ndarray:
-        computed.append(len(matrices))
-        return exact(matrices)
-
-    monkeypatch.setattr(kinematics._jacobian, "_conditions", counting)
     assert well_conditioned(geometry, poses, 1e5).all()
     assert computed == [len(poses)]
 

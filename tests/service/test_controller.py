@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import itertools
 import math
 import os
@@ -276,6 +277,20 @@ async def test_core_on_its_own_thread_runs_goals_and_calls_listeners_there(sim: 
         await c.enable()
 
 
+@contextlib.asynccontextmanager
+async def enabled_on_its_own_thread(sim: PtySimulator) -> AsyncIterator[Controller]:
+    """A controller with its core on its own thread, enabled, and past a tick that published its state."""
+    c = make_controller(sim.port)
+    await c.start(own_thread=True)
+    try:
+        await wait_until(lambda: c.mode is Mode.DISABLED, what="connected and disabled")
+        await c.enable()
+        await wait_until(lambda: c._basis is not None and c._basis.mode is Mode.ENABLED, what="a tick while enabled")
+        yield c
+    finally:
+        await c.close()
+
+
 async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_callers_thread(
     sim: PtySimulator, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -289,12 +304,7 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
         return real_plan(*args, **kwargs)  # type: ignore[arg-type]
 
     monkeypatch.setattr(service.controller, "plan", recording_plan)
-    c = make_controller(sim.port)
-    await c.start(own_thread=True)
-    try:
-        await wait_until(lambda: c.mode is Mode.DISABLED, what="connected and disabled")
-        await c.enable()
-        await wait_until(lambda: c._basis is not None and c._basis.mode is Mode.ENABLED, what="a tick while enabled")
+    async with enabled_on_its_own_thread(sim) as c:
         goal = Pose.from_xyzrpy(0.006, 0.004, 0.152, math.radians(2), 0.0, math.radians(-3))
         await c.submit_goal(goal)
         # Planned once, here, and installed as it was: no second plan on the core's behalf.
@@ -347,19 +357,12 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
         with pytest.raises(PathRefused):
             await c.submit_goal(far)
         assert c.mode is Mode.ENABLED and c._trajectory is None and c._cmd_pose is current.cmd_pose
-    finally:
-        await c.close()
 
 
 async def test_goals_sent_together_to_a_core_on_its_own_thread_replace_each_other_without_a_jump(
     sim: PtySimulator,
 ) -> None:
-    c = make_controller(sim.port)
-    await c.start(own_thread=True)
-    try:
-        await wait_until(lambda: c.mode is Mode.DISABLED, what="connected and disabled")
-        await c.enable()
-        await wait_until(lambda: c._basis is not None and c._basis.mode is Mode.ENABLED, what="a tick while enabled")
+    async with enabled_on_its_own_thread(sim) as c:
         rec = Recorder(c)  # its listener runs on the core's thread; list.append is safe from there
         first = Pose.from_xyzrpy(0.008, 0.0, 0.150, 0.0, 0.0, math.radians(3))
         second = Pose.from_xyzrpy(-0.006, 0.004, 0.152, math.radians(-2), 0.0, 0.0)
@@ -376,8 +379,6 @@ async def test_goals_sent_together_to_a_core_on_its_own_thread_replace_each_othe
         period = 1.0 / SETTINGS.rate_hz
         assert max(steps) <= 1.05 * MotionLimits().linear_speed * period * 2  # two periods: a late tick
         assert commanded[-1].position == pytest.approx(second.position, abs=1e-9)
-    finally:
-        await c.close()
 
 
 async def test_fifo_priority_applies_to_the_core_thread_alone_or_warns(
