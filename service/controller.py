@@ -569,14 +569,23 @@ class Controller:
             goal_id = uuid.uuid4().hex[:12]
             if self._goal is not None:
                 self._emit(EventKind.GOAL_REPLACED, id=self._goal[0], by=goal_id)
+            first, sent = None, None
             if switch_at is None:
-                self._trajectory, self._traj_t0 = trajectory, self._cmd_time
+                # From rest the path starts a tick back, so that its first step answers the STATE already
+                # answered: written now, it supersedes the hold at the MCU's next tick (the MCU applies the newest
+                # SETPOINT received since its last tick), a tick earlier than the next STATE's answer would. The
+                # wire first: the events and the mode change below take a few hundred microseconds.
+                self._trajectory, self._traj_t0 = trajectory, self._mcu_clock - self._mcu_step
+                first = self._tick_command()
+                sent = None if first is None else self._write(first)
             else:
                 self._pending = (trajectory, switch_at)
             self._goal = (goal_id, target)
             self._goal_timing = (trajectory, requested, self._plan_time)
             self._emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=trajectory.duration)
             self._set_mode(Mode.MOVING, f"goal {goal_id}")
+            if first is not None:
+                self._advance(first, sent)
             self._prepare_next()  # so that the next STATE is answered on the new path with a write alone
             return GoalAccepted(goal_id, trajectory.duration)
 
@@ -800,7 +809,7 @@ class Controller:
         if self._mode in (Mode.ENABLED, Mode.MOVING):
             if self._enabled_ack is not None and not self._enabled_ack.done() and state.enabled:
                 self._enabled_ack.set_result(None)
-            sent = self._command_tick(state)
+            sent = self._command_tick()
             if sent is not None:
                 latency = sent - t_rx
                 self._recorder.response(latency)
@@ -857,24 +866,37 @@ class Controller:
         setpoint = Setpoint(tuple(target.tolist()))  # type: ignore[arg-type]
         return _Command(t, basis, trajectory, t0, took_pending, done, pose, twist, joints, target, setpoint, None)
 
-    def _command_tick(self, state: State) -> float | None:
-        """Send this tick's SETPOINT; returns the `perf_counter()` just after it was written, None if none was."""
-        link = self._link
-        if link is None or self._cmd_angles is None or self._cmd_joints is None:
+    def _command_tick(self) -> float | None:
+        """Send the SETPOINT for the latest STATE's tick and move the command state on to it; returns the
+        `perf_counter()` just after it was written, None if none was."""
+        cmd = self._tick_command()
+        return None if cmd is None else self._advance(cmd, self._write(cmd))
+
+    def _tick_command(self) -> _Command | None:
+        """The command for the latest STATE's tick: the one prepared for it if still valid, else computed now."""
+        if self._link is None or self._cmd_angles is None or self._cmd_joints is None:
             return None
         t = self._mcu_clock
         cmd, self._prepared = self._prepared, None
         if cmd is None or abs(cmd.t - t) > _SAME_TICK_S or not cmd.computed_from(self._command_basis()):
             cmd = self._compute_command(t)
+        return cmd
+
+    def _write(self, cmd: _Command) -> float | None:
+        """Write `cmd`'s SETPOINT, if it has one; returns the `perf_counter()` just after."""
+        link = self._link
+        if cmd.setpoint is None or link is None:
+            return None
+        if cmd.encoded is not None:
+            link.send_encoded(cmd.encoded, cmd.setpoint)
+        else:
+            link.send(cmd.setpoint)
+        return time.perf_counter()
+
+    def _advance(self, cmd: _Command, sent: float | None) -> float | None:
+        """The bookkeeping after `cmd` was written (the wire first: this can wait a few microseconds); returns
+        `sent`, or None if the command failed and the controller faulted."""
         trajectory = cmd.trajectory
-        sent = None
-        if cmd.setpoint is not None:
-            # The wire first; the bookkeeping below can wait a few microseconds.
-            if cmd.encoded is not None:
-                link.send_encoded(cmd.encoded, cmd.setpoint)
-            else:
-                link.send(cmd.setpoint)
-            sent = time.perf_counter()
         if cmd.took_pending:
             self._trajectory, self._traj_t0 = cmd.trajectory, cmd.traj_t0
             self._pending = None
@@ -894,7 +916,7 @@ class Controller:
             self._cmd_joints = cmd.joints
             self._cmd_pose = cmd.pose
         self._cmd_angles = cmd.target
-        self._cmd_time = t
+        self._cmd_time = cmd.t
         timing = self._goal_timing
         if timing is not None and sent is not None and trajectory is timing[0]:
             self._goal_timing = None

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from kinematics import Geometry, Pose
+from protocol import Setpoint
 from service.calibration import Calibration
 from service.controller import Controller, ControllerSettings
 from service.model import ControllerError, Event, EventKind, FaultLatched, Mode, NotConnected, NotEnabled, StateSnapshot
@@ -117,6 +118,46 @@ async def test_goal_arrives_within_tolerance(sim: PtySimulator, controller: Cont
     assert EventKind.GOAL_ACCEPTED in kinds and EventKind.GOAL_FINISHED in kinds
     finished = [e for e in rec.events if e.kind is EventKind.GOAL_FINISHED]
     assert finished[-1].data["result"] == "arrived" and finished[-1].data["id"] == accepted.id
+
+
+async def test_a_goal_from_rest_leaves_without_waiting_for_the_next_state(controller: Controller) -> None:
+    await controller.enable()
+    link = controller._link
+    assert link is not None and controller._cmd_angles is not None
+    # Each SETPOINT written, with the MCU time of the latest STATE when it was; and that time at the goal's acceptance.
+    written: list[tuple[float, np.ndarray]] = []
+    accepted_at: list[float] = []
+    send, send_encoded = link.send, link.send_encoded
+
+    def record(message: object) -> None:
+        if isinstance(message, Setpoint):
+            written.append((controller._mcu_clock, np.array(message.angles)))
+
+    def recording_send(message: Setpoint) -> int:
+        record(message)
+        return send(message)
+
+    def recording_send_encoded(encoded: tuple[int, bytes], message: Setpoint) -> int:
+        record(message)
+        return send_encoded(encoded, message)
+
+    link.send, link.send_encoded = recording_send, recording_send_encoded  # type: ignore[method-assign]
+    controller.add_listener(on_event=lambda e: accepted_at.append(controller._mcu_clock)
+                            if e.kind is EventKind.GOAL_ACCEPTED else None)
+    hold = controller._cmd_angles.copy()
+    await wait_until(lambda: len(written) >= 2, what="the hold answered")
+    await controller.submit_goal(Pose.from_xyzrpy(0.006, 0.0, 0.150, 0.0, 0.0, math.radians(2)))
+    await wait_until(lambda: len(written) > 20 and written[-1][0] > accepted_at[0] + 0.02, what="ticks on the path")
+
+    moving = [(t, angles) for t, angles in written if not np.array_equal(angles, hold)]
+    # Written at the goal's acceptance, a second answer to the STATE already answered with the hold: the MCU
+    # applies the newest SETPOINT at its next tick, so the path leaves a tick earlier than the next answer would.
+    assert moving[0][0] == accepted_at[0]
+    assert [np.array_equal(angles, hold) for t, angles in written if t == accepted_at[0]] == [True, False]
+    # It is the path's first step, and the answers to the next STATEs carry on from it: no step repeated.
+    assert [t for t, _ in moving[:4]] == sorted({t for t, _ in moving[:4]})
+    steps = [float(np.max(np.abs(b - a))) for a, b in itertools.pairwise([hold, *(a for _, a in moving[:4])])]
+    assert steps[0] > 0 and steps[0] < steps[1] < steps[2], steps  # from rest, accelerating
 
 
 async def test_goal_refused_when_not_enabled(controller: Controller) -> None:
