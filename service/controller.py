@@ -15,6 +15,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import functools
 import logging
 import math
 import operator
@@ -165,6 +166,16 @@ class _Planned:
     trajectory: Trajectory | None
     error: TrajectoryError | None
     seconds: float
+
+
+def _settle(target: concurrent.futures.Future[T], source: asyncio.Future[T]) -> None:
+    """Give `target`, already running, the outcome of `source` (a task's done callback)."""
+    if source.cancelled():
+        target.set_exception(ControllerError("the control core stopped before the goal was installed"))
+    elif (exc := source.exception()) is not None:
+        target.set_exception(exc)
+    else:
+        target.set_result(source.result())
 
 
 def _normal_priority() -> None:
@@ -393,11 +404,41 @@ class Controller:
             # behalf would cost two more hand-overs between threads on the way to the first SETPOINT (measured:
             # docs/performance.md); the core checks that its state is still the one planned from.
             planned = self._plan_goal(basis, pose, duration, relative)
+        if planned is not None:
+            return await self._hand_over(planned, pose, duration, relative, requested)
 
         async def go() -> GoalAccepted:
             return await self._submit_goal(pose, duration, relative, requested, planned)
 
         return await self._on_core(go)
+
+    async def _hand_over(
+        self, planned: _Planned, pose: Pose, duration: float | None, relative: bool, requested: float
+    ) -> GoalAccepted:
+        """Have the core install `planned` in a callback, or else plan `pose` again the long way. Not a coroutine
+        on the core's loop: its task would start a turn of that loop later, often after a whole tick (measured:
+        0.13 ms more to the first SETPOINT)."""
+        loop = self._loop
+        assert loop is not None
+        self._check_core_alive()
+        result: concurrent.futures.Future[GoalAccepted] = concurrent.futures.Future()
+
+        def install() -> None:
+            if not result.set_running_or_notify_cancel():
+                return
+            try:
+                accepted = self._install_now(planned, requested)
+            except BaseException as exc:
+                result.set_exception(exc)
+                return
+            if accepted is not None:
+                result.set_result(accepted)
+                return
+            task = loop.create_task(self._submit_goal(pose, duration, relative, requested, planned))
+            task.add_done_callback(functools.partial(_settle, result))
+
+        loop.call_soon_threadsafe(install)
+        return await asyncio.wrap_future(result)
 
     async def run_on_core(self, fn: Callable[[], None]) -> None:
         """Call ``fn`` on the control core's event loop (its thread, with `own_thread`), and return after it has run."""
@@ -411,9 +452,12 @@ class Controller:
         loop = self._loop
         if loop is None or loop is asyncio.get_running_loop():
             return await fn()
+        self._check_core_alive()
+        return await asyncio.wrap_future(asyncio.run_coroutine_threadsafe(fn(), loop))
+
+    def _check_core_alive(self) -> None:
         if self._thread is not None and not self._thread.is_alive():
             raise ControllerError("the control core's thread has stopped")
-        return await asyncio.wrap_future(asyncio.run_coroutine_threadsafe(fn(), loop))
 
     # ------------------------------------------------------------------ commands (on the core's loop)
 
@@ -536,6 +580,13 @@ class Controller:
             error = exc
         return _Planned(basis, target, switch_at, trajectory, error, time.perf_counter() - started)
 
+    def _usable(self, planned: _Planned) -> bool:
+        """Whether `planned` may be installed now: made from the current command state, its switch still ahead.
+        Records its planning time either way (the lead of the next switch)."""
+        self._plan_time = planned.seconds
+        return self._still(planned.basis) and not (
+            planned.switch_at is not None and self._cmd_time >= planned.switch_at)
+
     async def _submit_goal(
         self, pose: Pose, duration: float | None, relative: bool, requested: float, planned: _Planned | None
     ) -> GoalAccepted:
@@ -554,40 +605,47 @@ class Controller:
                         None, self._plan_goal, self._basis_now(), pose, duration, relative)
                     if planned is None or self._mode not in (Mode.ENABLED, Mode.MOVING):
                         raise self._not_enabled_error()
-                self._plan_time = planned.seconds
-                if not self._still(planned.basis) or (
-                        planned.switch_at is not None and self._cmd_time >= planned.switch_at):
-                    planned = None
-                    continue  # the world moved on while we planned (a stop, or planning overran): plan again
-                break
-            else:
-                raise ControllerError("could not plan the goal in time (the control loop kept moving); try again")
-            if planned.error is not None:
-                raise planned.error
-            trajectory, target, switch_at = planned.trajectory, planned.target, planned.switch_at
-            assert trajectory is not None
-            goal_id = uuid.uuid4().hex[:12]
-            if self._goal is not None:
-                self._emit(EventKind.GOAL_REPLACED, id=self._goal[0], by=goal_id)
-            first, sent = None, None
-            if switch_at is None:
-                # From rest the path starts a tick back, so that its first step answers the STATE already
-                # answered: written now, it supersedes the hold at the MCU's next tick (the MCU applies the newest
-                # SETPOINT received since its last tick), a tick earlier than the next STATE's answer would. The
-                # wire first: the events and the mode change below take a few hundred microseconds.
-                self._trajectory, self._traj_t0 = trajectory, self._mcu_clock - self._mcu_step
-                first = self._tick_command()
-                sent = None if first is None else self._write(first)
-            else:
-                self._pending = (trajectory, switch_at)
-            self._goal = (goal_id, target)
-            self._goal_timing = (trajectory, requested, self._plan_time)
-            self._emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=trajectory.duration)
-            self._set_mode(Mode.MOVING, f"goal {goal_id}")
-            if first is not None:
-                self._advance(first, sent)
-            self._prepare_next()  # so that the next STATE is answered on the new path with a write alone
-            return GoalAccepted(goal_id, trajectory.duration)
+                if self._usable(planned):
+                    return self._install(planned, requested)
+                planned = None  # the world moved on while we planned (a stop, or planning overran): plan again
+            raise ControllerError("could not plan the goal in time (the control loop kept moving); try again")
+
+    def _install_now(self, planned: _Planned, requested: float) -> GoalAccepted | None:
+        """Install a plan made on another thread, in one callback on the core's loop; None if it cannot be (a goal
+        is being planned on the core's behalf, the drives are off, or the plan is stale), and the goal must go
+        the long way, `_submit_goal`."""
+        if self._goal_lock.locked() or self._mode not in (Mode.ENABLED, Mode.MOVING) or self._cmd_pose is None:
+            return None
+        return self._install(planned, requested) if self._usable(planned) else None
+
+    def _install(self, planned: _Planned, requested: float) -> GoalAccepted:
+        """Make a usable plan the current goal, or raise the refusal it is (computed from the current state)."""
+        if planned.error is not None:
+            raise planned.error
+        trajectory, target, switch_at = planned.trajectory, planned.target, planned.switch_at
+        assert trajectory is not None
+        goal_id = uuid.uuid4().hex[:12]
+        if self._goal is not None:
+            self._emit(EventKind.GOAL_REPLACED, id=self._goal[0], by=goal_id)
+        first, sent = None, None
+        if switch_at is None:
+            # From rest the path starts a tick back, so that its first step answers the STATE already answered:
+            # written now, it supersedes the hold at the MCU's next tick (the MCU applies the newest SETPOINT
+            # received since its last tick), a tick earlier than the next STATE's answer would. The wire first:
+            # the events and the mode change below take a few hundred microseconds.
+            self._trajectory, self._traj_t0 = trajectory, self._mcu_clock - self._mcu_step
+            first = self._tick_command()
+            sent = None if first is None else self._write(first)
+        else:
+            self._pending = (trajectory, switch_at)
+        self._goal = (goal_id, target)
+        self._goal_timing = (trajectory, requested, self._plan_time)
+        self._emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=trajectory.duration)
+        self._set_mode(Mode.MOVING, f"goal {goal_id}")
+        if first is not None:
+            self._advance(first, sent)
+        self._prepare_next()  # so that the next STATE is answered on the new path with a write alone
+        return GoalAccepted(goal_id, trajectory.duration)
 
     def _not_enabled_error(self) -> ControllerError:
         if self._mode is Mode.FAULT:

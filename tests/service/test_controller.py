@@ -367,12 +367,9 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
         assert refused is not None and isinstance(refused.error, PathRefused)
         planned_on.clear()
 
-        async def install() -> object:
-            return await c._submit_goal(near, None, False, time.perf_counter(), refused)
-
-        accepted = await c._on_core(install)
+        accepted = await c._hand_over(refused, near, None, False, time.perf_counter())
         assert len(planned_on) == 1 and planned_on[0] not in (threading.current_thread().name, "hexapod-default-core")
-        assert accepted.duration > 0  # type: ignore[attr-defined]
+        assert accepted.duration > 0
         await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached")
 
         # Limits reloaded (SIGHUP) after a plan was made: that plan is not installed, the goal is planned again
@@ -384,12 +381,9 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
         c.limits = slow
         planned_on.clear()
 
-        async def install_after_reload() -> object:
-            return await c._submit_goal(back, None, False, time.perf_counter(), before_reload)
-
-        accepted = await c._on_core(install_after_reload)
+        accepted = await c._hand_over(before_reload, back, None, False, time.perf_counter())
         assert len(planned_on) == 1
-        assert accepted.duration > 1.5 * before_reload.trajectory.duration  # type: ignore[attr-defined]
+        assert accepted.duration > 1.5 * before_reload.trajectory.duration
         await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached", timeout=20.0)
 
         # From the current state, the same refusal is the answer, and nothing moves.
@@ -420,6 +414,34 @@ async def test_goals_sent_together_to_a_core_on_its_own_thread_replace_each_othe
         period = 1.0 / SETTINGS.rate_hz
         assert max(steps) <= 1.05 * MotionLimits().linear_speed * period * 2  # two periods: a late tick
         assert commanded[-1].position == pytest.approx(second.position, abs=1e-9)
+
+
+async def test_a_goal_planned_here_waits_for_one_the_core_is_planning_again_and_replaces_it(
+    sim: PtySimulator, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    async with enabled_on_its_own_thread(sim) as c:
+        caller = threading.current_thread()
+        real_plan_goal = c._plan_goal
+
+        def slow_off_the_caller(*args: object) -> object:
+            if threading.current_thread() is not caller:
+                time.sleep(0.2)  # the core's own replan of the first goal, still running when the second comes
+            return real_plan_goal(*args)  # type: ignore[arg-type]
+
+        monkeypatch.setattr(c, "_plan_goal", slow_off_the_caller)
+        first = Pose.from_xyzrpy(0.006, 0.0, 0.150, 0.0, 0.0, 0.0)
+        second = Pose.from_xyzrpy(-0.004, 0.003, 0.151, 0.0, 0.0, math.radians(2))
+        basis = c._basis_now()
+        stale = real_plan_goal(basis._replace(limits=MotionLimits(linear_speed=0.01)), first, None, False)
+        assert stale is not None
+        first_goal = asyncio.create_task(c._hand_over(stale, first, None, False, time.perf_counter()))
+        await wait_until(c._goal_lock.locked, what="the core planning the first goal again")
+        b = await c.submit_goal(second)
+        a = await first_goal
+        # Installed in the order they were sent, each replacing the one before: the second is the goal.
+        assert c._goal is not None and c._goal[0] == b.id != a.id
+        assert c._goal[1].position == pytest.approx(second.position)
+        await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached")
 
 
 async def test_fifo_priority_applies_to_the_core_thread_alone_or_warns(
