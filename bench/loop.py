@@ -30,9 +30,10 @@ Figures:
 
 Layouts: `thread` is the daemon's default (the core on its own thread and event loop, GIL switch interval 0.5 ms,
 the REST API in a process of its own), `+fifo` adds SCHED_FIFO for the core's thread (HEXAPOD_CORE_FIFO_PRIORITY;
-needs CAP_SYS_NICE or an RLIMIT_RTPRIO), `+inline` serves HTTP on the daemon's main event loop instead of in its own
-process (HEXAPOD_HTTP=inline, the layout before), `loop` puts the core on the main event loop with CPython's default
-5 ms switch interval (`loop+inline`: the core and HTTP on one event loop, the first layout).
+needs CAP_SYS_NICE or an RLIMIT_RTPRIO), `+pin` pins the core's thread and the main thread, which plans goals, to
+the last CPU (HEXAPOD_CORE_CPU, the setting loop.core_cpu), `+inline` serves HTTP on the daemon's main event loop
+instead of in its own process (HEXAPOD_HTTP=inline, the layout before), `loop` puts the core on the main event loop
+with CPython's default 5 ms switch interval (`loop+inline`: the core and HTTP on one event loop, the first layout).
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ sys.path.insert(0, str(ROOT))
 from tests.net import free_port  # noqa: E402
 
 HTTP_LOAD_HZ = 200.0
-DEFAULT_LAYOUTS = "thread+fifo,thread+fifo+inline,thread,loop+inline"
+DEFAULT_LAYOUTS = "thread+fifo+pin,thread+fifo,thread+fifo+inline,thread,loop+inline"
 LOAD_THREADS = 4
 # Two goals the default robot reaches easily; alternating between them keeps it moving.
 GOALS = ({"x": 10.0, "y": 5.0, "z": 155.0, "roll": 2.0, "pitch": -2.0, "yaw": 4.0},
@@ -278,7 +279,7 @@ class Run:
         # `hexapod serve`; the same entry point through -m when this interpreter has no console script beside it.
         hexapod = [str(script)] if script.exists() else [sys.executable, "-m", "service.cli"]
         spec, *flags = self.core.split("+")
-        if unknown := set(flags) - {"fifo", "inline"}:
+        if unknown := set(flags) - {"fifo", "inline", "pin"}:
             raise ValueError(f"unknown layout flag(s) {sorted(unknown)} in {self.core!r}")
         layout, _, interval = spec.partition("@")
         env = dict(os.environ, HEXAPOD_CONTROL_CORE=layout, HEXAPOD_HTTP="inline" if "inline" in flags else "process")
@@ -286,6 +287,8 @@ class Run:
             env["HEXAPOD_SWITCH_INTERVAL_MS"] = interval
         if "fifo" in flags:
             env["HEXAPOD_CORE_FIFO_PRIORITY"] = "10"
+        if "pin" in flags:
+            env["HEXAPOD_CORE_CPU"] = str(max(os.sched_getaffinity(0)))
         self.log = self.log_path.open("w")
         self.daemon = subprocess.Popen(
             [*hexapod, "serve", "--link", url, "--rate", str(self.rate), "--http", f"127.0.0.1:{self.port}",

@@ -71,6 +71,11 @@ class LoopSection(_Section):
         description="SCHED_FIFO priority of the control core's thread, 1-99; 0 = normal scheduling "
         "(needs LimitRTPRIO or CAP_SYS_NICE: see docs/deploy.md)",
     )
+    core_cpu: int = Field(
+        -1, ge=-1,
+        description="CPU the control core's thread and the main thread (which plans goals) are pinned to; "
+        "-1 = not pinned. The REST API's process and Zenoh's threads stay on every CPU (docs/performance.md)",
+    )
 
     @model_validator(mode="after")
     def _watchdog_covers_two_periods(self) -> LoopSection:

@@ -178,6 +178,17 @@ def _settle(target: concurrent.futures.Future[T], source: asyncio.Future[T]) -> 
         target.set_result(source.result())
 
 
+def pin_thread(cpu: int, what: str) -> bool:
+    """Pin the calling thread (alone) to `cpu`; False, with a warning naming `what`, if this process may not."""
+    try:
+        os.sched_setaffinity(0, {cpu})  # 0: the calling thread, on Linux
+    except (OSError, ValueError) as exc:
+        log.warning("%s is not pinned: CPU %d refused (%s); this process may use CPUs %s", what, cpu, exc,
+                    sorted(os.sched_getaffinity(0)))
+        return False
+    return True
+
+
 def _normal_priority() -> None:
     with contextlib.suppress(OSError):
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
@@ -268,12 +279,16 @@ class Controller:
 
     # ------------------------------------------------------------------ lifecycle
 
-    async def start(self, *, own_thread: bool = False, fifo_priority: int | None = None) -> None:
+    async def start(
+        self, *, own_thread: bool = False, fifo_priority: int | None = None, cpu: int | None = None
+    ) -> None:
         """Start connecting (in the background). Never moves the robot: drives stay off until `enable()`.
 
         `own_thread`: run the link and the loop on a new thread with its own event loop instead of the caller's.
         `fifo_priority`: with `own_thread`, put that thread (alone) under SCHED_FIFO at this priority, so other
         processes do not preempt a tick; without the privilege (CAP_SYS_NICE) it logs a warning and runs as is.
+        `cpu`: with `own_thread`, pin that thread (and the worker threads it starts) to this CPU; one this process
+        may not use gets a warning, and the thread runs unpinned.
         """
         if not own_thread:
             self._loop = asyncio.get_running_loop()
@@ -282,6 +297,8 @@ class Controller:
         started = threading.Event()
 
         def run() -> None:
+            if cpu is not None:
+                pin_thread(cpu, "the control core")
             if fifo_priority is not None:
                 try:
                     os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))  # this thread only

@@ -34,7 +34,7 @@ from service.api.remote import HttpProcess, QuietServer, WorkerConfig, bound_por
 from service.bus import StateBus, attach, open_session, zenoh_config
 from service.calibration import Calibration
 from service.config import DaemonConfig, load_config
-from service.controller import Controller, ControllerSettings
+from service.controller import Controller, ControllerSettings, pin_thread
 from service.logs import setup_logging
 from service.metrics import Metrics
 from service.model import Event, EventKind, Mode
@@ -56,6 +56,8 @@ SWITCH_INTERVAL_ENV = "HEXAPOD_SWITCH_INTERVAL_MS"
 DEFAULT_SWITCH_INTERVAL_MS = 0.5
 # SCHED_FIFO priority (1-99) for the core's thread; unset: normal scheduling. Needs CAP_SYS_NICE.
 FIFO_ENV = "HEXAPOD_CORE_FIFO_PRIORITY"
+# CPU for the core's thread and the main thread; unset: the configuration's loop.core_cpu.
+CPU_ENV = "HEXAPOD_CORE_CPU"
 # Where the REST API runs: "process" (its own, the default) or "inline" (this process's main event loop).
 # Like CORE_ENV, a knob for bench/loop.py's comparison.
 HTTP_ENV = "HEXAPOD_HTTP"
@@ -84,6 +86,20 @@ def http_in_process() -> bool:
     if where not in ("process", "inline"):
         raise ValueError(f"{HTTP_ENV} must be 'process' or 'inline', got {where!r}")
     return where == "process"
+
+
+def core_cpu(configured: int) -> int | None:
+    """The CPU to pin the core's and the main thread to (HEXAPOD_CORE_CPU, else `configured`), None for none."""
+    raw = os.environ.get(CPU_ENV)
+    if raw is None:
+        return configured if configured >= 0 else None
+    try:
+        cpu = int(raw)
+    except ValueError:
+        raise ValueError(f"{CPU_ENV} must be a CPU number, got {raw!r}") from None
+    if cpu < 0:
+        raise ValueError(f"{CPU_ENV} must be a CPU number (0 or more), got {cpu}")
+    return cpu
 
 
 def core_fifo_priority() -> int | None:
@@ -233,8 +249,10 @@ class Daemon:
             sys.setswitchinterval(switch_interval)
         # The environment variable is the benchmark's override; the configuration is the setting.
         fifo = core_fifo_priority() or cfg.loop.realtime_priority or None
+        cpu = core_cpu(cfg.loop.core_cpu)
+        every_cpu = frozenset(os.sched_getaffinity(0))  # for the REST API's process, whoever starts it
         _freeze_heap()
-        await controller.start(own_thread=own_thread, fifo_priority=fifo if own_thread else None)
+        await controller.start(own_thread=own_thread, fifo_priority=fifo if own_thread else None, cpu=cpu)
         log.info("control core on %s (GIL switch interval %.2f ms); REST API %s",
                  "its own thread" if own_thread else "the main event loop", sys.getswitchinterval() * 1e3,
                  "in a process of its own" if http_process else "on the main event loop")
@@ -244,7 +262,7 @@ class Daemon:
                 self.http = HttpProcess(
                     WorkerConfig(host=cfg.http.host, port=cfg.http.port, token=cfg.http.token or None,
                                  robot=cfg.robot, geometry=controller.geometry, log_level=cfg.log.level,
-                                 log_format=cfg.log.format),
+                                 log_format=cfg.log.format, cpus=every_cpu),
                     controller, metrics.render_async, snapshots=controller,
                 )
                 await self.http.start()
@@ -257,6 +275,11 @@ class Daemon:
             self.notifier.ready(status=f"mode {controller.mode.value}")
             ready_sent = True
             _freeze_heap()  # again, with what uvicorn imported while starting
+            if cpu is not None:
+                # The thread that plans goals joins the core on its CPU: they take turns on the GIL anyway, and
+                # a plan there runs with the interpreter's code warm in that CPU's caches (docs/performance.md).
+                # Now, not earlier: Zenoh's threads and the REST API's process, started before, keep every CPU.
+                pin_thread(cpu, "the main thread")
             watchdog = asyncio.create_task(self._watchdog(controller), name="sd-watchdog")
             try:
                 await self._stop.wait()

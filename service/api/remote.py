@@ -89,6 +89,7 @@ class WorkerConfig:
     geometry: Geometry
     log_level: str
     log_format: LogFormat
+    cpus: frozenset[int] | None = None  # the CPUs to run on, whatever the starting thread was pinned to
 
 
 class QuietServer(uvicorn.Server):

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import logging
+import os
 import signal
 import socket
 import sys
@@ -29,6 +31,8 @@ from service.logs import setup_logging
 
 __all__ = ["main"]
 
+log = logging.getLogger("service.api.worker")
+
 
 async def serve(fd: int, snapshot_fd: int | None = None) -> int:
     reader, writer = await asyncio.open_unix_connection(sock=socket.socket(fileno=fd))
@@ -40,6 +44,13 @@ async def serve(fd: int, snapshot_fd: int | None = None) -> int:
         raise ConnectionError(f"expected a WorkerConfig first, got {first[0]!r}")
     config: WorkerConfig = first[1]
     setup_logging(config.log_level, config.log_format)
+    if config.cpus:
+        # A restart comes from the daemon's main thread, which may be pinned to the control core's CPU.
+        try:
+            os.sched_setaffinity(0, config.cpus)
+        except OSError as exc:
+            log.warning("REST API stays on CPUs %s, not %s: %s", sorted(os.sched_getaffinity(0)),
+                        sorted(config.cpus), exc)
     if snapshots is not None:
         snapshots.start()
     controller = RemoteController(reader, writer, robot=config.robot, geometry=config.geometry, snapshots=snapshots)

@@ -607,3 +607,41 @@ def test_metrics_over_the_real_http_server(serve: Callable[..., Served], sim: Tc
     assert value["hexapod_link_reconnects_total"] == 0
     assert modes["enabled"] == 1 and sum(modes.values()) == 1
     assert value["hexapod_link_connected"] == 1
+
+
+def _cpus_allowed(task: Path) -> set[int]:
+    """The CPUs a thread or process may run on, from /proc (`Cpus_allowed_list`: "0-1,3")."""
+    line = next(li for li in (task / "status").read_text().splitlines() if li.startswith("Cpus_allowed_list:"))
+    cpus: set[int] = set()
+    for part in line.split(":", 1)[1].strip().split(","):
+        first, _, last = part.partition("-")
+        cpus.update(range(int(first), int(last or first) + 1))
+    return cpus
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs to tell pinned from not")
+def test_core_cpu_pins_the_core_and_the_main_thread_and_nothing_else(
+    serve: Callable[..., Served], sim: TcpSimulator, tmp_path: Path
+) -> None:
+    every = set(os.sched_getaffinity(0))
+    cpu = max(every)
+    config = tmp_path / "pinned.toml"
+    config.write_text(f"[loop]\ncore_cpu = {cpu}\n")
+    d = serve("--config", str(config), link=sim.url)
+    d.ready()
+    tasks = Path(f"/proc/{d.proc.pid}/task")
+    main = tasks / str(d.proc.pid)
+    eventually(lambda: _cpus_allowed(main) == {cpu} or None, 10.0, "the main thread pinned")
+    threads = {int(t.name): _cpus_allowed(t) for t in tasks.iterdir() if t.name != str(d.proc.pid)}
+    assert any(cpus == {cpu} for cpus in threads.values()), threads  # the control core
+    assert any(cpus == every for cpus in threads.values()), threads  # Zenoh's, started before the pinning
+    (worker,) = _children(d.proc.pid)
+    assert _cpus_allowed(Path(f"/proc/{worker}")) == every  # the REST API's process
+    assert d.state()["link"]["connected"] is True
+
+    # A CPU this process may not use (here from the benchmark's override): a warning naming it, and no pinning.
+    bad = serve(link=sim.url, env={"HEXAPOD_CORE_CPU": str(max(every) + 64)})
+    bad.ready()
+    eventually(lambda: "the main thread is not pinned" in bad.stderr() or None, 10.0, "the warning")
+    assert "the control core is not pinned" in bad.stderr()
+    assert _cpus_allowed(Path(f"/proc/{bad.proc.pid}")) == every

@@ -73,6 +73,7 @@ def test_file_values_are_read_and_flags_override_them(tmp_path: Path) -> None:
         ("[loop]\nrate_hz = 'fast'\n", "loop.rate_hz"),
         ("[loop]\nrate_hz = 2000\n", "loop.rate_hz"),  # beyond what the protocol's CONFIG allows
         ("[loop]\nwatchdog_ms = 5\n", "loop.watchdog_ms"),
+        ("[loop]\ncore_cpu = -2\n", "loop.core_cpu"),
         ("[loop]\nrate_hz = 100\nwatchdog_ms = 10\n", "loop"),  # shorter than two periods
         ("[limits]\nlinear_speed_mm_s = -5\n", "limits.linear_speed_mm_s"),
         ("[limits]\nlinear_speed_mm_s = nan\n", "limits.linear_speed_mm_s"),
