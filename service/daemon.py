@@ -250,7 +250,8 @@ class Daemon:
         # The environment variable is the benchmark's override; the configuration is the setting.
         fifo = core_fifo_priority() or cfg.loop.realtime_priority or None
         cpu = core_cpu(cfg.loop.core_cpu)
-        every_cpu = frozenset(os.sched_getaffinity(0))  # for the REST API's process, whoever starts it
+        # For the REST API's process, whichever thread starts it (a restart comes from the pinned main thread).
+        http_cpus = frozenset(os.sched_getaffinity(0)) if cpu is not None else None
         _freeze_heap()
         await controller.start(own_thread=own_thread, fifo_priority=fifo if own_thread else None, cpu=cpu)
         log.info("control core on %s (GIL switch interval %.2f ms); REST API %s",
@@ -262,7 +263,7 @@ class Daemon:
                 self.http = HttpProcess(
                     WorkerConfig(host=cfg.http.host, port=cfg.http.port, token=cfg.http.token or None,
                                  robot=cfg.robot, geometry=controller.geometry, log_level=cfg.log.level,
-                                 log_format=cfg.log.format, cpus=every_cpu),
+                                 log_format=cfg.log.format, cpus=http_cpus),
                     controller, metrics.render_async, snapshots=controller,
                 )
                 await self.http.start()

@@ -44,8 +44,8 @@ async def serve(fd: int, snapshot_fd: int | None = None) -> int:
         raise ConnectionError(f"expected a WorkerConfig first, got {first[0]!r}")
     config: WorkerConfig = first[1]
     setup_logging(config.log_level, config.log_format)
-    if config.cpus:
-        # A restart comes from the daemon's main thread, which may be pinned to the control core's CPU.
+    if config.cpus and os.sched_getaffinity(0) != config.cpus:
+        # A restart comes from the daemon's main thread, pinned to the control core's CPU by loop.core_cpu.
         try:
             os.sched_setaffinity(0, config.cpus)
         except OSError as exc:
