@@ -61,6 +61,7 @@ if sys.path and Path(sys.path[0]).resolve() == ROOT / "bench":
     sys.path.pop(0)
 sys.path.insert(0, str(ROOT))
 
+from service.loopstats import WINDOW_TICKS  # noqa: E402
 from tests.net import free_port  # noqa: E402
 
 HTTP_LOAD_HZ = 200.0
@@ -366,7 +367,9 @@ class Run:
         histogram = self.response_histogram()
         samples = [first]
         t_start = time.monotonic()
-        next_poll = t_start + 1.5
+        # The daemon's statistics cover its last WINDOW_TICKS ticks: a poll before that many have passed would
+        # count ticks from before this window (the previous window's, or the start-up's).
+        next_poll = t_start + max(1.5, WINDOW_TICKS / self.rate)
         goal_rtt: list[float] = []
         refused = faults = 0
         i = 0

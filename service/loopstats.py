@@ -36,6 +36,10 @@ def _pct(values: np.ndarray) -> tuple[float, float, float]:
     return float(p50), float(p99), float(values.max())
 
 
+# Ticks the sliding-window statistics cover (2 s at 1 kHz).
+WINDOW_TICKS = 2000
+
+
 class LoopRecorder:
     """Per-tick timing, summarised into `LoopStats`.
 
@@ -43,7 +47,7 @@ class LoopRecorder:
     host's arrival times as well: the host figure is what USB and the event loop add on top.
     """
 
-    def __init__(self, target_rate: float, window: int = 2000, summary_interval: float = 0.5) -> None:
+    def __init__(self, target_rate: float, window: int = WINDOW_TICKS, summary_interval: float = 0.5) -> None:
         self.target_rate = target_rate
         self.period = 1.0 / target_rate
         self.summary_interval = summary_interval
