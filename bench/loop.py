@@ -5,8 +5,9 @@ Three processes per run, so no GIL is shared between them: the simulated STM32 (
 (`hexapod serve --link socket://... --http ... --zenoh-listen ...`) and, for the loaded half, a load generator
 sending `GET /v1/state` on a fixed schedule. For each loop rate and each control-core layout the daemon runs once:
 an idle window, then a window with the HTTP load; the loaded figures are also given as ratios to the idle ones
-(the baseline measured in the same run). During both windows the robot moves: a goal, wait for arrival, the
-next goal, so every tick runs IK as well as FK, and each goal gives one goal-latency sample.
+(the baseline measured in the same run). During both windows the robot moves: a goal from rest, a second goal
+that replaces it 40 % of the way, wait for arrival, again; so every tick runs IK as well as FK, and each pair gives
+a goal-latency sample of each kind.
 
 Figures:
   - rate: STATE frames handled per second (daemon) and the MCU timer's own rate.
@@ -24,7 +25,8 @@ Figures:
     its /metrics histogram before and after the window), to tell its misses from the simulator's and the wire's.
   - compute per tick (STATE received → snapshot built, FK and IK included).
   - goal latency: POST /v1/goal request → first SETPOINT of the new path (logged by the controller with the planning
-    time it contains), and the HTTP round trip of the POST.
+    time it contains), and the HTTP round trip of the POST. For a goal that replaces a moving one, that SETPOINT
+    comes at the switch the plan chose ahead (the old path runs on until then), reported apart.
 
     python bench/loop.py [--quick] [--seconds S] [--rates 500,1000] [--cores thread+fifo,thread+fifo+inline,...]
 
@@ -73,6 +75,9 @@ GOALS = ({"x": 10.0, "y": 5.0, "z": 155.0, "roll": 2.0, "pitch": -2.0, "yaw": 4.
 BUCKET_LINE = re.compile(r'^hexapod_response_latency_seconds_bucket\{[^}]*le="(?P<le>[^"]+)"[^}]*\} (?P<count>\S+)$',
                          re.MULTILINE)
 GOAL_LINE = re.compile(r"first SETPOINT ([0-9.]+) ms after the request \(planning ([0-9.]+) ms\)")
+REPLACED_LINE = re.compile(r"first SETPOINT ([0-9.]+) ms after the request \(planning [0-9.]+ ms, replacing a moving")
+# Every other goal is sent this far into the one before (a fraction of its duration), replacing it while it moves.
+REPLACE_AT = 0.4
 
 
 # ---------------------------------------------------------------------------------------------- child: simulator
@@ -377,8 +382,11 @@ class Run:
             t0 = time.perf_counter()
             status, body = self.http.call("POST", "/v1/goal", {"pose": GOALS[i % 2]})
             goal_rtt.append(time.perf_counter() - t0)
+            # From rest, then one that replaces it part of the way: a goal latency sample of each kind.
+            replace = i % 2 == 0
             i += 1
-            wait = 0.3 if status != 202 else float(body["duration"]) + 0.1
+            wait = 0.3 if status != 202 else float(body["duration"]) * (REPLACE_AT if replace else 1.0) + 0.1 * (
+                not replace)
             if status != 202:
                 refused += 1
                 if status == 409:  # a fault (the loop fell behind): count it, clear it, carry on
@@ -398,7 +406,9 @@ class Run:
         last = samples[-1]
         with self.log_path.open() as f:
             f.seek(log_pos)
-            goals = [(float(a), float(b)) for a, b in GOAL_LINE.findall(f.read())]
+            text = f.read()
+            goals = [(float(a), float(b)) for a, b in GOAL_LINE.findall(text)]
+            replaced = [float(a) for a in REPLACED_LINE.findall(text)]
         out: dict[str, Any] = {
             "rate_hz": statistics.median(s["rate_hz"] for s in samples[1:]),
             "ticks": last["ticks"] - first["ticks"],
@@ -428,6 +438,8 @@ class Run:
             "goal_max": max((g for g, _ in goals), default=math.nan),
             "goal_noplan_p50": pct([g - p for g, p in goals], 50),
             "goal_noplan_max": max((g - p for g, p in goals), default=math.nan),
+            "replaced_p50": pct(replaced, 50),
+            "replaced_max": max(replaced, default=math.nan),
         }
         if loader is not None:
             stdout, _ = loader.communicate(timeout=seconds + 30)
@@ -464,6 +476,8 @@ ROWS = (
     ("goal→1st SETPOINT max (ms)", "goal_max", ".2f"),
     ("  without planning p50 (ms)", "goal_noplan_p50", ".2f"),
     ("  without planning max (ms)", "goal_noplan_max", ".2f"),
+    ("  replacing a moving goal p50 (ms)", "replaced_p50", ".2f"),
+    ("  replacing a moving goal max (ms)", "replaced_max", ".2f"),
     ("POST /v1/goal round trip p50 (ms)", "goal_rtt_p50", ".2f"),
 )
 RATIO_KEYS = {"lat_p50", "lat_p99", "lat_max", "rtt_p50", "rtt_p99", "rtt_max", "cmp_p50", "cmp_p99"}

@@ -13,6 +13,7 @@ any loop: they hop over with `run_coroutine_threadsafe`. Listeners are then call
 from __future__ import annotations
 
 import asyncio
+import collections
 import concurrent.futures
 import contextlib
 import functools
@@ -114,6 +115,9 @@ class ControllerSettings:
 # A SETPOINT prepared for MCU time t serves a STATE stamped within this of t (an MCU clock a microsecond or two off
 # its nominal period); sampling the path that far off moves the command by nanometres.
 _SAME_TICK_S = 10e-6
+_SWITCH_LEAD_FIRST_S = 0.02
+_SWITCH_LEAD_MIN_PERIODS = 2
+_SWITCH_LEAD_MAX_S = 0.25
 
 
 @dataclass(slots=True)
@@ -189,9 +193,12 @@ def pin_thread(cpu: int, what: str) -> bool:
     return True
 
 
-def _normal_priority() -> None:
+def _like_the_process(cpus: frozenset[int]) -> None:
+    """A worker thread's initializer: normal scheduling on `cpus`, whatever the core's thread that starts it has."""
     with contextlib.suppress(OSError):
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    with contextlib.suppress(OSError):
+        os.sched_setaffinity(0, cpus)
 
 
 class HandshakeError(ConnectionError):
@@ -264,6 +271,11 @@ class Controller:
         self._goal: tuple[str, Pose] | None = None
         self._pending: tuple[Trajectory, float] | None = None  # (trajectory, MCU time it takes over)
         self._plan_time = 0.01
+        # How far past the basis tick a replacement switches: at first 20 ms, then a period more than the oldest
+        # of the last few plans at their install (MCU time from the tick planned from to the install), so that a
+        # plan is installed before its switch (else it is planned again) without every replacement waiting 20 ms.
+        self._switch_lead = _SWITCH_LEAD_FIRST_S
+        self._plan_ages: collections.deque[float] = collections.deque(maxlen=8)
         # (trajectory, perf_counter of the request, planning seconds) until its first SETPOINT is written
         self._goal_timing: tuple[Trajectory, float, float] | None = None
         self.last_goal_latency: tuple[float, float] | None = None  # (request → first SETPOINT, planning), s
@@ -295,6 +307,7 @@ class Controller:
             self._supervisor = asyncio.create_task(self._supervise(), name=f"hexapod-{self.robot}-link")
             return
         started = threading.Event()
+        every_cpu = frozenset(os.sched_getaffinity(0))
 
         def run() -> None:
             if cpu is not None:
@@ -307,12 +320,14 @@ class Controller:
                                 fifo_priority, exc)
             loop = asyncio.new_event_loop()
             asyncio.set_event_loop(loop)
-            if fifo_priority is not None:
-                # Threads inherit their creator's policy: without this, the executor that plans goals (and opens
-                # serial ports) would run at real-time priority too, and a long plan could starve everything else.
+            if fifo_priority is not None or cpu is not None:
+                # Threads inherit their creator's policy and CPUs: without this, the executor that plans goals (and
+                # opens serial ports) would run at real-time priority too, where a long plan could starve everything
+                # else, and on the core's one CPU, where it would wait for the core and the main thread.
                 loop.set_default_executor(
                     concurrent.futures.ThreadPoolExecutor(
-                        max_workers=2, thread_name_prefix=f"hexapod-{self.robot}-worker", initializer=_normal_priority
+                        max_workers=2, thread_name_prefix=f"hexapod-{self.robot}-worker",
+                        initializer=functools.partial(_like_the_process, every_cpu),
                     )
                 )
             self._loop = loop
@@ -575,8 +590,8 @@ class Controller:
                 and (basis.trajectory is not None or self._cmd_pose is basis.cmd_pose))
 
     def _plan_goal(self, basis: _Basis, pose: Pose, duration: float | None, relative: bool) -> _Planned | None:
-        """Plan `pose` from `basis`, on any thread: of the core's changing state it reads only `basis` and the last
-        planning time (a float, for the switch's lead). None when the basis is not enabled."""
+        """Plan `pose` from `basis`, on any thread: of the core's changing state it reads only `basis` and the
+        switch's lead (a float). None when the basis is not enabled."""
         if basis.mode not in (Mode.ENABLED, Mode.MOVING) or basis.cmd_pose is None:
             return None
         old = basis.trajectory
@@ -584,7 +599,7 @@ class Controller:
         if old is None:
             switch_at, start_pose, start_twist = None, basis.cmd_pose, Twist.zero()
         else:
-            switch_at = basis.cmd_time + max(0.02, 3.0 * self._plan_time)
+            switch_at = basis.cmd_time + self._switch_lead
             sample = old.sample(switch_at - basis.traj_t0)
             start_pose, start_twist = sample.pose, sample.twist
         base = basis.goal[1] if basis.goal else basis.cmd_pose
@@ -599,10 +614,15 @@ class Controller:
 
     def _usable(self, planned: _Planned) -> bool:
         """Whether `planned` may be installed now: made from the current command state, its switch still ahead.
-        Records its planning time either way (the lead of the next switch)."""
+        Records its planning time and its age either way (for the lead of the next switch)."""
         self._plan_time = planned.seconds
-        return self._still(planned.basis) and not (
-            planned.switch_at is not None and self._cmd_time >= planned.switch_at)
+        self._plan_ages.append(self._cmd_time - planned.basis.cmd_time)
+        late = planned.switch_at is not None and self._cmd_time >= planned.switch_at
+        lead = max(max(self._plan_ages) + self.period, _SWITCH_LEAD_MIN_PERIODS * self.period)
+        if late:
+            lead = max(lead, 2.0 * self._switch_lead)  # it will be planned again: give that plan more time
+        self._switch_lead = min(lead, _SWITCH_LEAD_MAX_S)  # bounded, should the MCU's clock ever jump
+        return self._still(planned.basis) and not late
 
     async def _submit_goal(
         self, pose: Pose, duration: float | None, relative: bool, requested: float, planned: _Planned | None
@@ -996,9 +1016,11 @@ class Controller:
         if timing is not None and sent is not None and trajectory is timing[0]:
             self._goal_timing = None
             self.last_goal_latency = (sent - timing[1], timing[2])
-            # The benchmark reads this line: goal latency is request → first SETPOINT of the new path.
-            log.info("goal: first SETPOINT %.2f ms after the request (planning %.2f ms)",
-                     self.last_goal_latency[0] * 1e3, timing[2] * 1e3)
+            # The benchmark reads this line: goal latency is request → first SETPOINT of the new path; for a goal
+            # that replaced a moving one, that SETPOINT comes at the switch planned ahead.
+            log.info("goal: first SETPOINT %.2f ms after the request (planning %.2f ms%s)",
+                     self.last_goal_latency[0] * 1e3, timing[2] * 1e3,
+                     ", replacing a moving goal" if cmd.took_pending else "")
         return sent
 
     def _measure(self, state: State) -> None:

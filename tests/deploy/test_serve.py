@@ -633,7 +633,8 @@ def test_core_cpu_pins_the_core_and_the_main_thread_and_nothing_else(
     main = tasks / str(d.proc.pid)
     eventually(lambda: _cpus_allowed(main) == {cpu} or None, 10.0, "the main thread pinned")
     threads = {int(t.name): _cpus_allowed(t) for t in tasks.iterdir() if t.name != str(d.proc.pid)}
-    assert any(cpus == {cpu} for cpus in threads.values()), threads  # the control core
+    # The control core alone: the worker threads it starts (to open the link, to plan) get every CPU back.
+    assert sum(cpus == {cpu} for cpus in threads.values()) == 1, threads
     assert any(cpus == every for cpus in threads.values()), threads  # Zenoh's, started before the pinning
     (worker,) = _children(d.proc.pid)
     assert _cpus_allowed(Path(f"/proc/{worker}")) == every  # the REST API's process

@@ -160,6 +160,29 @@ async def test_a_goal_from_rest_leaves_without_waiting_for_the_next_state(contro
     assert steps[0] > 0 and steps[0] < steps[1] < steps[2], steps  # from rest, accelerating
 
 
+async def test_a_replacement_switches_a_little_after_the_oldest_recent_plan_arrived(controller: Controller) -> None:
+    period = 1.0 / SETTINGS.rate_hz
+    await controller.enable()
+    assert controller._switch_lead == pytest.approx(0.02)  # nothing measured yet: the cautious first lead
+    await controller.submit_goal(Pose.from_xyzrpy(0.008, 0.0, 0.150, 0.0, 0.0, 0.0))
+    # From the age of that plan at its install (MCU time since the tick it was planned from).
+    ages = list(controller._plan_ages)
+    assert len(ages) == 1 and ages[0] >= 0
+    assert controller._switch_lead == pytest.approx(max(ages[0] + period, 2 * period))
+
+    # A replacement while moving switches that far past the tick it was planned from.
+    await asyncio.sleep(0.1)
+    lead = controller._switch_lead
+    basis = controller._basis_now()
+    planned = controller._plan_goal(basis, Pose.from_xyzrpy(-0.004, 0.0, 0.150, 0.0, 0.0, 0.0), None, False)
+    assert planned is not None and planned.switch_at == pytest.approx(basis.cmd_time + lead)
+    # Installed too late (the old path already passed the switch): refused for a new plan, whose lead doubles.
+    await wait_until(lambda: controller._cmd_time >= planned.switch_at, what="the switch time passing")
+    assert not controller._usable(planned)
+    assert controller._switch_lead >= 2 * lead
+    await wait_until(lambda: controller.mode is Mode.ENABLED, what="goal reached")
+
+
 async def test_goal_refused_when_not_enabled(controller: Controller) -> None:
     with pytest.raises(NotEnabled, match="not enabled"):
         await controller.submit_goal(GEOMETRY.home)
