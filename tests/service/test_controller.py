@@ -14,7 +14,7 @@ from collections.abc import AsyncIterator, Callable
 import numpy as np
 import pytest
 
-from kinematics import Geometry, Pose
+from kinematics import Geometry, Pose, inverse
 from protocol import Setpoint
 from service.calibration import Calibration
 from service.controller import Controller, ControllerSettings
@@ -147,6 +147,8 @@ async def test_a_goal_from_rest_leaves_without_waiting_for_the_next_state(contro
     hold = controller._cmd_angles.copy()
     await wait_until(lambda: len(written) >= 2, what="the hold answered")
     await controller.submit_goal(Pose.from_xyzrpy(0.006, 0.0, 0.150, 0.0, 0.0, math.radians(2)))
+    trajectory, t0 = controller._trajectory, controller._traj_t0
+    assert trajectory is not None
     await wait_until(lambda: len(written) > 20 and written[-1][0] > accepted_at[0] + 0.02, what="ticks on the path")
 
     moving = [(t, angles) for t, angles in written if not np.array_equal(angles, hold)]
@@ -154,17 +156,21 @@ async def test_a_goal_from_rest_leaves_without_waiting_for_the_next_state(contro
     # applies the newest SETPOINT at its next tick, so the path leaves a tick earlier than the next answer would.
     assert moving[0][0] == accepted_at[0]
     assert [np.array_equal(angles, hold) for t, angles in written if t == accepted_at[0]] == [True, False]
-    # It is the path's first step, and the answers to the next STATEs carry on from it: no step repeated.
-    assert [t for t, _ in moving[:4]] == sorted({t for t, _ in moving[:4]})
-    steps = [float(np.max(np.abs(b - a))) for a, b in itertools.pairwise([hold, *(a for _, a in moving[:4])])]
-    assert steps[0] > 0 and steps[0] < steps[1] < steps[2], steps  # from rest, accelerating
+    # It is the path's first step (the path starts a tick back), and the answers to the next STATEs carry on
+    # along the path from it, one MCU time each: no step repeated.
+    assert 0 < accepted_at[0] - t0 < 2.0 / SETTINGS.rate_hz  # the MCU's last period
+    times = [t for t, _ in moving[:4]]
+    assert times == sorted(set(times))
+    for t, angles in moving[:4]:
+        expected = inverse(GEOMETRY, trajectory.sample(t - t0).pose).drive_angles
+        assert np.allclose(angles, expected, atol=1e-6), (t - t0, angles, expected)
 
 
 async def test_a_replacement_switches_a_little_after_the_oldest_recent_plan_arrived(controller: Controller) -> None:
     period = 1.0 / SETTINGS.rate_hz
     await controller.enable()
     assert controller._switch_lead == pytest.approx(0.02)  # nothing measured yet: the cautious first lead
-    await controller.submit_goal(Pose.from_xyzrpy(0.008, 0.0, 0.150, 0.0, 0.0, 0.0))
+    await controller.submit_goal(Pose.from_xyzrpy(0.020, 0.0, 0.150, 0.0, 0.0, 0.0))  # ~0.45 s long
     # From the age of that plan at its install (MCU time since the tick it was planned from).
     ages = list(controller._plan_ages)
     assert len(ages) == 1 and ages[0] >= 0
@@ -174,6 +180,7 @@ async def test_a_replacement_switches_a_little_after_the_oldest_recent_plan_arri
     await asyncio.sleep(0.1)
     lead = controller._switch_lead
     basis = controller._basis_now()
+    assert basis.trajectory is not None  # still moving
     planned = controller._plan_goal(basis, Pose.from_xyzrpy(-0.004, 0.0, 0.150, 0.0, 0.0, 0.0), None, False)
     assert planned is not None and planned.switch_at == pytest.approx(basis.cmd_time + lead)
     # Installed too late (the old path already passed the switch): refused for a new plan, whose lead doubles.
