@@ -7,7 +7,8 @@ timer sits at the sampling point, so asyncio's ~1 ms timer granularity never sho
 All state is touched on one event loop: the caller's (`start()`), or with `start(own_thread=True)` a loop of the core's
 own, on a thread of its own, so that the HTTP server's work and its share of the GIL do not sit between a STATE and
 its SETPOINT (docs/performance.md, "Control loop", has the measurements). The public coroutines may be awaited from
-any loop: they hop over with `run_coroutine_threadsafe`. Listeners are then called on the core's thread.
+any loop: they hop over with `run_coroutine_threadsafe` (a goal planned on the caller's thread, with a callback that
+installs it). Listeners are then called on the core's thread.
 """
 
 from __future__ import annotations
