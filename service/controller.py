@@ -271,7 +271,6 @@ class Controller:
         self._traj_t0 = 0.0
         self._goal: tuple[str, Pose] | None = None
         self._pending: tuple[Trajectory, float] | None = None  # (trajectory, MCU time it takes over)
-        self._plan_time = 0.01
         # How far past the basis tick a replacement switches: at first 20 ms, then a period more than the oldest
         # of the last few plans at their install (MCU time from the tick planned from to the install), so that a
         # plan is installed before its switch (else it is planned again) without every replacement waiting 20 ms.
@@ -441,7 +440,7 @@ class Controller:
             return await self._hand_over(planned, pose, duration, relative, requested)
 
         async def go() -> GoalAccepted:
-            return await self._submit_goal(pose, duration, relative, requested, planned)
+            return await self._submit_goal(pose, duration, relative, requested, None)
 
         return await self._on_core(go)
 
@@ -615,8 +614,7 @@ class Controller:
 
     def _usable(self, planned: _Planned) -> bool:
         """Whether `planned` may be installed now: made from the current command state, its switch still ahead.
-        Records its planning time and its age either way (for the lead of the next switch)."""
-        self._plan_time = planned.seconds
+        Records its age either way (for the lead of the next switch)."""
         self._plan_ages.append(self._cmd_time - planned.basis.cmd_time)
         late = planned.switch_at is not None and self._cmd_time >= planned.switch_at
         lead = max(max(self._plan_ages) + self.period, _SWITCH_LEAD_MIN_PERIODS * self.period)
@@ -677,7 +675,7 @@ class Controller:
         else:
             self._pending = (trajectory, switch_at)
         self._goal = (goal_id, target)
-        self._goal_timing = (trajectory, requested, self._plan_time)
+        self._goal_timing = (trajectory, requested, planned.seconds)
         self._emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=trajectory.duration)
         self._set_mode(Mode.MOVING, f"goal {goal_id}")
         if first is not None:
