@@ -66,7 +66,7 @@ def _compile(signature: Any, *, nogil: bool = False) -> Callable[[_F], _F]:
     """
 
     def decorate(function: _F) -> _F:
-        options: dict[str, Any] = {"error_model": "numpy", "nogil": True} if nogil else {"error_model": "numpy"}
+        options: dict[str, Any] = {"error_model": "numpy", "nogil": nogil}
         try:
             compiled = numba.njit(signature, cache=True, **options)(function)
         except RuntimeError:  # numba has nowhere to write its cache: compile in this process only

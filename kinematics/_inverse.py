@@ -167,12 +167,17 @@ def inverse_batch(geometry: Geometry, xyzrpy: Any) -> tuple[FloatArray, BoolArra
 
 def checked_poses(xyzrpy: Any) -> FloatArray:
     """``xyzrpy`` as a float array of shape (N, 6), finite; PoseError otherwise."""
-    poses = np.asarray(xyzrpy, dtype=np.float64)
-    if poses.ndim != 2 or poses.shape[1] != 6:
-        raise PoseError(f"xyzrpy must have shape (N, 6), got {poses.shape}")
-    if not np.all(np.isfinite(poses)):
-        raise PoseError("xyzrpy must be finite")
-    return poses
+    return checked_rows(xyzrpy, "xyzrpy", 6)
+
+
+def checked_rows(values: Any, name: str, width: int) -> FloatArray:
+    """``values`` as a float array of shape (N, width), finite; PoseError naming ``name`` otherwise."""
+    array = np.asarray(values, dtype=np.float64)
+    if array.ndim != 2 or array.shape[1] != width:
+        raise PoseError(f"{name} must have shape (N, {width}), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise PoseError(f"{name} must be finite")
+    return array
 
 
 def _inverse_batch(

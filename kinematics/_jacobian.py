@@ -9,7 +9,7 @@ import numpy as np
 from ._compiled import certify_solve, displaced_batch_solve, jacobians_solve, kernel_input
 from ._errors import PoseError
 from ._geometry import ARMS, Geometry
-from ._inverse import _inverse_batch, checked_poses, inverse, inverse_batch
+from ._inverse import _inverse_batch, checked_poses, checked_rows, inverse, inverse_batch
 from ._pose import Pose
 from ._types import BoolArray, FloatArray
 
@@ -234,14 +234,8 @@ def inverse_displaced_conditioned(
     PoseError
         If ``translations`` or ``rotvecs`` is not (N, 3) and finite, or their lengths differ.
     """
-    moves = []
-    for name, values in (("translations", translations), ("rotvecs", rotvecs)):
-        array = np.asarray(values, dtype=np.float64)
-        if array.ndim != 2 or array.shape[1] != 3:
-            raise PoseError(f"{name} must have shape (N, 3), got {array.shape}")
-        if not np.all(np.isfinite(array)):
-            raise PoseError(f"{name} must be finite")
-        moves.append(kernel_input(array))
+    moves = [kernel_input(checked_rows(values, name, 3))
+             for name, values in (("translations", translations), ("rotvecs", rotvecs))]
     if len(moves[0]) != len(moves[1]):
         raise PoseError(f"translations and rotvecs differ in length: {len(moves[0])} and {len(moves[1])}")
     count = len(moves[0])
