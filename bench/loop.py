@@ -55,6 +55,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from prometheus_client.parser import text_string_to_metric_families
 
 ROOT = Path(__file__).resolve().parent.parent
 # The checkout first on sys.path, for tests.net (shared with the test suite); bench/ off it, where
@@ -72,8 +73,6 @@ LOAD_THREADS = 4
 # Two goals the default robot reaches easily; alternating between them keeps it moving.
 GOALS = ({"x": 10.0, "y": 5.0, "z": 155.0, "roll": 2.0, "pitch": -2.0, "yaw": 4.0},
          {"x": -10.0, "y": -5.0, "z": 150.0, "roll": -2.0, "pitch": 2.0, "yaw": -4.0})
-BUCKET_LINE = re.compile(r'^hexapod_response_latency_seconds_bucket\{[^}]*le="(?P<le>[^"]+)"[^}]*\} (?P<count>\S+)$',
-                         re.MULTILINE)
 GOAL_LINE = re.compile(r"first SETPOINT ([0-9.]+) ms after the request \(planning ([0-9.]+) ms\)")
 REPLACED_LINE = re.compile(r"first SETPOINT ([0-9.]+) ms after the request \(planning [0-9.]+ ms, replacing a moving")
 # Every other goal is sent this far into the one before (a fraction of its duration), replacing it while it moves.
@@ -347,12 +346,9 @@ class Run:
         """The daemon's cumulative response-latency histogram from /metrics: upper bound (s) → count."""
         self.http.conn.request("GET", "/metrics")
         resp = self.http.conn.getresponse()
-        text = resp.read().decode()
-        buckets = {}
-        for match in BUCKET_LINE.finditer(text):
-            bound = math.inf if match["le"] == "+Inf" else float(match["le"])
-            buckets[bound] = float(match["count"])
-        return buckets
+        return {float(sample.labels["le"]): sample.value  # float("+Inf") is inf
+                for family in text_string_to_metric_families(resp.read().decode())
+                for sample in family.samples if sample.name == "hexapod_response_latency_seconds_bucket"}
 
     def late_answers(self, before: dict[float, float], after: dict[float, float], limit: float) -> int:
         """Answers in the window later than `limit` s (the largest bucket bound not above it), from two scrapes."""
@@ -385,8 +381,11 @@ class Run:
             # From rest, then one that replaces it part of the way: a goal latency sample of each kind.
             replace = i % 2 == 0
             i += 1
-            wait = 0.3 if status != 202 else float(body["duration"]) * (REPLACE_AT if replace else 1.0) + 0.1 * (
-                not replace)
+            if status != 202:
+                wait = 0.3
+            else:
+                duration = float(body["duration"])
+                wait = duration * REPLACE_AT if replace else duration + 0.1
             if status != 202:
                 refused += 1
                 if status == 409:  # a fault (the loop fell behind): count it, clear it, carry on
