@@ -6,8 +6,15 @@ single-frame functions (:func:`protocol.decode_frame`, :meth:`Message.unpack`) a
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # _messages imports this module: the reason's type is only needed by the checker
+    from protocol._messages import NakReason
+
 __all__ = [
     "CRCError",
+    "ChannelMismatch",
+    "ConfigRefused",
     "EncodeError",
     "FramingError",
     "LocalProtocolError",
@@ -104,12 +111,46 @@ class PayloadError(RemoteProtocolError):
 
 
 class VersionMismatch(ProtocolError):
-    """Host and MCU speak different protocol major versions and must not run together."""
+    """Host and MCU speak different protocol major versions and must not run together.
 
-    def __init__(self, local: tuple[int, int], remote: tuple[int, int]) -> None:
+    ``remote`` is None when the MCU refused our HELLO (NAK VERSION_MISMATCH) without saying its version.
+    """
+
+    def __init__(self, local: tuple[int, int], remote: tuple[int, int] | None) -> None:
         self.local = local
         self.remote = remote
+        if remote is None:
+            super().__init__(
+                f"protocol version mismatch: this host speaks {local[0]}.{local[1]} and the MCU refused it "
+                "(NAK VERSION_MISMATCH) without saying its own version; the major versions must be equal"
+            )
+        else:
+            super().__init__(
+                f"protocol version mismatch: this host speaks {local[0]}.{local[1]}, "
+                f"the MCU speaks {remote[0]}.{remote[1]}; the major versions must be equal"
+            )
+
+
+class ChannelMismatch(RemoteProtocolError):
+    """The MCU's HELLO reply reports another number of drives than this host controls."""
+
+    def __init__(self, expected: int, received: int) -> None:
+        self.expected = expected
+        self.received = received
+        super().__init__(f"the MCU drives {received} channels, this host controls {expected}")
+
+
+class ConfigRefused(RemoteProtocolError):
+    """The MCU NAKed the CONFIG that was to start the session; the message names the values and the reason."""
+
+    def __init__(self, rate_hz: int, watchdog_ms: int, reason: NakReason) -> None:
+        self.rate_hz = rate_hz
+        self.watchdog_ms = watchdog_ms
+        self.reason = reason
+        hint = ""
+        if reason.name == "OUT_OF_RANGE":
+            # The ranges of docs/protocol.md section 3, so the operator sees which rule the pair broke.
+            hint = " (1 <= rate_hz <= the MCU's maximum, 10 <= watchdog_ms <= 10000, watchdog_ms * rate_hz >= 2000)"
         super().__init__(
-            f"protocol version mismatch: this host speaks {local[0]}.{local[1]}, "
-            f"the MCU speaks {remote[0]}.{remote[1]}; the major versions must be equal"
+            f"the MCU refused CONFIG rate_hz={rate_hz} watchdog_ms={watchdog_ms}: NAK {reason.name}{hint}"
         )

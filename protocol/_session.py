@@ -1,0 +1,388 @@
+"""The host side of the wire protocol as a state machine with no I/O, like h11's ``Connection``.
+
+:class:`HostSession` turns calls into bytes to write (:meth:`~HostSession.hello`, :meth:`~HostSession.configure`,
+:meth:`~HostSession.send`) and bytes read into events (:meth:`~HostSession.receive`). It owns the host's rules of
+docs/protocol.md ("Host session"): the handshake, the frame sequence numbers, the MCU clock unwrapped to a 64-bit
+timeline that never goes back, stale STATE dropped, NAKs matched to what they refused, MCU resets noticed.
+"""
+
+from __future__ import annotations
+
+import enum
+from collections import deque
+from dataclasses import dataclass
+from typing import TypeAlias
+
+from protocol._codec import codec as make_codec
+from protocol._errors import ChannelMismatch, ConfigRefused, LocalProtocolError, ProtocolError, VersionMismatch
+from protocol._handshake import check_hello_reply
+from protocol._messages import PROTOCOL_VERSION, Config, Frame, Hello, HelloReply, Message, Nak, NakReason, State
+
+__all__ = [
+    "HandshakeFailed", "HostSession", "McuReset", "Prepared", "Refused", "SessionEvent", "SessionState",
+    "SessionStats", "StateReceived", "Synced",
+]
+
+_CLOCK_MOD = 1 << 32  # STATE.mcu_time_us is a u32
+_HALF_CLOCK = 1 << 31  # a delta this large or larger is the clock going back, not 36 minutes passing
+_SEQ_MOD = 1 << 16
+_MCU_TO_HOST = 0x08  # bit 3 of the message code (docs/protocol.md section 3)
+
+
+class SessionState(enum.Enum):
+    """Where the host is in the session with the MCU.
+
+    IDLE: no session (before the first hello(), or after the MCU reset). AWAITING_REPLY: HELLO sent.
+    SYNCED: a compatible HELLO reply arrived, the caller sends CONFIG. AWAITING_STATE: CONFIG sent, no STATE
+    yet. RUNNING: STATE flows. FAILED: the handshake failed (HandshakeFailed); only hello() leaves it.
+    """
+
+    IDLE = "idle"
+    AWAITING_REPLY = "awaiting_reply"
+    SYNCED = "synced"
+    AWAITING_STATE = "awaiting_state"
+    RUNNING = "running"
+    FAILED = "failed"
+
+
+@dataclass(frozen=True, slots=True)
+class Synced:
+    """A compatible HELLO reply arrived: the caller now calls :meth:`HostSession.configure`."""
+
+    reply: HelloReply
+
+
+@dataclass(frozen=True, slots=True)
+class HandshakeFailed:
+    """The MCU cannot run with us (VersionMismatch, ChannelMismatch, ConfigRefused); the session is FAILED."""
+
+    error: ProtocolError
+
+
+@dataclass(frozen=True, slots=True)
+class StateReceived:
+    """An accepted STATE.
+
+    ``time_us`` is the MCU clock on the host's unwrapped timeline (never goes back, even across MCU resets);
+    ``step_us`` its advance since the previous accepted STATE (0 for the very first); ``seq`` the frame's
+    sequence number; ``first`` whether this is the first STATE since :meth:`HostSession.configure`.
+    """
+
+    state: State
+    time_us: int
+    step_us: int
+    seq: int
+    first: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Refused:
+    """A NAK, with the message it refused and that message's tag (both None if it is no longer remembered)."""
+
+    nak: Nak
+    message: Message | None
+    tag: object
+
+
+@dataclass(frozen=True, slots=True)
+class McuReset:
+    """The MCU answered HELLO_REQUIRED mid-session: it was reset. The session is IDLE; call hello() again."""
+
+    reason: str
+
+
+SessionEvent: TypeAlias = Synced | HandshakeFailed | StateReceived | Refused | McuReset
+"""Anything :meth:`HostSession.receive` reports."""
+
+
+@dataclass(frozen=True, slots=True)
+class SessionStats:
+    """Counters since the session was created (a snapshot).
+
+    ``frames_rx``: frames decoded, whatever became of them; ``frames_tx``: frames returned for sending;
+    ``stale_frames``: STATEs dropped as not after the previous one (duplicate, replay, reorder);
+    ``ignored_frames``: frames meaning nothing in the session's state (an old session's STATE, a duplicate
+    reply, a host → MCU type); ``naks``: NAKs reported as Refused; ``resets``: McuReset events. From the
+    decoder: ``crc_errors``, ``framing_errors``, ``dropped_bytes``, and ``decode_errors``, every frame it
+    rejected whatever the cause (CRC, framing, oversize, unknown type, bad payload).
+    """
+
+    frames_rx: int
+    frames_tx: int
+    stale_frames: int
+    ignored_frames: int
+    naks: int
+    resets: int
+    crc_errors: int
+    framing_errors: int
+    dropped_bytes: int
+    decode_errors: int
+
+
+@dataclass(frozen=True, slots=True)
+class Prepared:
+    """A frame encoded ahead by :meth:`HostSession.prepare`, not yet sent: give it to :meth:`HostSession.commit`."""
+
+    message: Message
+    tag: object
+    seq: int
+    data: bytes
+    frames_tx: int  # frames the session had sent when this was encoded: any sent since make ``seq`` stale
+
+
+@dataclass(frozen=True, slots=True)
+class _Sent:
+    seq: int
+    type_code: int
+    message: Message
+    tag: object
+
+
+class HostSession:
+    """The host end of one link to the MCU, sans-IO: bytes in, events out; calls in, bytes out.
+
+    Args:
+        codec: wire mode, ``"binary"`` or ``"text"`` (:func:`protocol.codec`).
+        version: the protocol version this host speaks (sent in HELLO, compared with the reply).
+        channels: the number of drives the MCU must report.
+        history: how many sent frames are remembered to match NAKs to (a ring; at least 1).
+
+    Raises:
+        UnknownCodecError: ``codec`` is not a wire mode.
+        ValueError: ``history`` below 1 or above 65536 (beyond that, sequence numbers would repeat in it).
+    """
+
+    def __init__(
+        self, codec: str = "binary", *, version: tuple[int, int] = PROTOCOL_VERSION, channels: int = 6,
+        history: int = 256,
+    ) -> None:
+        if not 1 <= history <= _SEQ_MOD:
+            raise ValueError(f"history must be in 1..{_SEQ_MOD}, got {history}")
+        self._decoder, self._encoder = make_codec(codec)
+        self._version = (int(version[0]), int(version[1]))
+        self._channels = channels
+        self._history: deque[_Sent] = deque(maxlen=history)
+        self._state = SessionState.IDLE
+        self.reply: HelloReply | None = None  # of the current session: None until Synced, after a reset or hello()
+        self.rate_hz: int | None = None  # of the last CONFIG sent
+        self.time_us: int | None = None  # timeline value of the latest accepted STATE
+        self.last_seq: int | None = None  # of the last frame sent
+        self._next_seq = 0
+        self._last_raw: int | None = None
+        self._frames_rx = self._frames_tx = self._stale = self._ignored = self._naks = self._resets = 0
+
+    @property
+    def state(self) -> SessionState:
+        """Where the session is."""
+        return self._state
+
+    @property
+    def stats(self) -> SessionStats:
+        """A snapshot of the session's and its decoder's counters."""
+        d = self._decoder.stats
+        return SessionStats(
+            self._frames_rx, self._frames_tx, self._stale, self._ignored, self._naks, self._resets,
+            d.crc_errors, d.framing_errors, d.dropped_bytes, d.errors,
+        )
+
+    # --- calls: what to send ---------------------------------------------------------------------------
+
+    def hello(self) -> bytes:
+        """(Re)start the handshake, from any state.
+
+        The decoder keeps its bytes (frames may be in flight); frames of the old session that arrive before
+        the reply are ignored.
+
+        Returns:
+            The HELLO frame to write. The state is then AWAITING_REPLY.
+        """
+        hello = Hello(*self._version)
+        data = self._emit(hello, None, self._encoder.encode(hello, self._next_seq))
+        self._state = SessionState.AWAITING_REPLY
+        self.reply = None
+        return data
+
+    def configure(self, rate_hz: int, watchdog_ms: int) -> bytes:
+        """Send CONFIG: STATE at ``rate_hz``, watchdog ``watchdog_ms``. Once synced; then AWAITING_STATE.
+
+        Args:
+            rate_hz: the STATE rate the MCU is to run at.
+            watchdog_ms: the MCU's watchdog timeout.
+
+        Returns:
+            The CONFIG frame to write.
+
+        Raises:
+            LocalProtocolError: no compatible HELLO reply in this session yet.
+            EncodeError: a value does not fit its u16 field.
+        """
+        return self.send(Config(rate_hz, watchdog_ms))
+
+    def send(self, message: Message, tag: object = None) -> bytes:
+        """Encode a host → MCU message with the next sequence number and remember it for NAK matching.
+
+        Args:
+            message: CONFIG (as :meth:`configure`), ENABLE, DISABLE, SETPOINT or CLEAR_FAULT.
+            tag: anything; a Refused event for this frame carries it back.
+
+        Returns:
+            The frame to write.
+
+        Raises:
+            LocalProtocolError: HELLO (use :meth:`hello`), an MCU → host message, or no HELLO reply yet.
+            EncodeError: a field does not fit its wire layout.
+        """
+        self._check_sendable(message)
+        return self._emit(message, tag, self._encoder.encode(message, self._next_seq))
+
+    def prepare(self, message: Message, tag: object = None) -> Prepared:
+        """Encode ``message`` with the sequence number the next send would use, without sending it.
+
+        The control loop encodes the next tick's SETPOINT between ticks, so :meth:`commit` costs nothing.
+
+        Raises:
+            LocalProtocolError, EncodeError: as :meth:`send`.
+        """
+        self._check_sendable(message)
+        return Prepared(message, tag, self._next_seq, self._encoder.encode(message, self._next_seq), self._frames_tx)
+
+    def commit(self, prepared: Prepared) -> bytes:
+        """Send a prepared frame: its bytes if no frame was sent since, else re-encoded with the current seq.
+
+        Returns:
+            The frame to write (recorded like :meth:`send`).
+
+        Raises:
+            LocalProtocolError: the session can no longer send it (e.g. the MCU reset since).
+        """
+        self._check_sendable(prepared.message)
+        data = prepared.data
+        if prepared.frames_tx != self._frames_tx or prepared.seq != self._next_seq:
+            data = self._encoder.encode(prepared.message, self._next_seq)
+        return self._emit(prepared.message, prepared.tag, data)
+
+    def _check_sendable(self, message: Message) -> None:
+        if isinstance(message, Hello):
+            raise LocalProtocolError("HELLO starts a session: call hello(), not send()")
+        if message.TYPE & _MCU_TO_HOST:
+            raise LocalProtocolError(f"{type(message).__name__} flows MCU → host; the host cannot send it")
+        if self._state not in (SessionState.SYNCED, SessionState.AWAITING_STATE, SessionState.RUNNING):
+            raise LocalProtocolError(
+                f"cannot send {type(message).__name__} in state {self._state.name}: no HELLO reply in this session"
+            )
+
+    def _emit(self, message: Message, tag: object, data: bytes) -> bytes:
+        """Commit a frame encoded with ``_next_seq``: count it, remember it, apply its effect on the state."""
+        seq = self._next_seq
+        self._history.append(_Sent(seq, message.TYPE, message, tag))
+        self.last_seq = seq
+        self._next_seq = (seq + 1) % _SEQ_MOD
+        self._frames_tx += 1
+        if isinstance(message, Config):
+            self.rate_hz = message.rate_hz
+            if self._state is SessionState.SYNCED:
+                self._state = SessionState.AWAITING_STATE
+        return data
+
+    # --- bytes in: events ------------------------------------------------------------------------------
+
+    def receive(self, data: bytes) -> list[SessionEvent]:
+        """Feed bytes read from the link; return what they mean. Never raises on wire bytes.
+
+        Garbage, corrupted and incomplete frames are counted by the decoder and skipped (an incomplete one
+        waits for the rest), so ``data`` can be cut anywhere.
+
+        Args:
+            data: bytes read from the link, any amount.
+
+        Returns:
+            The events, in the order their frames arrived.
+        """
+        self._decoder.feed(data)
+        events: list[SessionEvent] = []
+        for frame in self._decoder:
+            self._frames_rx += 1
+            event = self._on_frame(frame)
+            if event is not None:
+                events.append(event)
+        # The host never answers refusals (only the MCU NAKs): drop them, the decoder has counted them.
+        while self._decoder.next_refusal() is not None:
+            pass
+        return events
+
+    def _on_frame(self, frame: Frame) -> SessionEvent | None:
+        message = frame.message
+        if isinstance(message, State):
+            return self._on_state(frame.seq, message)
+        if isinstance(message, Nak):
+            return self._on_nak(message)
+        if isinstance(message, HelloReply) and self._state is SessionState.AWAITING_REPLY:
+            return self._on_reply(message)
+        # A duplicate HELLO reply, or a host → MCU frame (an echo, a loopback): nothing for this end.
+        self._ignored += 1
+        return None
+
+    def _on_reply(self, reply: HelloReply) -> SessionEvent:
+        try:
+            check_hello_reply(reply, self._version)
+            if reply.channels != self._channels:
+                raise ChannelMismatch(self._channels, reply.channels)
+        except ProtocolError as exc:
+            self._state = SessionState.FAILED
+            return HandshakeFailed(exc)
+        self._state = SessionState.SYNCED
+        self.reply = reply
+        return Synced(reply)
+
+    def _on_state(self, seq: int, state: State) -> SessionEvent | None:
+        if self._state not in (SessionState.AWAITING_STATE, SessionState.RUNNING):
+            self._ignored += 1  # e.g. an old session's STATE still in flight after hello()
+            return None
+        raw = state.mcu_time_us % _CLOCK_MOD
+        first = self._state is SessionState.AWAITING_STATE
+        if self.time_us is None or self._last_raw is None:  # the very first STATE: the timeline starts here
+            step, time_us = 0, raw
+        else:
+            delta = (raw - self._last_raw) % _CLOCK_MOD
+            if not 0 < delta < _HALF_CLOCK:
+                if not first:
+                    self._stale += 1  # duplicate, replay or reorder: not after the last STATE
+                    return None
+                # A new session's clock may have restarted (MCU reset): keep the timeline going, one period on.
+                delta = max(1, round(1_000_000 / self.rate_hz)) if self.rate_hz else 1
+            step, time_us = delta, self.time_us + delta
+        self._last_raw = raw
+        self.time_us = time_us
+        self._state = SessionState.RUNNING
+        return StateReceived(state, time_us, step, seq, first)
+
+    def _on_nak(self, nak: Nak) -> SessionEvent | None:
+        sent = self._find(nak)
+        message = sent.message if sent is not None else None
+        if self._state is SessionState.AWAITING_REPLY:
+            if nak.reason is NakReason.VERSION_MISMATCH:
+                self._state = SessionState.FAILED
+                return HandshakeFailed(VersionMismatch(self._version, None))
+            self._ignored += 1  # a refusal of the old session's frames, sent before our HELLO arrived
+            return None
+        if nak.reason is NakReason.HELLO_REQUIRED and self._state in (
+            SessionState.SYNCED, SessionState.AWAITING_STATE, SessionState.RUNNING,
+        ):
+            self._state = SessionState.IDLE
+            self.reply = None
+            self._resets += 1
+            what = type(message).__name__ if message is not None else f"type 0x{nak.refused_type:02X}"
+            return McuReset(f"the MCU answered {what} #{nak.refused_seq} with HELLO_REQUIRED: it was reset")
+        if isinstance(message, Config) and self._state is SessionState.AWAITING_STATE:
+            self._state = SessionState.FAILED
+            self.reply = None
+            return HandshakeFailed(ConfigRefused(message.rate_hz, message.watchdog_ms, nak.reason))
+        self._naks += 1
+        return Refused(nak, message, sent.tag if sent is not None else None)
+
+    def _find(self, nak: Nak) -> _Sent | None:
+        # Newest first: after the u16 seq wraps, an older entry may carry the same (seq, type).
+        for sent in reversed(self._history):
+            if sent.seq == nak.refused_seq and sent.type_code == nak.refused_type:
+                return sent
+        return None
