@@ -1,0 +1,107 @@
+"""The motion limits every planned path respects (`MotionLimits`) and the platform velocity (`Twist`), in SI.
+
+Configuration gives the limits in mm/s, mm/s², deg/s, deg/s²; `MotionLimits.from_config` converts and checks
+them, `MotionLimits.to_config` converts back.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from service.trajectory.errors import InvalidLimits
+
+__all__ = ["MotionLimits", "Twist"]
+
+FloatArray = NDArray[np.float64]
+
+
+_LIMIT_KEYS: dict[str, tuple[str, float]] = {
+    # config key: (field, factor from config units to SI)
+    "linear_speed_mm_s": ("linear_speed", 1e-3),
+    "linear_accel_mm_s2": ("linear_accel", 1e-3),
+    "angular_speed_deg_s": ("angular_speed", math.pi / 180.0),
+    "angular_accel_deg_s2": ("angular_accel", math.pi / 180.0),
+    "drive_speed_deg_s": ("drive_speed", math.pi / 180.0),
+    "max_condition": ("max_condition", 1.0),
+}
+_FIELD_KEYS = {fname: key for key, (fname, _) in _LIMIT_KEYS.items()}
+
+
+@dataclass(frozen=True, slots=True)
+class MotionLimits:
+    """Limits every planned path respects, in SI.
+
+    Attributes
+    ----------
+    linear_speed : m/s, platform origin speed
+    linear_accel : m/s²
+    angular_speed : rad/s, platform angular speed (base frame)
+    angular_accel : rad/s²
+    drive_speed : rad/s, any drive angle's rate
+    max_condition : bound on `kinematics.condition_number` along the path; poses beyond it count as singular
+    """
+
+    linear_speed: float = 0.100
+    linear_accel: float = 0.500
+    angular_speed: float = math.radians(90.0)
+    angular_accel: float = math.radians(450.0)
+    drive_speed: float = math.radians(300.0)
+    # kinematics.condition_number is about 8 at home and below 20 over 90 % of the reachable workspace; it
+    # passes 100 only within a fraction of a degree (or millimetre) of a rod-and-crank-aligned singularity.
+    max_condition: float = 100.0
+
+    def __post_init__(self) -> None:
+        for fname, key in _FIELD_KEYS.items():
+            value = getattr(self, fname)
+            if not isinstance(value, int | float) or isinstance(value, bool):
+                raise InvalidLimits(key, value, "must be a number")
+            if not math.isfinite(value) or value <= 0.0:
+                raise InvalidLimits(key, value, "must be positive and finite")
+
+    @classmethod
+    def from_config(cls, mapping: Mapping[str, Any]) -> MotionLimits:
+        """Build from a config table in mm/s, mm/s², deg/s, deg/s² (missing keys keep their defaults).
+
+        Raises
+        ------
+        InvalidLimits
+            naming the key, for an unknown key or a value that is not a positive finite number.
+        """
+        values: dict[str, float] = {}
+        for key, raw in mapping.items():
+            if key not in _LIMIT_KEYS:
+                raise InvalidLimits(key, raw, f"unknown key (known: {', '.join(_LIMIT_KEYS)})")
+            if not isinstance(raw, int | float) or isinstance(raw, bool):
+                raise InvalidLimits(key, raw, "must be a number")
+            if not math.isfinite(raw) or raw <= 0.0:
+                raise InvalidLimits(key, raw, "must be positive and finite")
+            fname, factor = _LIMIT_KEYS[key]
+            values[fname] = float(raw) * factor
+        return cls(**values)
+
+    def to_config(self) -> dict[str, float]:
+        """The inverse of `from_config`: config units (mm/s, deg/s, …)."""
+        return {key: getattr(self, fname) / factor for key, (fname, factor) in _LIMIT_KEYS.items()}
+
+
+@dataclass(frozen=True, slots=True)
+class Twist:
+    """Platform velocity in the base frame: ``linear`` (3,) m/s of its origin, ``angular`` (3,) rad/s."""
+
+    linear: FloatArray
+    angular: FloatArray
+
+    @classmethod
+    def zero(cls) -> Twist:
+        """At rest."""
+        return cls(np.zeros(3), np.zeros(3))
+
+    def is_zero(self) -> bool:
+        """True when both parts are exactly zero."""
+        return not (np.any(self.linear) or np.any(self.angular))

@@ -1,0 +1,381 @@
+"""Planning: goal pose → time-scaled `Trajectory`, checked whole by batch IK before anything moves (`plan`);
+and the controlled stop (`stop_trajectory`).
+
+The shape of a path (`_Shape`: the straight line, the rotation, the blend) is fixed first; the caps on the
+path parameter that the limits set (`_caps`) give its time scaling (`_profile`), which is stretched until the
+drive rates that `_check_path` finds over the sampled path are within the drive speed limit too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+from kinematics import (
+    Geometry,
+    Pose,
+    UnreachablePose,
+    condition_numbers,
+    inverse,
+    inverse_displaced_conditioned,
+)
+from service.trajectory.errors import GoalTooFast, InvalidGoal, PathRefused, RefusalCause
+from service.trajectory.goals import _check_pose, _finite
+from service.trajectory.limits import MotionLimits, Twist
+from service.trajectory.profile import _Profile, _trapezoid
+from service.trajectory.sampling import Trajectory, TrajectorySample
+
+__all__ = ["plan", "stop_trajectory"]
+
+FloatArray = NDArray[np.float64]
+
+# Share of the acceleration budget given to the blend that fades out a replaced goal's velocity; the
+# straight-line part gets the rest. 2/3 is what makes the speed bound in `plan` come out exact.
+_BLEND_SHARE = 2.0 / 3.0
+# Stretch attempts for the drive speed limit. Without a blend one attempt is exact; a blend is not a pure
+# time scaling of the path, so it can take a few.
+_DRIVE_STRETCH_ATTEMPTS = 6
+# Relative slack on comparisons against limits, so that a profile built exactly at a limit is not refused
+# for rounding.
+_RTOL = 1e-9
+_NEGLIGIBLE = 1e-12
+# The most samples a path check takes: a trajectory longer than this many check steps (50 s at 5 ms) is sampled
+# proportionally coarser. Its samples stay close in space (10 000 over the whole workspace are ~0.02 mm and 0.01°
+# apart), and it moves slowly; without the cap a `duration` of days from the network would ask for gigabytes.
+_MAX_CHECK_SAMPLES = 10_000
+
+
+def _rotvec_between(start: Pose, goal: Pose) -> FloatArray:
+    """Rotation vector (3,) in the base frame taking start's orientation to goal's: R1 = Exp(c)·R0."""
+    # Both are a Pose's orthonormal matrices, so scipy's check of the product (a third of the call) is skipped.
+    rotvec: FloatArray = Rotation.from_matrix(goal.rotation @ start.rotation.T, assume_valid=True).as_rotvec()
+    return rotvec
+
+
+@dataclass(frozen=True, slots=True)
+class _Shape:
+    """The geometric part of a plan (everything but the time scaling)."""
+
+    start: Pose
+    goal: Pose
+    dp: FloatArray  # straight-line displacement the profile drives, m
+    c: FloatArray  # rotation vector the profile drives, rad
+    v0: FloatArray
+    tau_lin: float
+    w0: FloatArray
+    tau_ang: float
+
+    @property
+    def blending(self) -> bool:
+        return self.tau_lin > 0.0 or self.tau_ang > 0.0
+
+    @property
+    def straight(self) -> bool:
+        """Whether the path parameter drives any motion (a straight line or a rotation), beside the blend."""
+        return bool(np.any(self.dp) or np.any(self.c))
+
+    def trajectory(self, profile: _Profile) -> Trajectory:
+        final = TrajectorySample(self.goal, Twist.zero(), True)
+        return Trajectory(
+            start=self.start,
+            goal=self.goal,
+            duration=profile.duration,
+            _profile=profile,
+            _p0=_triple(self.start.position),
+            _dp=_triple(self.dp),
+            _r0=np.array(self.start.rotation),
+            _c=_triple(self.c),
+            _lin_blend=(*_triple(self.v0), self.tau_lin),
+            _ang_blend=(*_triple(self.w0), self.tau_ang),
+            _final=final,
+        )
+
+
+def _norm(v: FloatArray) -> float:
+    # math.hypot, not np.linalg.norm: on a 3-vector numpy's dispatch is most of the cost, and planning runs with
+    # cold caches in the daemon, where every layer of code touched costs several times its warm figure.
+    return math.hypot(*v.tolist())
+
+
+def _triple(v: ArrayLike) -> tuple[float, float, float]:
+    x, y, z = np.asarray(v, dtype=np.float64).tolist()
+    return float(x), float(y), float(z)
+
+
+@dataclass(frozen=True, slots=True)
+class _Caps:
+    """Caps on the path parameter's rate and acceleration, with the config key that sets each."""
+
+    rate: float
+    rate_key: str
+    accel_up: float
+    accel_down: float
+    accel_key: str
+
+
+def _caps(shape: _Shape, limits: MotionLimits, drive_rate_cap: float) -> _Caps:
+    length = _norm(shape.dp)
+    angle = _norm(shape.c)
+    rates = {
+        "linear_speed_mm_s": limits.linear_speed / length if length > 0 else math.inf,
+        "angular_speed_deg_s": limits.angular_speed / angle if angle > 0 else math.inf,
+        "drive_speed_deg_s": drive_rate_cap,
+    }
+    lin_share = 1.0 - _BLEND_SHARE if shape.tau_lin > 0 else 1.0
+    ang_share = 1.0 - _BLEND_SHARE if shape.tau_ang > 0 else 1.0
+    ups = {
+        "linear_accel_mm_s2": lin_share * limits.linear_accel / length if length > 0 else math.inf,
+        "angular_accel_deg_s2": ang_share * limits.angular_accel / angle if angle > 0 else math.inf,
+    }
+    downs = {
+        "linear_accel_mm_s2": limits.linear_accel / length if length > 0 else math.inf,
+        "angular_accel_deg_s2": limits.angular_accel / angle if angle > 0 else math.inf,
+    }
+    rate_key = min(rates, key=rates.__getitem__)
+    accel_key = min(ups, key=ups.__getitem__)
+    return _Caps(rates[rate_key], rate_key, ups[accel_key], min(downs.values()), accel_key)
+
+
+def _profile(shape: _Shape, caps: _Caps, duration: float | None) -> _Profile:
+    """The trapezoid for these caps; with a blend, decelerating at the full rate only after the blend."""
+    blend_end = max(shape.tau_lin, shape.tau_ang)
+    if not shape.straight:
+        # Only the blend moves (a replan to where the old path was heading): s(t) drives nothing, its caps are
+        # infinite and a trapezoid would divide by zero. Any s from 0 to 1 will do; it lasts the blend.
+        length = blend_end if duration is None else duration
+        return _Profile(((0.0, 0.0, 1.0 / length, 0.0),), length)
+    profile = _trapezoid(caps.rate, caps.accel_up, caps.accel_down, duration)
+    if blend_end > 0.0 and profile.segments[2][0] < blend_end:
+        profile = _trapezoid(caps.rate, caps.accel_up, caps.accel_up, duration)
+    if profile.duration < blend_end:
+        # The path must not end before the blend has: p(T) reaches the goal only once the blend's offset is
+        # complete (b(τ) = D). A short replanned move, e.g. back to near where the old one was heading, is
+        # stretched to the blend; only its cruise slows, so every bound above still holds.
+        profile = _trapezoid(caps.rate, caps.accel_up, caps.accel_up, blend_end)
+    return profile
+
+
+def _minimum(shape: _Shape, caps: _Caps) -> float:
+    fastest = _profile(shape, caps, None)
+    return fastest.duration
+
+
+def _check_duration(shape: _Shape, caps: _Caps, duration: float) -> None:
+    minimum = _minimum(shape, caps)
+    if duration >= minimum * (1.0 - _RTOL):
+        return
+    # Name the limit that binds at the requested duration: the accelerations if even a triangle at full
+    # acceleration cannot make it, else the speed cap.
+    blend_end = max(shape.tau_lin, shape.tau_ang)
+    if duration < blend_end:
+        # Fading out the current velocity within the limit takes longer than the requested duration.
+        key = "linear_accel_mm_s2" if shape.tau_lin >= shape.tau_ang else "angular_accel_deg_s2"
+        raise GoalTooFast(key, duration, minimum)
+    down = caps.accel_down if blend_end == 0.0 else caps.accel_up
+    h = 0.5 / caps.accel_up + 0.5 / down
+    limit = caps.accel_key if duration * duration < 4.0 * h else caps.rate_key
+    raise GoalTooFast(limit, duration, minimum)
+
+
+def plan(
+    geometry: Geometry,
+    start: Pose,
+    goal: Pose,
+    limits: MotionLimits,
+    *,
+    start_twist: Twist | None = None,
+    duration: float | None = None,
+    check_step: float = 0.005,
+) -> Trajectory:
+    """Plan and check the path from ``start`` to ``goal``.
+
+    The path is a straight line in position and a rotation about one base-frame axis (slerp), both driven
+    by one path parameter s(t) so they arrive together. s(t) is trapezoidal: the shortest profile within
+    ``limits.linear_*`` and ``limits.angular_*``, then stretched (slower cruise) until the drive rates of the
+    sampled path (finite differences of batch IK every ``check_step`` seconds) are within
+    ``limits.drive_speed``. With ``duration`` the profile is stretched to last exactly that long.
+
+    Replacing a moving goal (``start_twist`` non-zero): the commanded velocity must not jump. The path is
+
+        p(t) = p0 + s(t)·(Δp − D) + b(t),   b(t) = v0·τ·ψ(t/τ),   ψ(u) = u − u² + u³/3 (u ≤ 1),  D = v0·τ/3
+
+    so p(0) = p0, ṗ(0) = v0 (ṡ(0) = 0, ψ'(0) = 1) and p(T) = goal. The blend's velocity v0·(1 − u)² decays
+    monotonically to zero; the offset it leaves, D, is bounded by |v0|·τ/3 and taken out of the straight line.
+    With τ = 3|v0|/a_max the blend uses at most 2/3 of the acceleration limit (2|v0|/τ at t = 0) and the line
+    is given the remaining 1/3 while the blend lasts; then the line's speed ≤ (a_max/3)·t and the blend's
+    ≤ |v0| − (a_max/3)·t, so the sum never exceeds max(|v0|, v_max) and the acceleration never a_max.
+    Orientation does the same on rotation vectors, R(t) = Exp(s(t)·(c − Dω) + bω(t))·R0, whose angular
+    velocity J_l(·)·ċ has norm ≤ |ċ| (the left Jacobian's singular values are ≤ 1): the same speed bound; the
+    acceleration bound holds up to a term of order |c|·|ċ|², a few per cent of α_max in the workspace.
+    Without a blend the axis is constant and every bound is exact.
+
+    Parameters
+    ----------
+    geometry : kinematics.Geometry
+    start : Pose
+        The current commanded pose (base frame, SI).
+    goal : Pose
+    limits : MotionLimits
+    start_twist : Twist, optional
+        The current commanded velocity (base frame); None or zero starts at rest.
+    duration : float, optional
+        Seconds; stretches the motion to this length.
+    check_step : float
+        Seconds between the IK-checked samples; longer for a trajectory of more than 10 000 of them, which is
+        checked at 10 000 evenly spaced samples.
+
+    Returns
+    -------
+    Trajectory
+        A goal equal to the start (at rest) gives a zero-length trajectory, done at once.
+
+    Raises
+    ------
+    InvalidGoal
+        A NaN or infinite component, naming it (``"goal.z"``), or a non-positive duration or check_step.
+    GoalTooFast
+        ``duration`` is shorter than the fastest feasible; ``.limit`` names the binding limit's config key.
+    PathRefused
+        A sample is unreachable, passes a drive limit or is near-singular (condition number above
+        ``limits.max_condition``); ``.at`` is the path parameter there.
+    """
+    _check_pose(start, "start")
+    _check_pose(goal, "goal")
+    twist = start_twist if start_twist is not None else Twist.zero()
+    v0 = _finite(twist.linear, ("x", "y", "z"), "start_twist.linear")
+    w0 = _finite(twist.angular, ("x", "y", "z"), "start_twist.angular")
+    if duration is not None and not (math.isfinite(duration) and duration > 0.0):
+        raise InvalidGoal("duration", duration, "must be positive and finite")
+    if not (math.isfinite(check_step) and check_step > 0.0):
+        raise InvalidGoal("check_step", check_step, "must be positive and finite")
+
+    shape = _shape(start, goal, limits, v0, w0)
+    if not shape.blending and not shape.straight:
+        return shape.trajectory(_Profile(((0.0, 0.0, 0.0, 0.0),), 0.0))
+
+    drive_rate_cap = math.inf
+    for _ in range(_DRIVE_STRETCH_ATTEMPTS):
+        caps = _caps(shape, limits, drive_rate_cap)
+        if duration is not None:
+            _check_duration(shape, caps, duration)
+        profile = _profile(shape, caps, duration)
+        trajectory = shape.trajectory(profile)
+        peak, gain = _check_path(geometry, trajectory, limits, check_step)
+        if peak <= limits.drive_speed * (1.0 + 1e-6):
+            return trajectory
+        if duration is not None:
+            raise GoalTooFast("drive_speed_deg_s", duration, None)
+        # Without a blend the drive rates are dq/ds·ṡ, so capping ṡ at drive_speed/max|dq/ds| is exact; with
+        # one, part of the drive motion does not scale with ṡ and the ratio is only a step towards it.
+        rate = profile.peak_rate()
+        step = rate * limits.drive_speed / peak * 0.999
+        drive_rate_cap = min(step, limits.drive_speed / gain * 0.999) if not shape.blending else step
+    raise GoalTooFast("drive_speed_deg_s", math.nan, None)
+
+
+def _shape(start: Pose, goal: Pose, limits: MotionLimits, v0: FloatArray, w0: FloatArray) -> _Shape:
+    tau_lin = 3.0 * _norm(v0) / limits.linear_accel  # 2|v0|/τ = (2/3)·a_max
+    tau_ang = 3.0 * _norm(w0) / limits.angular_accel
+    dp = goal.position - start.position - v0 * (tau_lin / 3.0)
+    c = _rotvec_between(start, goal) - w0 * (tau_ang / 3.0)
+    # Below a picometre or a picoradian the motion is rounding, and its reciprocal (the path parameter's
+    # rate cap) would overflow: treat it as none.
+    if _norm(dp) < _NEGLIGIBLE:
+        dp = np.zeros(3)
+    if _norm(c) < _NEGLIGIBLE:
+        c = np.zeros(3)
+    return _Shape(start, goal, dp, c, v0, tau_lin, w0, tau_ang)
+
+
+def _sample_times(duration: float, step: float) -> FloatArray:
+    count = min(max(math.ceil(duration / step), 1), _MAX_CHECK_SAMPLES)
+    times: FloatArray = np.linspace(0.0, duration, count + 1)
+    return times
+
+
+def _check_path(
+    geometry: Geometry, trajectory: Trajectory, limits: MotionLimits, step: float
+) -> tuple[float, float]:
+    """Refuse the path if a sample fails IK or conditioning; else return its drive-rate figures.
+
+    Returns
+    -------
+    peak : float
+        Largest drive rate over the samples, rad/s (finite differences in time).
+    gain : float
+        Largest |Δθ|/Δs, rad per unit path parameter (what the rate is per unit ṡ without a blend).
+    """
+    times = _sample_times(trajectory.duration, step)
+    translations, rotvecs, s = trajectory._moves(times)
+    s[-1] = 1.0  # the goal, not the profile's rounding of it
+    xyzrpy, joints, reachable, conditioned = inverse_displaced_conditioned(
+        geometry, trajectory.start, translations, rotvecs, limits.max_condition)
+
+    bad = np.flatnonzero(~reachable)
+    first_bad = int(bad[0]) if bad.size else len(xyzrpy)
+    # Before the first unreachable sample every arm reaches, so every number is finite or inf (singular).
+    singular = np.flatnonzero(~conditioned[:first_bad])
+    if singular.size:
+        i = int(singular[0])
+        number = float(condition_numbers(geometry, xyzrpy[i:i + 1], joints[i:i + 1])[0])
+        raise PathRefused("singular", (), (f"condition number {number:.4g} > {limits.max_condition:.4g}",),
+                          float(s[i]))
+    if bad.size:
+        pose = trajectory.goal if first_bad == len(xyzrpy) - 1 else Pose.from_xyzrpy(*xyzrpy[first_bad].tolist())
+        try:
+            inverse(geometry, pose)
+        except UnreachablePose as exc:
+            raise _refusal(exc, float(s[first_bad])) from exc
+        why = ("inverse_batch found this pose unreachable",)
+        raise PathRefused("unreachable", (), why, float(s[first_bad]))
+
+    drives = joints[:, :, 0]
+    dq = np.abs(np.diff(drives, axis=0))
+    dt = np.diff(times)
+    peak = float(np.max(dq / dt[:, None])) if dq.size else 0.0
+    ds = np.diff(s)
+    moving = ds > 1e-12
+    gain = float(np.max(dq[moving] / ds[moving, None])) if np.any(moving) else 0.0
+    return peak, gain
+
+
+def _refusal(exc: UnreachablePose, at: float) -> PathRefused:
+    # UnreachablePose names its causes only in words; a drive limit is reported as such by the kinematics.
+    only_drive_limits = bool(exc.reasons) and all("drive limit" in r for r in exc.reasons)
+    cause: RefusalCause = "drive_limit" if only_drive_limits else "unreachable"
+    return PathRefused(cause, exc.arms, exc.reasons, at)
+
+
+def stop_trajectory(start: Pose, twist: Twist, limits: MotionLimits) -> Trajectory:
+    """A controlled stop: decelerate along the current velocity to rest, then hold.
+
+    Linear and angular velocity ramp down together, v(t) = v0·(1 − t/T), ω(t) = ω0·(1 − t/T), with
+    T = max(|v0|/a_max, |ω0|/α_max), so neither deceleration exceeds its limit and the platform stays on the
+    line (and rotation axis) it was moving along: a stop issued on a planned straight-line path ends on that
+    path, no farther than its goal, because the plan never decelerates harder than the limits.
+
+    Raises
+    ------
+    InvalidGoal
+        A NaN or infinite component in ``start`` or ``twist``.
+    """
+    _check_pose(start, "start")
+    v0 = _finite(twist.linear, ("x", "y", "z"), "twist.linear")
+    w0 = _finite(twist.angular, ("x", "y", "z"), "twist.angular")
+    duration = max(_norm(v0) / limits.linear_accel,
+                   _norm(w0) / limits.angular_accel)
+    zero = np.zeros(3)
+    if duration == 0.0:
+        return _Shape(start, start, zero, zero, zero, 0.0, zero, 0.0).trajectory(
+            _Profile(((0.0, 0.0, 0.0, 0.0),), 0.0))
+    dp = v0 * (0.5 * duration)
+    c = w0 * (0.5 * duration)
+    rotation = Rotation.from_rotvec(c).as_matrix() @ start.rotation
+    goal = Pose.from_rotation_matrix(start.position + dp, rotation)
+    # s(t) = 2t/T − t²/T²: ṡ(0)·dp = v0, ṡ(T) = 0, s(T) = 1.
+    profile = _Profile(((0.0, 0.0, 2.0 / duration, -2.0 / (duration * duration)),), duration)
+    return _Shape(start, goal, dp, c, zero, 0.0, zero, 0.0).trajectory(profile)
