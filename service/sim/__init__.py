@@ -7,15 +7,9 @@ resets and stalled drives.
 
 from service.sim.device import FIRMWARE_VERSION, MCUCounters, SimulatedMCU
 from service.sim.faults import FaultInjector, LineStats
+from service.sim.frontends import PtySimulator, TcpSimulator
 from service.sim.potentiometer import Potentiometers
-from service.sim.runner import (
-    PtySimulator,
-    SimStats,
-    SimulatorCrashed,
-    SimulatorError,
-    SimulatorStateError,
-    TcpSimulator,
-)
+from service.sim.runner import SimStats, SimulatorCrashed, SimulatorError, SimulatorStateError
 from service.sim.servo import ServoBank, ServoParams
 
 __all__ = [

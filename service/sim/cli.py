@@ -19,7 +19,8 @@ from typing import Any
 
 from service.calibration import Calibration, CalibrationError
 from service.sim.device import RATE_RANGE_HZ
-from service.sim.runner import PtySimulator, SimulatorError, TcpSimulator
+from service.sim.frontends import PtySimulator, TcpSimulator
+from service.sim.runner import SimulatorError
 
 __all__ = ["add_parser", "main", "run"]
 

@@ -3,7 +3,8 @@
 `SimulatedMCU` is driven from outside: `handle(frame)` for each frame the host sent (returns the replies),
 `step(dt)` to let simulated time pass, `state()` for one tick of its timer (returns the STATE it sends). The
 I/O runners in `service.sim.runner` call these from one thread at the configured rate; tests can call them
-directly with simulated time.
+directly with simulated time. `excuse_ns(ns)` is the runner's side of the bargain: time its own thread was not
+running (it woke past a deadline) is no silence of the host's, and does not count against the watchdog.
 
 Semantics (docs/protocol.md section 4 is the reference; this implements it):
   * Nothing is sent unprompted until HELLO. Every HELLO is answered with a HELLO reply carrying our versions and
@@ -204,6 +205,30 @@ class SimulatedMCU:
         self.servos.step(ns * 1e-9)
         self._time_ns += ns
 
+    def excuse_ns(self, ns: int) -> None:
+        """Let the next `ns` of MCU time not count against the host's watchdog.
+
+        A runner's thread that wakes `ns` past its timer's deadline was itself not running: the STATEs it owed were
+        not sent, so the host, which answers each STATE, had nothing to answer, and the SETPOINTs it did send are
+        still unread. The real MCU's timer is never late, so none of that silence is the host's. The watchdog's
+        last-feed mark moves forward by `ns`; a host that stays silent beyond that still trips it, after exactly
+        `watchdog_ms` of time that counted. A no-op while disabled: ENABLE starts the count afresh anyway.
+
+        Args:
+            ns: nanoseconds of the coming MCU time to excuse.
+
+        Raises:
+            ValueError: `ns` is negative.
+        """
+        if ns < 0:
+            raise ValueError(f"ns must be >= 0, got {ns}")
+        if self._enabled:
+            self._last_feed_ns += ns
+
+    def _feed(self) -> None:
+        # Never back: an excused interval that has not yet passed stays excused after a feed inside it.
+        self._last_feed_ns = max(self._last_feed_ns, self._time_ns)
+
     def _trip_watchdog(self) -> None:
         self._enabled = False
         self._pending = None
@@ -273,7 +298,7 @@ class SimulatedMCU:
             return [self._nak(frame, NakReason.OUT_OF_RANGE)]
         self._rate_hz = int(message.rate_hz)
         self._watchdog_ns = int(message.watchdog_ms) * 1_000_000
-        self._last_feed_ns = self._time_ns  # a new timeout restarts the count
+        self._feed()  # a new timeout restarts the count
         return []
 
     def _enable(self, frame: Frame) -> list[Message]:
@@ -297,7 +322,7 @@ class SimulatedMCU:
         if len(angles) != CHANNELS or any(not abs(a) <= limit + 1e-9 for a in angles):
             return [self._nak(frame, NakReason.OUT_OF_RANGE)]
         self._pending = (np.asarray(angles, dtype=np.float64), frame.seq)
-        self._last_feed_ns = self._time_ns
+        self._feed()
         self._setpoints += 1
         return []
 

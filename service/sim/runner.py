@@ -1,9 +1,13 @@
-"""The simulated STM32 behind real I/O: a pty (what `sim://` opens) or a TCP socket (`socket://host:port`).
+"""The simulated STM32's device thread, shared by its front ends (`service.sim.frontends`: pty and TCP).
 
 One background thread per simulator plays the MCU: it waits in `select()` on the device's file descriptors
 with a timeout up to the next timer deadline, so a SETPOINT is applied as soon as it arrives, and it sends
 STATE on absolute deadlines (`time.perf_counter_ns`), which keeps the average rate exact however late a
 single wake-up is. The MCU's clock is advanced from the same counter, so STATE timestamps are the timer's.
+
+A wake-up later than its deadline by more than a period is the thread's own fault, not the host's: the real
+MCU's timer is never late. That lateness is excused from the watchdog (`SimulatedMCU.excuse_ns`), so a busy
+machine descheduling this thread does not trip a watchdog the host kept fed.
 """
 
 from __future__ import annotations
@@ -13,10 +17,8 @@ import dataclasses
 import errno
 import os
 import select
-import socket
 import threading
 import time
-import tty
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Self
@@ -30,20 +32,23 @@ from service.sim.faults import FaultInjector, LineStats
 from service.sim.servo import ServoParams
 
 __all__ = [
-    "PtySimulator",
+    "READ_SIZE",
     "SimStats",
+    "SimulatorBase",
     "SimulatorCrashed",
     "SimulatorError",
     "SimulatorStateError",
-    "TcpSimulator",
 ]
 
 # Bytes waiting for a host that does not read: a USB CDC endpoint buffers a little, then drops.
 _TX_LIMIT = 64 * 1024
-_READ_SIZE = 4096
+READ_SIZE = 4096  # bytes a front end reads at a time
 # If the thread falls this many periods behind (a stopped debugger, a starved CI box), the timer skips ahead
 # instead of sending a burst of stale STATE frames.
 _MAX_BEHIND_PERIODS = 50
+# A wake-up this many periods past its deadline was the thread not running, not timer jitter: excused from the
+# watchdog. Below it, the host's answer to the last STATE may still be on its way, and nothing is excused.
+_LATE_WAKE_PERIODS = 1
 # Longest select() sleep when no timer runs; stop() wakes the thread through a pipe anyway.
 _IDLE_WAIT_S = 0.5
 
@@ -73,6 +78,7 @@ class SimStats:
         bytes_received / bytes_sent: at the device's end of the cable, after fault injection.
         tx_discarded_bytes: bytes thrown away because no host read them (buffer full, no TCP client).
         late_ticks: timer ticks skipped because the thread fell far behind.
+        late_wakes: wake-ups more than a period past the timer's deadline, whose lateness the watchdog excused.
         connections: TCP clients accepted (pty: 0).
         decoder: the device decoder's stats, since the last reset or connection.
         rx_line / tx_line: what fault injection did host → MCU and MCU → host.
@@ -88,6 +94,7 @@ class SimStats:
     bytes_sent: int
     tx_discarded_bytes: int
     late_ticks: int
+    late_wakes: int
     connections: int
     decoder: DecoderStats
     rx_line: LineStats
@@ -95,7 +102,7 @@ class SimStats:
     mcu: MCUCounters
 
 
-class _Simulator:
+class SimulatorBase:
     """The thread, the timer and the codec, shared by the pty and TCP front ends."""
 
     def __init__(
@@ -132,6 +139,7 @@ class _Simulator:
         self._bytes_sent = 0
         self._tx_discarded = 0
         self._late_ticks = 0
+        self._late_wakes = 0
         self._connections = 0
 
     # --- lifecycle ----------------------------------------------------------------------------------------
@@ -189,6 +197,7 @@ class _Simulator:
                 bytes_sent=self._bytes_sent,
                 tx_discarded_bytes=self._tx_discarded,
                 late_ticks=self._late_ticks,
+                late_wakes=self._late_wakes,
                 connections=self._connections,
                 decoder=dataclasses.replace(self._decoder.stats),
                 rx_line=self.faults.stats("rx"),
@@ -318,7 +327,13 @@ class _Simulator:
                 # Timer first: a tick that fell due while we slept samples the drives at its own instant.
                 now = time.perf_counter_ns()
                 if deadline is not None and period is not None:
-                    if now - deadline > _MAX_BEHIND_PERIODS * period:
+                    late = now - deadline
+                    if late > _LATE_WAKE_PERIODS * period:
+                        # The watchdog counts up to the missed deadline as usual; what follows it is ours.
+                        self._advance_to(deadline)
+                        self.mcu.excuse_ns(late)
+                        self._late_wakes += 1
+                    if late > _MAX_BEHIND_PERIODS * period:
                         skipped = (now - deadline) // period
                         self._late_ticks += skipped
                         deadline += skipped * period
@@ -352,168 +367,3 @@ class _Simulator:
 
 def _make_codec(name: str) -> tuple[Decoder | TextDecoder, Encoder | TextEncoder]:
     return codec(name)
-
-
-class PtySimulator(_Simulator):
-    """The simulated STM32 on a pseudo-terminal: open `.port` with pyserial like a USB-serial device.
-
-    Args:
-        rate_hz: None: STATE at the rate CONFIG asks for (like the firmware). A number: the timer runs at
-            that rate whatever CONFIG says (CONFIG must still be sent to start it).
-        codec: ``"binary"`` or ``"text"``.
-        seed: seeds the ADC noise and the fault injector, so runs repeat.
-        calibration: the pots' true offsets and gains (default: the shipped calibration file).
-        initial_angles: (6,) rad, where the cranks rest at power-on.
-        servo: servo characteristics.
-        noise_counts: ADC noise, counts rms.
-    """
-
-    def __init__(self, *args: Any, **kwargs: Any) -> None:
-        super().__init__(*args, **kwargs)
-        self._master = -1
-        self._slave = -1
-        self._port = ""
-
-    @property
-    def port(self) -> str:
-        """Path of the pty's slave end (e.g. ``/dev/pts/7``) for the host to open."""
-        if not self._port:
-            raise SimulatorStateError("PtySimulator.port is only known after start()")
-        return self._port
-
-    def _open(self) -> None:
-        self._master, self._slave = os.openpty()
-        # Raw on both ends: no echo, no newline translation, no line editing, binary-transparent.
-        tty.setraw(self._master)
-        tty.setraw(self._slave)
-        os.set_blocking(self._master, False)
-        self._port = os.ttyname(self._slave)
-        # The slave stays open here for the simulator's life: otherwise the master reads EIO whenever no host
-        # has the port open, and a host could not close and reopen it (reconnect) without killing the device.
-
-    def _close(self) -> None:
-        os.close(self._master)
-        os.close(self._slave)
-        self._master = self._slave = -1
-
-    def _read_fds(self) -> list[int]:
-        return [self._master]
-
-    def _write_fd(self) -> int | None:
-        return self._master
-
-    def _on_readable(self, fd: int) -> bytes:
-        try:
-            return os.read(fd, _READ_SIZE)
-        except BlockingIOError:
-            return b""
-        except OSError as exc:
-            if exc.errno == errno.EIO:  # no slave open right now; cannot happen while we hold ours
-                return b""
-            raise
-
-    def _write(self, fd: int, data: bytes) -> int:
-        return os.write(fd, data)
-
-
-class TcpSimulator(_Simulator):
-    """The simulated STM32 behind a TCP socket, for the daemon's ``socket://host:port`` link.
-
-    One client at a time; a second one is accepted and closed at once. When the client goes away the
-    device keeps its state (enabled drives trip the watchdog, as on a real MCU whose host vanished);
-    a client that sends HELLO starts a new session (drives off, CONFIG needed again), as on the real MCU.
-
-    Args:
-        host: interface to listen on (keep it 127.0.0.1 in tests).
-        port: TCP port; 0 picks a free one (read `.address` after start).
-        **kwargs: as `PtySimulator`.
-    """
-
-    def __init__(self, host: str = "127.0.0.1", port: int = 0, **kwargs: Any) -> None:
-        super().__init__(**kwargs)
-        self._host = host
-        self._port_wanted = port
-        self._listener: socket.socket | None = None
-        self._client: socket.socket | None = None
-        self._address: tuple[str, int] | None = None
-
-    @property
-    def address(self) -> tuple[str, int]:
-        """(host, port) the simulator listens on."""
-        if self._address is None:
-            raise SimulatorStateError("TcpSimulator.address is only known after start()")
-        return self._address
-
-    @property
-    def url(self) -> str:
-        """The pyserial URL that reaches this simulator: ``socket://host:port``."""
-        host, port = self.address
-        return f"socket://{host}:{port}"
-
-    def _open(self) -> None:
-        listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        try:
-            listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            listener.bind((self._host, self._port_wanted))
-            listener.listen(4)
-        except OSError:
-            listener.close()
-            raise
-        listener.setblocking(False)
-        self._listener = listener
-        host, port = listener.getsockname()[:2]
-        self._address = (str(host), int(port))
-
-    def _close(self) -> None:
-        if self._client is not None:
-            self._client.close()
-            self._client = None
-        if self._listener is not None:
-            self._listener.close()
-            self._listener = None
-
-    def _read_fds(self) -> list[int]:
-        fds = [] if self._listener is None else [self._listener.fileno()]
-        if self._client is not None:
-            fds.append(self._client.fileno())
-        return fds
-
-    def _write_fd(self) -> int | None:
-        return None if self._client is None else self._client.fileno()
-
-    def _on_readable(self, fd: int) -> bytes:
-        if self._listener is not None and fd == self._listener.fileno():
-            self._accept()
-            return b""
-        assert self._client is not None
-        try:
-            data = self._client.recv(_READ_SIZE)
-        except BlockingIOError:
-            return b""
-        except OSError:
-            data = b""
-        if not data:  # the host hung up; the device keeps its state for the next one
-            self._client.close()
-            self._client = None
-            self._new_session()
-        return data
-
-    def _accept(self) -> None:
-        assert self._listener is not None
-        try:
-            conn, _ = self._listener.accept()
-        except BlockingIOError:
-            return
-        if self._client is not None:
-            conn.close()  # busy: one host at a time, like one USB cable
-            return
-        conn.setblocking(False)
-        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self._client = conn
-        self._connections += 1
-        self._new_session()
-
-    def _write(self, fd: int, data: bytes) -> int:
-        assert self._client is not None
-        return self._client.send(data)
-

@@ -1,4 +1,8 @@
-"""The simulator over a real pty, driven by the real protocol codec through pyserial."""
+"""The simulator over a real pty, driven by the real protocol codec through pyserial.
+
+The late-wake rule (a device thread that woke late does not blame the host) is tested here at both levels: the
+device model's `excuse_ns` in simulated time, then the runner applying it over a real pty.
+"""
 
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ from protocol import (
     Disable,
     Enable,
     FaultCode,
+    Frame,
     Hello,
     HelloReply,
     NakReason,
@@ -28,7 +33,7 @@ from protocol import (
     cobs_encode,
 )
 from service.calibration import Calibration
-from service.sim import PtySimulator, SimulatorStateError, TcpSimulator
+from service.sim import PtySimulator, SimulatedMCU, SimulatorStateError, TcpSimulator
 from tests.sim.host import WAIT_S, Host
 
 CAL = Calibration.default()
@@ -138,6 +143,104 @@ def test_watchdog_trips_when_the_host_goes_silent_and_clear_fault_recovers(sim: 
     settle(host, TARGET, 100)
     assert_at(host.follow(TARGET, 10), TARGET)
     assert sim.stats().mcu.watchdog_trips == 1
+
+
+def enabled_mcu(watchdog_ms: int) -> SimulatedMCU:
+    """A device model, handshaken, configured (200 Hz) and enabled at t = 0, in simulated time."""
+    mcu = SimulatedMCU()
+    for seq, message in enumerate((Hello(1, 0), Config(200, watchdog_ms), Enable()), start=1):
+        mcu.handle(Frame(seq, message))
+    assert mcu.enabled
+    return mcu
+
+
+def test_the_runner_s_own_lateness_is_excused_and_only_that() -> None:
+    mcu = enabled_mcu(watchdog_ms=50)
+    mcu.handle(Frame(4, Setpoint(TARGET)))  # type: ignore[arg-type]
+    mcu.step(0.030)
+    mcu.excuse_ns(100_000_000)  # the device thread then woke 100 ms late: not the host's silence
+    mcu.step(0.100)
+    mcu.step(0.019)
+    assert mcu.enabled and mcu.fault == FaultCode.NONE, "49 ms of counted silence is inside the 50 ms watchdog"
+    mcu.step(0.002)
+    assert not mcu.enabled and mcu.fault == FaultCode.WATCHDOG, "real silence past the excuse still trips"
+    assert mcu.counters.watchdog_trips == 1
+
+
+def test_a_feed_inside_an_excused_interval_does_not_shorten_it() -> None:
+    mcu = enabled_mcu(watchdog_ms=50)
+    mcu.excuse_ns(100_000_000)
+    mcu.handle(Frame(4, Setpoint(TARGET)))  # type: ignore[arg-type]  # read before the late ticks passed
+    mcu.step(0.149)
+    assert mcu.enabled
+    mcu.step(0.002)
+    assert mcu.fault == FaultCode.WATCHDOG
+
+
+def test_an_excuse_while_disabled_does_not_carry_into_enable() -> None:
+    mcu = enabled_mcu(watchdog_ms=50)
+    mcu.handle(Frame(4, Disable()))
+    mcu.excuse_ns(1_000_000_000)
+    mcu.handle(Frame(5, Enable()))
+    mcu.step(0.051)
+    assert mcu.fault == FaultCode.WATCHDOG
+    with pytest.raises(ValueError):
+        mcu.excuse_ns(-1)
+
+
+def test_a_device_thread_held_up_past_the_watchdog_does_not_blame_the_host(
+    sim: PtySimulator, host: Host, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A busy machine deschedules the device thread for twice the watchdog. The host answered every STATE it got;
+    # it got none meanwhile, and the SETPOINT it sent last is what the thread was reading.
+    host.start(rate_hz=200, watchdog_ms=100)
+    host.follow(TARGET, 10)
+    read = sim._on_readable
+    held = {"count": 0}
+
+    def descheduled_read(fd: int) -> bytes:
+        data = read(fd)
+        if data and held["count"] == 0:
+            held["count"] += 1
+            time.sleep(0.2)
+        return data
+
+    monkeypatch.setattr(sim, "_on_readable", descheduled_read)
+    states = host.follow(TARGET, 60)
+    assert held["count"] == 1
+    assert all(s.enabled and not s.watchdog_tripped for s in states), [s.fault for s in states]
+    stats = sim.stats()
+    assert stats.mcu.watchdog_trips == 0
+    assert stats.late_wakes >= 1
+    # The overdue ticks were still sent, stamped on their own periods: the MCU's clock did not stop.
+    stamps = np.array([s.mcu_time_us for s in states])
+    assert stamps[-1] - stamps[0] >= 200_000
+
+
+def test_a_host_that_stops_answering_still_trips_a_late_device(
+    sim: PtySimulator, host: Host, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    host.start(rate_hz=200, watchdog_ms=100)
+    host.follow(TARGET, 10)
+    read = sim._on_readable
+    held = {"count": 0}
+
+    def descheduled_read(fd: int) -> bytes:
+        data = read(fd)
+        if data and held["count"] == 0:
+            held["count"] += 1
+            time.sleep(0.2)
+        return data
+
+    monkeypatch.setattr(sim, "_on_readable", descheduled_read)
+    last = host.next_state()
+    host.send(Setpoint(TARGET))  # type: ignore[arg-type]  # the last one: the host then really falls silent
+    tripped = host.next_state(lambda s: s.watchdog_tripped, "STATE with the watchdog tripped")
+    assert held["count"] == 1 and sim.stats().late_wakes >= 1
+    assert tripped.fault == FaultCode.WATCHDOG and not tripped.enabled
+    assert sim.stats().mcu.watchdog_trips == 1
+    # Not early: the full watchdog of counted time after the last feed, which came within a period of `last`.
+    assert tripped.mcu_time_us - last.mcu_time_us >= 100_000
 
 
 def test_version_mismatch_is_refused_by_the_host_naming_both_versions(sim: PtySimulator, host: Host) -> None:
