@@ -381,7 +381,7 @@ class HostSession:
         return Refused(nak, message, sent.tag if sent is not None else None)
 
     def _find(self, nak: Nak) -> _Sent | None:
-        # Newest first: after the u16 seq wraps, an older entry may carry the same (seq, type).
+        # Newest first: a NAK answers a recent frame, and the ring never holds one seq twice (history ≤ 65536).
         for sent in reversed(self._history):
             if sent.seq == nak.refused_seq and sent.type_code == nak.refused_type:
                 return sent
