@@ -2,7 +2,8 @@
 
 Binary mode (COBS + CRC-16, the default) and a line-based text mode for bring-up share one interface:
 ``feed(bytes)`` / ``next_frame()`` on a decoder, ``encode(message, seq)`` on an encoder; pick one with
-:func:`codec`. The wire format is specified in docs/protocol.md.
+:func:`codec`. The wire format is specified in docs/protocol.md. :class:`HostSession` is the host's end of a
+link on top of them (handshake, sequence numbers, the unwrapped MCU clock, NAK matching, reset detection).
 """
 
 from protocol._binary import (

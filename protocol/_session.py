@@ -203,7 +203,7 @@ class HostSession:
         return data
 
     def configure(self, rate_hz: int, watchdog_ms: int) -> bytes:
-        """Send CONFIG: STATE at ``rate_hz``, watchdog ``watchdog_ms``. Once synced; then AWAITING_STATE.
+        """Send CONFIG: STATE at ``rate_hz``, watchdog ``watchdog_ms``. SYNCED → AWAITING_STATE; RUNNING stays.
 
         Args:
             rate_hz: the STATE rate the MCU is to run at.
