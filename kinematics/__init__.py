@@ -1,7 +1,9 @@
 """Kinematics of the 6-RSS rotary parallel robot: geometry, poses, inverse and forward kinematics.
 
 numpy/scipy math, the per-call solvers compiled by numba (``_compiled``); SI units (metres, radians) throughout;
-geometry files are millimetres and degrees.
+geometry files are millimetres and degrees. numba and the solvers load at the first solve, scipy at the first
+conversion that needs it (``_kernels``): a process that only builds, pickles and reads poses and geometries
+imports neither.
 """
 
 from ._errors import ForwardKinematicsDiverged, GeometryError, KinematicsError, PoseError, UnreachablePose

@@ -4,7 +4,8 @@ Why compiled: on six arms every numpy call costs more than its arithmetic, and i
 arm-step of Newton costs ~0.7 µs of interpreter time; the benchmark's targets (docs/performance.md) leave
 a few microseconds per call. The kernels are the same scalar loops the Python code had, compiled once
 per install (``cache=True``: numba keeps the machine code beside this file, or under ``NUMBA_CACHE_DIR``)
-and eagerly, at import, from explicit signatures: a control tick never waits for the compiler.
+and eagerly, at import, from explicit signatures: a control tick never waits for the compiler. This module is
+imported at the first solve, not with the package (``_kernels`` says how and why).
 
 Conventions: kernels take the geometry's packed parameter arrays (see ``Geometry``) and the pose's flat
 ``[R row-major (9), P (3)]`` buffer, write results into arrays the caller allocates, and report failure
@@ -23,6 +24,7 @@ import numba
 import numpy as np
 from numba import types
 
+from ._kernels import FORWARD_CONVERGED, FORWARD_DIVERGED, FORWARD_FAR, kernel_input
 from ._types import BoolArray, FloatArray
 
 __all__ = [
@@ -135,12 +137,6 @@ def _rotation(roll: float, pitch: float, yaw: float, out: FloatArray) -> None:
     out[0], out[1], out[2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
     out[3], out[4], out[5] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
     out[6], out[7], out[8] = -sp, cp * sr, cp * cr
-
-
-def kernel_input(array: FloatArray) -> FloatArray:
-    """``array`` as the kernels' signatures take caller data: C-contiguous and writable (copied if not)."""
-    result: FloatArray = np.require(array, requirements=("C_CONTIGUOUS", "WRITEABLE"))
-    return result
 
 
 @_compile(types.void(types.float64, types.float64, types.float64, types.float64, types.float64, types.float64,
@@ -409,9 +405,6 @@ def jacobians_solve(fk_params: FloatArray, poses: FloatArray, theta: FloatArray,
     for n in range(poses.shape[0]):
         _rotation(poses[n, 3], poses[n, 4], poses[n, 5], rot)
         _jacobian_rows(fk_params, poses[n], rot, theta[n], out[n])
-
-
-FORWARD_CONVERGED, FORWARD_DIVERGED, FORWARD_FAR = 0, 1, 2
 
 
 @_compile(_tuple((types.int64, types.int64, types.float64))(

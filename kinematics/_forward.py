@@ -8,13 +8,16 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._compiled import FORWARD_CONVERGED, FORWARD_FAR, forward_solve
 from ._errors import ForwardKinematicsDiverged, KinematicsError, PoseError
+from ._kernels import FORWARD_CONVERGED, FORWARD_FAR, kernels
 from ._pose import Pose
 from ._types import FloatArray
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the kernel's signature; at run time, a stand-in until the first call loads it (_kernels)
+    from ._compiled import forward_solve
     from ._geometry import Geometry
+else:
+    (forward_solve,) = kernels(__name__, "forward_solve")
 
 __all__ = ["FKSolution", "crank_tips", "forward"]
 

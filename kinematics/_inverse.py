@@ -14,15 +14,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
-from ._compiled import inverse_batch_solve, inverse_closed, inverse_newton, kernel_input
 from ._errors import PoseError, UnreachablePose
 from ._geometry import ARMS, Geometry
+from ._kernels import kernel_input, kernels
 from ._pose import Pose
 from ._types import BoolArray, FloatArray
+
+if TYPE_CHECKING:  # the kernels' signatures; at run time, stand-ins until the first call loads them (_kernels)
+    from ._compiled import inverse_batch_solve, inverse_closed, inverse_newton
+else:
+    inverse_batch_solve, inverse_closed, inverse_newton = kernels(
+        __name__, "inverse_batch_solve", "inverse_closed", "inverse_newton")
 
 __all__ = ["IKSolution", "inverse", "inverse_batch"]
 

@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._compiled import certify_solve, displaced_batch_solve, jacobians_solve, kernel_input
 from ._errors import PoseError
 from ._geometry import ARMS, Geometry
 from ._inverse import _inverse_batch, checked_poses, checked_rows, inverse, inverse_batch
+from ._kernels import kernel_input, kernels
 from ._pose import Pose
 from ._types import BoolArray, FloatArray
+
+if TYPE_CHECKING:  # the kernels' signatures; at run time, stand-ins until the first call loads them (_kernels)
+    from ._compiled import certify_solve, displaced_batch_solve, jacobians_solve
+else:
+    certify_solve, displaced_batch_solve, jacobians_solve = kernels(
+        __name__, "certify_solve", "displaced_batch_solve", "jacobians_solve")
 
 __all__ = [
     "condition_number",

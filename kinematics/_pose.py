@@ -4,16 +4,44 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from ._compiled import kernel_input, pose_buffer, rotations_solve
 from ._errors import PoseError
+from ._kernels import kernel_input, kernels
 from ._types import FloatArray
 
 __all__ = ["Pose", "rotation_from_rpy", "rotations_from_rpy"]
+
+
+def _pose_buffer_python(x: float, y: float, z: float, roll: float, pitch: float, yaw: float, out: FloatArray) -> None:
+    """``_compiled.pose_buffer`` in plain Python, for a process that has not loaded the kernels (the REST API's
+    builds the poses of its requests with it, without numba); the same operations, so the same bits."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    out[:15] = (
+        cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr,
+        sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr,
+        -sp, cp * sr, cp * cr,
+        x, y, z, roll, pitch, yaw,
+    )
+
+
+if TYPE_CHECKING:  # the kernels' signatures; at run time, stand-ins until the first call loads them (_kernels)
+    from ._compiled import pose_buffer, rotations_solve
+else:
+    pose_buffer, rotations_solve = kernels(__name__, "pose_buffer", "rotations_solve",
+                                           twins={"pose_buffer": _pose_buffer_python})
+
+
+def _rotation_class() -> Any:
+    """scipy's ``Rotation``, imported at the first conversion that needs it: scipy.spatial costs a process ~40 MB,
+    and only conversions from and to matrices and quaternions use it, never a solve."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
 
 
 def _buffer(x: float, y: float, z: float, roll: float, pitch: float, yaw: float) -> FloatArray:
@@ -135,7 +163,7 @@ class Pose:
     def __reduce__(self) -> tuple[Any, ...]:
         # One buffer, rebuilt into read-only views as every pose is. The dataclass default pickles the four views
         # as four separate, writable arrays, and took most of the ~50 µs of pickling a state snapshot (the daemon
-        # does that for every REST read: its API runs in another process).
+        # does that for each new snapshot the REST API reads: its API runs in another process).
         return _pose_from_bytes, (self._flat.tobytes() + self.rpy.tobytes(),)
 
     @classmethod
@@ -168,7 +196,7 @@ class Pose:
         matrix = _vector(rotation, (3, 3), "rotation")
         if not np.allclose(matrix @ matrix.T, np.eye(3), atol=1e-9) or np.linalg.det(matrix) <= 0.0:
             raise PoseError(f"rotation is not a proper rotation matrix: {matrix.tolist()}")
-        rpy = Rotation.from_matrix(matrix).as_euler("xyz")
+        rpy = _rotation_class().from_matrix(matrix).as_euler("xyz")
         return cls(_vector(position, (3,), "position"), rpy)
 
     @classmethod
@@ -191,7 +219,7 @@ class Pose:
         quat = _vector(quaternion, (4,), "quaternion")
         if abs(float(np.linalg.norm(quat)) - 1.0) > 1e-6:
             raise PoseError(f"quaternion must have unit norm, got {quat.tolist()}")
-        rpy = Rotation.from_quat(quat).as_euler("xyz")
+        rpy = _rotation_class().from_quat(quat).as_euler("xyz")
         return cls(_vector(position, (3,), "position"), rpy)
 
     def xyzrpy(self) -> FloatArray:
@@ -200,7 +228,7 @@ class Pose:
 
     def quaternion(self) -> FloatArray:
         """Orientation as a unit quaternion, shape (4,), scalar-last (x, y, z, w), sign chosen with w ≥ 0."""
-        quat: FloatArray = Rotation.from_matrix(self.rotation).as_quat(canonical=True)
+        quat: FloatArray = _rotation_class().from_matrix(self.rotation).as_quat(canonical=True)
         return quat
 
     def matrix(self) -> FloatArray:
