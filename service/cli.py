@@ -1,4 +1,4 @@
-"""The `hexapod` command line: the daemon, the simulator, configuration checks and client commands."""
+"""The `hexapod` command line: the daemon, the simulator and its fault proxy, configuration checks, client commands."""
 
 from __future__ import annotations
 
@@ -106,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_serve(sub)
     sim_cli.add_parser(sub)
     sub.choices["sim"].set_defaults(func=sim_cli.run)
+    sim_cli.add_proxy_parser(sub)
+    sub.choices["proxy"].set_defaults(func=sim_cli.run_proxy)
     _add_check_config(sub)
     client.add_parsers(sub)
     for name in ("state", "move", "enable", "disable", "stop", "reset"):

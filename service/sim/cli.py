@@ -1,9 +1,11 @@
-"""`hexapod sim`: run the simulated STM32 on a TCP port or a pty until SIGINT/SIGTERM.
+"""`hexapod sim` and `hexapod proxy`: the simulated STM32, and a relay that damages the wire, until SIGINT/SIGTERM.
 
     hexapod sim --listen 127.0.0.1:5555 [--rate HZ] [--codec binary|text] [--seed N]
     hexapod sim --pty
+    hexapod proxy --listen 127.0.0.1:5556 --upstream 127.0.0.1:5555 [--dup P] [--drop P] [--flip P]
+                  [--stall-ms N --stall-every S] [--direction both|down|up] [--seed N]
 
-On start it prints one line on stdout, where to connect: ``socket://HOST:PORT`` (the daemon's link URL) or the
+On start each prints one line on stdout, where to connect: ``socket://HOST:PORT`` (the daemon's link URL) or the
 pty's slave path, so a script can read it (``--listen 127.0.0.1:0`` picks a free port).
 """
 
@@ -20,9 +22,13 @@ from typing import Any
 from service.calibration import Calibration, CalibrationError
 from service.sim.device import RATE_RANGE_HZ
 from service.sim.frontends import PtySimulator, TcpSimulator
+from service.sim.proxy import FaultProxy, LineFaults, ProxyError
 from service.sim.runner import SimulatorError
 
-__all__ = ["add_parser", "main", "run"]
+__all__ = ["add_parser", "add_proxy_parser", "main", "run", "run_proxy"]
+
+_PROXY_HELP = """Relay a TCP link (the daemon's socket:// to `hexapod sim --listen`) and damage it on purpose:
+duplicated, dropped or bit-flipped chunks and stalls, seeded. "down" is MCU to host, "up" host to MCU."""
 
 
 def _host_port(text: str) -> tuple[str, int]:
@@ -97,6 +103,16 @@ def run(args: argparse.Namespace) -> int:
         host, port = args.listen
         sim = TcpSimulator(host, port, **options)
 
+    where = "a pty" if args.pty else "{}:{}".format(*args.listen)
+    return _run_until_signal("hexapod sim", sim, where)
+
+
+def _run_until_signal(prog: str, thing: PtySimulator | TcpSimulator | FaultProxy, where: str) -> int:
+    """Start `thing`, print where to connect, run until SIGINT or SIGTERM or until its thread dies, then stop it.
+
+    Returns:
+        The exit status: 0 after a signal, 1 if `thing` could not start or its thread died.
+    """
     stop = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -105,26 +121,87 @@ def run(args: argparse.Namespace) -> int:
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         try:
-            sim.start()
+            thing.start()
         except OSError as exc:
-            where = "a pty" if args.pty else "{}:{}".format(*args.listen)
-            print(f"hexapod sim: cannot open {where}: {exc.strerror or exc}", file=sys.stderr)
+            print(f"{prog}: cannot open {where}: {exc.strerror or exc}", file=sys.stderr)
             return 1
-        print(sim.port if isinstance(sim, PtySimulator) else sim.url, flush=True)
+        print(thing.port if isinstance(thing, PtySimulator) else thing.url, flush=True)
         # Wake now and then: a signal handler runs between bytecodes of the main thread, not inside wait().
         while not stop.wait(0.2):
-            if not sim.running:
+            if not thing.running:
                 break
         try:
-            sim.stop()
-        except SimulatorError as exc:
-            print(f"hexapod sim: {exc}", file=sys.stderr)
+            thing.stop()
+        except (SimulatorError, ProxyError) as exc:
+            print(f"{prog}: {exc}", file=sys.stderr)
             return 1
         return 0
     finally:
-        sim.stop()
+        thing.stop()  # idempotent; here for the early returns
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def _probability(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a probability, got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a probability is in [0, 1], got {value:g}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0.0 < value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {value:g}")
+    return value
+
+
+def configure_proxy(parser: argparse.ArgumentParser) -> None:
+    """Add the `proxy` options to `parser`."""
+    parser.add_argument("--listen", type=_host_port, metavar="HOST:PORT", required=True,
+                        help="where the host connects (port 0 picks a free one; the URL is printed)")
+    parser.add_argument("--upstream", type=_host_port, metavar="HOST:PORT", required=True,
+                        help="the device to relay to (hexapod sim --listen)")
+    parser.add_argument("--direction", choices=("both", "down", "up"), default="both",
+                        help="which way the faults apply: down MCU to host, up host to MCU (default both)")
+    parser.add_argument("--dup", type=_probability, default=0.0, metavar="P", help="chunks delivered twice")
+    parser.add_argument("--drop", type=_probability, default=0.0, metavar="P", help="chunks not delivered")
+    parser.add_argument("--flip", type=_probability, default=0.0, metavar="P", help="bits inverted, per bit")
+    parser.add_argument("--stall-ms", type=_positive, default=None, metavar="N",
+                        help="hold all traffic for N ms every --stall-every seconds")
+    parser.add_argument("--stall-every", type=_positive, default=None, metavar="S", help="period of the stalls")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random faults")
+    parser.set_defaults(handler=run_proxy)
+
+
+def add_proxy_parser(subparsers: Any) -> None:
+    """Register the ``proxy`` subcommand; the parsed namespace carries ``handler=run_proxy``."""
+    parser = subparsers.add_parser("proxy", help="relay a TCP link with wire faults (for tests)",
+                                   description=_PROXY_HELP)
+    configure_proxy(parser)
+
+
+def run_proxy(args: argparse.Namespace) -> int:
+    """Run the fault proxy until SIGINT or SIGTERM. Returns the exit status (2: bad options).
+
+    Must be called from the main thread (it installs the signal handlers).
+    """
+    if (args.stall_ms is None) != (args.stall_every is None):
+        print("hexapod proxy: --stall-ms and --stall-every go together", file=sys.stderr)
+        return 2
+    faults = LineFaults(dup=args.dup, drop=args.drop, flip=args.flip,
+                        stall_s=(args.stall_ms or 0.0) / 1000, stall_every_s=args.stall_every or 0.0)
+    host, port = args.listen
+    proxy = FaultProxy(args.upstream, host, port, seed=args.seed,
+                       down=faults if args.direction in ("both", "down") else None,
+                       up=faults if args.direction in ("both", "up") else None)
+    return _run_until_signal("hexapod proxy", proxy, "{}:{}".format(*args.listen))
 
 
 def main(argv: list[str] | None = None) -> int:
