@@ -1,4 +1,6 @@
-"""The serial link to the MCU: opens a link URL and turns its bytes into protocol frames and back.
+"""The serial link to the MCU as a byte pipe: opens a link URL, writes bytes, hands over the bytes that arrive.
+
+What the bytes mean is `protocol.HostSession`'s business (sans-IO): the link knows nothing of frames.
 
 URLs, as python-can chooses a backend from a string:
   - ``socket://HOST:PORT`` — TCP, through pyserial's URL handler (e.g. to ``hexapod sim --listen``);
@@ -12,8 +14,11 @@ instead of polling a socket-backed Serial object.
 
 from __future__ import annotations
 
+import array
 import asyncio
+import fcntl
 import logging
+import termios
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,13 +27,9 @@ from typing import Any
 import serial
 import serial_asyncio_fast
 
-from protocol import Frame, Message, codec
-
 __all__ = ["Link", "LinkCounters", "LinkError"]
 
 log = logging.getLogger(__name__)
-
-SEQ_MOD = 1 << 16
 
 
 class LinkError(ConnectionError):
@@ -37,9 +38,9 @@ class LinkError(ConnectionError):
 
 @dataclass
 class LinkCounters:
-    frames_tx: int = 0
     bytes_tx: int = 0
     bytes_rx: int = 0
+    writes: int = 0
 
 
 class _Protocol(asyncio.Protocol):
@@ -56,8 +57,8 @@ class _Protocol(asyncio.Protocol):
 class Link:
     """One open connection to the MCU.
 
-    `on_frame(frame, t_rx)` is called for every decoded frame with the host's `perf_counter()` at the moment its bytes
-    arrived (the start of the response-latency measurement). `on_lost(exc)` is called once when the link goes away.
+    `on_data(data, t_rx)` is called with every chunk that arrives and the host's `perf_counter()` at that moment
+    (the start of the response-latency measurement). `on_lost(exc)` is called once when the link goes away.
     """
 
     def __init__(
@@ -65,18 +66,16 @@ class Link:
         url: str,
         *,
         baud: int,
-        codec_name: str,
-        on_frame: Callable[[Frame, float], None],
+        on_data: Callable[[bytes, float], None],
         on_lost: Callable[[Exception | None], None],
     ) -> None:
         self.url = url
         self.baud = baud
-        self.decoder, self.encoder = codec(codec_name)
         self.counters = LinkCounters()
-        self._on_frame = on_frame
+        self._on_data = on_data
         self._on_lost = on_lost
         self._transport: asyncio.BaseTransport | None = None
-        self._seq = 0
+        self._fd = -1
         self._closed = False
 
     async def open(self) -> None:
@@ -92,39 +91,40 @@ class Link:
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkError(f"cannot open {self.url}: {exc}") from exc
         self._transport = transport
+        sock = transport.get_extra_info("socket")
+        port = getattr(transport, "serial", None)
+        try:
+            self._fd = sock.fileno() if sock is not None else port.fileno() if port is not None else -1
+        except (OSError, AttributeError, ValueError):
+            self._fd = -1
 
     @property
     def is_open(self) -> bool:
         return self._transport is not None and not self._closed
 
-    def send(self, message: Message) -> int:
-        """Encode and write one message; returns the sequence number it went out with."""
-        return self._write(*self.encode_next(message))
-
-    def encode_next(self, message: Message) -> tuple[int, bytes]:
-        """(sequence number, bytes) that `send(message)` would write now, for `send_encoded` later.
-
-        The control loop encodes the next tick's SETPOINT while the MCU is between ticks, so that answering a
-        STATE is a write alone.
-        """
-        return self._seq, self.encoder.encode(message, self._seq)
-
-    def send_encoded(self, encoded: tuple[int, bytes], message: Message) -> int:
-        """Write bytes from `encode_next`; if another frame went out since, encode `message` afresh."""
-        seq, data = encoded
-        if seq != self._seq:
-            return self.send(message)
-        return self._write(seq, data)
-
-    def _write(self, seq: int, data: bytes) -> int:
+    def write(self, data: bytes) -> None:
+        """Write bytes now (the transport writes straight to the fd when its buffer is empty)."""
         transport = self._transport
         if transport is None or self._closed:
             raise LinkError(f"{self.url}: link is not open")
-        self._seq = (seq + 1) % SEQ_MOD
         transport.write(data)  # type: ignore[attr-defined]
-        self.counters.frames_tx += 1
+        self.counters.writes += 1
         self.counters.bytes_tx += len(data)
-        return seq
+
+    def unread(self) -> int:
+        """Bytes the OS holds for us that have not been read yet (FIONREAD); 0 when that cannot be known.
+
+        The stale-MCU check asks this before it calls the MCU silent: after a host stall its STATE frames may be
+        waiting right here.
+        """
+        if self._fd < 0 or self._closed:
+            return 0
+        buf = array.array("i", [0])
+        try:
+            fcntl.ioctl(self._fd, termios.FIONREAD, buf, True)
+        except OSError:
+            return 0
+        return int(buf[0])
 
     def close(self) -> None:
         if self._transport is not None and not self._closed:
@@ -134,13 +134,11 @@ class Link:
     def _data_received(self, data: bytes) -> None:
         t_rx = time.perf_counter()
         self.counters.bytes_rx += len(data)
-        self.decoder.feed(data)
-        for frame in self.decoder:
-            try:
-                self._on_frame(frame, t_rx)
-            except Exception:
-                # A bug in frame handling must not take the link (and the robot) down with it.
-                log.exception("error while handling %s from %s", type(frame.message).__name__, self.url)
+        try:
+            self._on_data(data, t_rx)
+        except Exception:
+            # A bug in frame handling must not take the link (and the robot) down with it.
+            log.exception("error while handling %d bytes from %s", len(data), self.url)
 
     def _connection_lost(self, exc: Exception | None) -> None:
         self._closed = True

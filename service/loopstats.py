@@ -58,6 +58,7 @@ class LoopRecorder:
         self.ticks = 0
         self.overruns = 0
         self.missed = 0
+        self.host_stalls = 0
         self._last_rx: float | None = None
         self._last_mcu: float | None = None
         self._last_summary = -1e9
@@ -80,6 +81,11 @@ class LoopRecorder:
         self._last_rx = t_rx
         self._last_mcu = mcu_time
         self._mcu_times.add(mcu_time)
+
+    def host_stall(self) -> None:
+        """The host itself stalled (a timer woke far too late): counted, not a fault."""
+        self.host_stalls += 1
+        self._last_summary = -1e9  # show it at the next read
 
     def response(self, latency: float) -> None:
         self._latency.add(latency)
@@ -116,5 +122,6 @@ class LoopRecorder:
             latency_p50=l50,
             latency_p99=l99,
             latency_max=lmax,
+            host_stalls=self.host_stalls,
         )
         return self._stats

@@ -70,6 +70,7 @@ class LinkStats:
     dropped_bytes: int = 0
     naks: int = 0
     reconnects: int = 0
+    stale_frames: int = 0  # STATEs not after the last one (duplicated, replayed, reordered): dropped
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,6 +91,7 @@ class LoopStats:
     latency_p50: float = 0.0  # STATE received -> SETPOINT written
     latency_p99: float = 0.0
     latency_max: float = 0.0
+    host_stalls: int = 0  # the stale-MCU check woke too late to judge: this host stalled, not the MCU
 
 
 @dataclass(frozen=True, slots=True)
@@ -128,7 +130,9 @@ class StateSnapshot:
     fk: FKInfo | None = None
     commanded: PoseReading | None = None
     goal: GoalInfo | None = None
-    tracking_error: float | None = None  # rad: largest |commanded - measured| over the six drives
+    # rad: largest |expected - measured| over the six drives, where expected is the SETPOINTs the MCU applied
+    # passed through the servos' first-order lag (what the tracking-error fault is decided on)
+    tracking_error: float | None = None
     fault: FaultInfo | None = None
 
 

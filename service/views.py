@@ -70,6 +70,7 @@ def _link_dict(link: LinkStats) -> dict[str, Any]:
         "dropped_bytes": link.dropped_bytes,
         "naks": link.naks,
         "reconnects": link.reconnects,
+        "stale_frames": link.stale_frames,
     }
 
 
@@ -89,6 +90,7 @@ def _loop_dict(loop: LoopStats) -> dict[str, Any]:
         "latency_p50_us": loop.latency_p50 * _S_TO_US,
         "latency_p99_us": loop.latency_p99 * _S_TO_US,
         "latency_max_us": loop.latency_max * _S_TO_US,
+        "host_stalls": loop.host_stalls,
     }
 
 

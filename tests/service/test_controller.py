@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 
 from kinematics import Geometry, Pose, inverse
-from protocol import Setpoint
+from protocol import Decoder, Setpoint
 from service.calibration import Calibration
 from service.controller import Controller, ControllerSettings
+from service.core.planning import plan_goal
 from service.model import ControllerError, Event, EventKind, FaultLatched, Mode, NotConnected, NotEnabled, StateSnapshot
 from service.sim import PtySimulator, TcpSimulator
 from service.trajectory import MotionLimits, PathRefused
@@ -120,34 +121,39 @@ async def test_goal_arrives_within_tolerance(sim: PtySimulator, controller: Cont
     assert finished[-1].data["result"] == "arrived" and finished[-1].data["id"] == accepted.id
 
 
+def record_setpoints(controller: Controller) -> list[tuple[float, np.ndarray]]:
+    """Every SETPOINT the core writes from now on, with the MCU time of the latest STATE when it was written."""
+    core = controller.core
+    link = core.link
+    assert link is not None
+    written: list[tuple[float, np.ndarray]] = []
+    decoder = Decoder()
+    write = link.write
+
+    def recording_write(data: bytes) -> None:
+        decoder.feed(data)
+        written.extend((core.mcu_time, np.array(f.message.angles)) for f in decoder if isinstance(f.message, Setpoint))
+        write(data)
+
+    link.write = recording_write  # type: ignore[method-assign]
+    return written
+
+
+def on_the_wire(angles: np.ndarray) -> np.ndarray:
+    return np.array(Setpoint.unpack(Setpoint(tuple(angles.tolist())).pack()).angles)  # type: ignore[arg-type]
+
+
 async def test_a_goal_from_rest_leaves_without_waiting_for_the_next_state(controller: Controller) -> None:
     await controller.enable()
-    link = controller._link
-    assert link is not None and controller._cmd_angles is not None
-    # Each SETPOINT written, with the MCU time of the latest STATE when it was; and that time at the goal's acceptance.
-    written: list[tuple[float, np.ndarray]] = []
+    core = controller.core
+    written = record_setpoints(controller)
     accepted_at: list[float] = []
-    send, send_encoded = link.send, link.send_encoded
-
-    def record(message: object) -> None:
-        if isinstance(message, Setpoint):
-            written.append((controller._mcu_clock, np.array(message.angles)))
-
-    def recording_send(message: Setpoint) -> int:
-        record(message)
-        return send(message)
-
-    def recording_send_encoded(encoded: tuple[int, bytes], message: Setpoint) -> int:
-        record(message)
-        return send_encoded(encoded, message)
-
-    link.send, link.send_encoded = recording_send, recording_send_encoded  # type: ignore[method-assign]
-    controller.add_listener(on_event=lambda e: accepted_at.append(controller._mcu_clock)
+    controller.add_listener(on_event=lambda e: accepted_at.append(core.mcu_time)
                             if e.kind is EventKind.GOAL_ACCEPTED else None)
-    hold = controller._cmd_angles.copy()
+    hold = on_the_wire(core.commander.angles)
     await wait_until(lambda: len(written) >= 2, what="the hold answered")
     await controller.submit_goal(Pose.from_xyzrpy(0.006, 0.0, 0.150, 0.0, 0.0, math.radians(2)))
-    trajectory, t0 = controller._trajectory, controller._traj_t0
+    trajectory, t0 = core.commander.trajectory, core.commander.t0
     assert trajectory is not None
     await wait_until(lambda: len(written) > 20 and written[-1][0] > accepted_at[0] + 0.02, what="ticks on the path")
 
@@ -163,30 +169,31 @@ async def test_a_goal_from_rest_leaves_without_waiting_for_the_next_state(contro
     assert times == sorted(set(times))
     for t, angles in moving[:4]:
         expected = inverse(GEOMETRY, trajectory.sample(t - t0).pose).drive_angles
-        assert np.allclose(angles, expected, atol=1e-6), (t - t0, angles, expected)
+        assert np.allclose(angles, on_the_wire(expected), atol=1e-9), (t - t0, angles, expected)
 
 
 async def test_a_replacement_switches_a_little_after_the_oldest_recent_plan_arrived(controller: Controller) -> None:
     period = 1.0 / SETTINGS.rate_hz
+    core = controller.core
     await controller.enable()
-    assert controller._switch_lead == pytest.approx(0.02)  # nothing measured yet: the cautious first lead
+    assert core.lead.seconds == pytest.approx(0.02)  # nothing measured yet: the cautious first lead
     await controller.submit_goal(Pose.from_xyzrpy(0.020, 0.0, 0.150, 0.0, 0.0, 0.0))  # ~0.45 s long
     # From the age of that plan at its install (MCU time since the tick it was planned from).
-    ages = list(controller._plan_ages)
+    ages = core.lead.ages
     assert len(ages) == 1 and ages[0] >= 0
-    assert controller._switch_lead == pytest.approx(max(ages[0] + period, 2 * period))
+    assert core.lead.seconds == pytest.approx(max(ages[0] + period, 2 * period))
 
     # A replacement while moving switches that far past the tick it was planned from.
     await asyncio.sleep(0.1)
-    lead = controller._switch_lead
-    basis = controller._basis_now()
-    assert basis.trajectory is not None  # still moving
-    planned = controller._plan_goal(basis, Pose.from_xyzrpy(-0.004, 0.0, 0.150, 0.0, 0.0, 0.0), None, False)
-    assert planned is not None and planned.switch_at == pytest.approx(basis.cmd_time + lead)
+    lead = core.lead.seconds
+    basis = core.basis
+    assert basis.command.trajectory is not None  # still moving
+    planned = plan_goal(GEOMETRY, basis, Pose.from_xyzrpy(-0.004, 0.0, 0.150, 0.0, 0.0, 0.0), None, False, lead)
+    assert planned is not None and planned.switch_at == pytest.approx(basis.command.time + lead)
     # Installed too late (the old path already passed the switch): refused for a new plan, whose lead doubles.
-    await wait_until(lambda: controller._cmd_time >= planned.switch_at, what="the switch time passing")
-    assert not controller._usable(planned)
-    assert controller._switch_lead >= 2 * lead
+    await wait_until(lambda: core.commander.time >= planned.switch_at, what="the switch time passing")
+    assert not core.usable(planned)
+    assert core.lead.seconds >= 2 * lead
     await wait_until(lambda: controller.mode is Mode.ENABLED, what="goal reached")
 
 
@@ -356,7 +363,7 @@ async def enabled_on_its_own_thread(sim: PtySimulator) -> AsyncIterator[Controll
     try:
         await wait_until(lambda: c.mode is Mode.DISABLED, what="connected and disabled")
         await c.enable()
-        await wait_until(lambda: c._basis is not None and c._basis.mode is Mode.ENABLED, what="a tick while enabled")
+        await wait_until(lambda: c.core.basis.mode is Mode.ENABLED, what="a tick while enabled")
         yield c
     finally:
         await c.close()
@@ -365,17 +372,18 @@ async def enabled_on_its_own_thread(sim: PtySimulator) -> AsyncIterator[Controll
 async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_callers_thread(
     sim: PtySimulator, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import service.controller
+    import service.core.planning
 
     planned_on: list[str] = []
-    real_plan = service.controller.plan
+    real_plan = service.core.planning.plan
 
     def recording_plan(*args: object, **kwargs: object) -> object:
         planned_on.append(threading.current_thread().name)
         return real_plan(*args, **kwargs)  # type: ignore[arg-type]
 
-    monkeypatch.setattr(service.controller, "plan", recording_plan)
+    monkeypatch.setattr(service.core.planning, "plan", recording_plan)
     async with enabled_on_its_own_thread(sim) as c:
+        core = c.core
         goal = Pose.from_xyzrpy(0.006, 0.004, 0.152, math.radians(2), 0.0, math.radians(-3))
         await c.submit_goal(goal)
         # Planned once, here, and installed as it was: no second plan on the core's behalf.
@@ -389,11 +397,11 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
         # A plan from a state the core has left is not used: the core plans again, from where it is now. Here the
         # stale state is a start the path cannot leave (rods too short at z = 0.25 m), so the stale plan is a
         # refusal, which must not reach the caller either.
-        basis = c._basis
-        assert basis is not None and basis.cmd_pose is not None
-        stale = basis._replace(cmd_pose=Pose.from_xyzrpy(0.0, 0.0, 0.25, 0.0, 0.0, 0.0))
+        basis = core.basis
+        stale_command = basis.command._replace(version=basis.command.version - 1,
+                                               pose=Pose.from_xyzrpy(0.0, 0.0, 0.25, 0.0, 0.0, 0.0))
         near = Pose.from_xyzrpy(0.002, 0.0, 0.150, 0.0, 0.0, 0.0)
-        refused = c._plan_goal(stale, near, None, False)
+        refused = plan_goal(GEOMETRY, basis._replace(command=stale_command), near, None, False, core.lead.seconds)
         assert refused is not None and isinstance(refused.error, PathRefused)
         planned_on.clear()
 
@@ -406,9 +414,9 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
         # under the new ones.
         slow = MotionLimits(linear_speed=0.01)
         back = Pose.from_xyzrpy(-0.004, 0.002, 0.150, 0.0, 0.0, 0.0)
-        before_reload = c._plan_goal(c._basis_now(), back, None, False)
+        before_reload = plan_goal(GEOMETRY, core.basis, back, None, False, core.lead.seconds)
         assert before_reload is not None and before_reload.trajectory is not None
-        c.limits = slow
+        await c.set_limits(slow)
         planned_on.clear()
 
         accepted = await c._hand_over(before_reload, back, None, False, time.perf_counter())
@@ -417,11 +425,12 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
         await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached", timeout=20.0)
 
         # From the current state, the same refusal is the answer, and nothing moves.
-        current = c._basis_now()
+        current = core.basis
         far = Pose.from_xyzrpy(0.0, 0.0, 0.25, 0.0, 0.0, 0.0)
         with pytest.raises(PathRefused):
             await c.submit_goal(far)
-        assert c.mode is Mode.ENABLED and c._trajectory is None and c._cmd_pose is current.cmd_pose
+        assert c.mode is Mode.ENABLED and core.commander.trajectory is None
+        assert core.commander.pose is current.command.pose
 
 
 async def test_goals_sent_together_to_a_core_on_its_own_thread_replace_each_other_without_a_jump(
@@ -449,28 +458,33 @@ async def test_goals_sent_together_to_a_core_on_its_own_thread_replace_each_othe
 async def test_a_goal_planned_here_waits_for_one_the_core_is_planning_again_and_replaces_it(
     sim: PtySimulator, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    import service.controller
+
     async with enabled_on_its_own_thread(sim) as c:
+        core = c.core
         caller = threading.current_thread()
-        real_plan_goal = c._plan_goal
+        real_plan_goal = service.controller.plan_goal
 
         def slow_off_the_caller(*args: object) -> object:
             if threading.current_thread() is not caller:
                 time.sleep(0.2)  # the core's own replan of the first goal, still running when the second comes
             return real_plan_goal(*args)  # type: ignore[arg-type]
 
-        monkeypatch.setattr(c, "_plan_goal", slow_off_the_caller)
+        monkeypatch.setattr(service.controller, "plan_goal", slow_off_the_caller)
         first = Pose.from_xyzrpy(0.006, 0.0, 0.150, 0.0, 0.0, 0.0)
         second = Pose.from_xyzrpy(-0.004, 0.003, 0.151, 0.0, 0.0, math.radians(2))
-        basis = c._basis_now()
-        stale = real_plan_goal(basis._replace(limits=MotionLimits(linear_speed=0.01)), first, None, False)
+        basis = core.basis
+        stale = real_plan_goal(GEOMETRY, basis._replace(command=basis.command._replace(
+            version=basis.command.version - 1)), first, None, False, core.lead.seconds)
         assert stale is not None
         first_goal = asyncio.create_task(c._hand_over(stale, first, None, False, time.perf_counter()))
+        assert c._goal_lock is not None
         await wait_until(c._goal_lock.locked, what="the core planning the first goal again")
         b = await c.submit_goal(second)
         a = await first_goal
         # Installed in the order they were sent, each replacing the one before: the second is the goal.
-        assert c._goal is not None and c._goal[0] == b.id != a.id
-        assert c._goal[1].position == pytest.approx(second.position)
+        assert core.goal is not None and core.goal[0] == b.id != a.id
+        assert core.goal[1].position == pytest.approx(second.position)
         await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached")
 
 
@@ -505,7 +519,7 @@ async def test_a_config_the_mcu_refuses_is_named_and_the_robot_stays_disconnecte
         try:
             await wait_until(lambda: "refused CONFIG" in caplog.text, what="the refusal logged")
             assert time.monotonic() - started < 5.0, "named at once, not after the handshake timeout"
-            assert "watchdog 5 ms" in caplog.text
+            assert "watchdog_ms=5" in caplog.text
             assert c.mode is Mode.DISCONNECTED
         finally:
             await c.close()

@@ -1,0 +1,103 @@
+"""Where the control core runs: the caller's event loop, or a thread of its own with its own event loop, at
+SCHED_FIFO if allowed and pinned to a CPU if asked. Nothing here knows what the core does."""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextlib
+import functools
+import logging
+import os
+import threading
+from collections.abc import Callable
+
+__all__ = ["CoreRunner", "pin_thread"]
+
+log = logging.getLogger("service.controller")
+
+
+def pin_thread(cpu: int, what: str) -> bool:
+    """Pin the calling thread (alone) to `cpu`; False, with a warning naming `what`, if this process may not."""
+    try:
+        os.sched_setaffinity(0, {cpu})  # 0: the calling thread, on Linux
+    except (OSError, ValueError) as exc:
+        log.warning("%s is not pinned: CPU %d refused (%s); this process may use CPUs %s", what, cpu, exc,
+                    sorted(os.sched_getaffinity(0)))
+        return False
+    return True
+
+
+def _like_the_process(cpus: frozenset[int]) -> None:
+    """A worker thread's initializer: normal scheduling on `cpus`, whatever the core's thread that starts it has."""
+    with contextlib.suppress(OSError):
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    with contextlib.suppress(OSError):
+        os.sched_setaffinity(0, cpus)
+
+
+class CoreRunner:
+    """Hosts the core: `start` runs `main(loop)` on the chosen loop; `stop` ends the thread (if any)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self.thread: threading.Thread | None = None
+
+    def start_here(self, main: Callable[[asyncio.AbstractEventLoop], None]) -> None:
+        self.loop = asyncio.get_running_loop()
+        main(self.loop)
+
+    def start_thread(self, main: Callable[[asyncio.AbstractEventLoop], None], *, fifo_priority: int | None = None,
+                     cpu: int | None = None) -> None:
+        """A thread with its own loop. `fifo_priority`: SCHED_FIFO for that thread alone (without CAP_SYS_NICE: a
+        warning, and normal priority); `cpu`: pin that thread to one CPU (one this process may not use: a warning)."""
+        started = threading.Event()
+        every_cpu = frozenset(os.sched_getaffinity(0))
+
+        def run() -> None:
+            if cpu is not None:
+                pin_thread(cpu, "the control core")
+            if fifo_priority is not None:
+                try:
+                    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(fifo_priority))  # this thread only
+                except OSError as exc:
+                    log.warning("control core stays at normal priority: SCHED_FIFO %d refused: %s",
+                                fifo_priority, exc)
+            loop = asyncio.new_event_loop()
+            asyncio.set_event_loop(loop)
+            if fifo_priority is not None or cpu is not None:
+                # Threads inherit their creator's policy and CPUs: without this, the executor that plans goals (and
+                # opens serial ports) would run at real-time priority too, where a long plan could starve everything
+                # else, and on the core's one CPU.
+                loop.set_default_executor(concurrent.futures.ThreadPoolExecutor(
+                    max_workers=2, thread_name_prefix=f"{self.name}-worker",
+                    initializer=functools.partial(_like_the_process, every_cpu)))
+            self.loop = loop
+            main(loop)
+            started.set()
+            try:
+                loop.run_forever()
+            finally:
+                loop.run_until_complete(loop.shutdown_default_executor())
+                loop.close()
+
+        self.thread = threading.Thread(target=run, name=f"{self.name}-core", daemon=True)
+        self.thread.start()
+        started.wait()
+
+    @property
+    def alive(self) -> bool:
+        return self.thread is None or self.thread.is_alive()
+
+    def on_core_loop(self) -> bool:
+        try:
+            return self.loop is asyncio.get_running_loop()
+        except RuntimeError:
+            return False
+
+    async def stop(self) -> None:
+        thread, loop = self.thread, self.loop
+        if thread is not None and loop is not None:
+            loop.call_soon_threadsafe(loop.stop)
+            await asyncio.to_thread(thread.join, 5.0)

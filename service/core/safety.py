@@ -1,0 +1,179 @@
+"""The safety monitor: readings → "fault, with this code and message" or fine. Pure: time is an argument.
+
+Three judgements, each a small function or class with no asyncio and no clock of its own:
+
+- `enable_refusal`: whether the drives may be powered at the measured pose.
+- `SafetyMonitor.check`: the MCU's own fault and status bits, and the tracking error. The tracking error is
+  measured against what the servos are expected to do, not against the command itself: a position servo lags its
+  target by about ``time_constant × speed`` (20 ms × 300°/s = 6° at full speed, more than the 5° bound), so the
+  monitor runs the SETPOINTs the MCU applied through a first-order lag of the servo's time constant and compares
+  the measured angles with that. What is left is a drive that does not follow (stalled, overloaded, unplugged).
+- `judge_silence`: whether a gap in the STATE frames is the MCU's silence or the host's own stall.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from kinematics import Geometry
+from protocol import FaultCode
+
+__all__ = ["Fault", "SafetyMonitor", "SafetySettings", "Silence", "enable_refusal", "judge_silence"]
+
+
+@dataclass(frozen=True, slots=True)
+class Fault:
+    """A decision to fault: the code (`docs/api.md` lists them) and a message naming the cause."""
+
+    code: str
+    message: str
+
+
+@dataclass(frozen=True, slots=True)
+class SafetySettings:
+    """SI. `tracking_error` rad, held over for `tracking_error_time` s of MCU time before it faults;
+    `servo_time_constant` s, of the drives' first-order position response (the simulated servo's is 20 ms)."""
+
+    tracking_error: float = math.radians(5.0)
+    tracking_error_time: float = 0.2
+    servo_time_constant: float = 0.020
+
+
+def enable_refusal(geometry: Geometry, drive_angles: Sequence[float]) -> str | None:
+    """Why the drives may not be enabled holding `drive_angles` (rad, measured), or None if they may.
+
+    Powering a drive outside its limits would have it fight the platform back into range at full speed.
+    """
+    lo, hi = (float(v) for v in geometry.drive_limits)
+    bad = [i for i, a in enumerate(drive_angles) if not lo <= a <= hi]
+    if not bad:
+        return None
+    worst = ", ".join(f"drive {i} at {math.degrees(drive_angles[i]):.2f}°" for i in bad)
+    return (f"cannot enable: {worst} outside the drive limits [{math.degrees(lo):.2f}°, {math.degrees(hi):.2f}°]; "
+            "move the platform back by hand")
+
+
+def mcu_fault(watchdog_tripped: bool, fault: FaultCode) -> Fault | None:
+    """The fault the MCU reports in a STATE, if any."""
+    if watchdog_tripped:
+        return Fault("mcu_watchdog", f"the MCU's watchdog tripped: no SETPOINT in time (fault {fault.name})")
+    if fault is not FaultCode.NONE:
+        return Fault(f"mcu_{fault.name.lower()}", f"the MCU reports fault {fault.name}")
+    return None
+
+
+class SafetyMonitor:
+    """Per-tick checks while the drives are enabled. `start` at enable, then `check` at every STATE.
+
+    Args:
+        settings: the bounds and the servo's time constant.
+    """
+
+    def __init__(self, settings: SafetySettings) -> None:
+        self.settings = settings
+        self._tau = max(settings.servo_time_constant, 1e-9)
+        self._expected: np.ndarray | None = None
+        self._following: np.ndarray | None = None
+        self._t = 0.0
+        self._over_since: float | None = None
+        self.error: float | None = None  # rad, the largest |expected - measured| at the last check
+        self.worst_drive = -1
+
+    def start(self, angles: np.ndarray, t: float) -> None:
+        """The drives are powered holding `angles` (rad) at MCU time `t`: expected and followed are both there."""
+        self._expected = np.array(angles, dtype=float)
+        self._following = self._expected
+        self._t = t
+        self._over_since = None
+        self.error = 0.0
+
+    def stop(self) -> None:
+        self._expected = self._following = None
+        self._over_since = None
+        self.error = None
+
+    def check(
+        self,
+        t: float,
+        *,
+        applied: np.ndarray,
+        measured: Sequence[float] | None,
+        mcu_enabled: bool,
+        confirmed: bool,
+        watchdog_tripped: bool,
+        fault: FaultCode,
+    ) -> Fault | None:
+        """One STATE at MCU time `t`, while enabled.
+
+        Args:
+            applied: (6,) rad, the SETPOINT the MCU applies at this tick (the last one sent): from now on the
+                servos follow it; until now they followed the one before.
+            measured: (6,) rad from the pots, None when forward kinematics had nothing to go on.
+            mcu_enabled: the STATE's enabled bit.
+            confirmed: whether the MCU has confirmed our ENABLE (before that, a disabled bit is expected).
+            watchdog_tripped, fault: the STATE's fault bits.
+        """
+        reported = mcu_fault(watchdog_tripped, fault)
+        if reported is not None:
+            return reported
+        if confirmed and not mcu_enabled:
+            return Fault("mcu_disabled", "the MCU turned the drives off by itself")
+        expected, following = self._expected, self._following
+        if expected is None or following is None or measured is None:
+            return None
+        dt = t - self._t
+        self._t = t
+        if dt > 0:
+            expected = following + (expected - following) * math.exp(-dt / self._tau)
+        self._expected, self._following = expected, applied
+        errors = [abs(e - m) for e, m in zip(expected.tolist(), measured, strict=True)]
+        self.error = error = max(errors)
+        if error <= self.settings.tracking_error:
+            self._over_since = None
+            return None
+        if self._over_since is None:
+            self._over_since = t
+        if t - self._over_since < self.settings.tracking_error_time:
+            return None
+        self.worst_drive = drive = errors.index(error)
+        return Fault(
+            "tracking_error",
+            f"drive {drive} tracking error {math.degrees(error):.2f}° above "
+            f"{math.degrees(self.settings.tracking_error):.2f}° for {t - self._over_since:.3f} s "
+            f"(against the servo's expected {self.settings.servo_time_constant * 1e3:.0f} ms lag)",
+        )
+
+
+class Silence(enum.Enum):
+    """What a stale-MCU timer that fired may conclude."""
+
+    FINE = "fine"  # a STATE came within the bound
+    HOST_STALL = "host_stall"  # this host woke too late to judge: count it, look again
+    UNREAD = "unread"  # bytes are waiting to be read: read them first, look again
+    STALE = "stale"  # on time, nothing unread, and no STATE for longer than the bound: the MCU went silent
+
+
+def judge_silence(*, now: float, due: float, last_state: float, unread: int, bound: float,
+                  stall_slack: float) -> Silence:
+    """Judge a gap in the STATE frames, on the host's monotonic clock (s).
+
+    Args:
+        now: when the timer's callback runs.
+        due: when it was meant to run; later than that by more than `stall_slack` is a host stall: frames the
+            MCU sent meanwhile may be waiting unread, and silence cannot be told from our own absence.
+        last_state: when the last STATE was handled.
+        unread: bytes the OS holds for us that the reader has not read.
+        bound: the longest gap that is not stale.
+    """
+    if now - last_state < bound:
+        return Silence.FINE
+    if now - due > stall_slack:
+        return Silence.HOST_STALL
+    if unread > 0:
+        return Silence.UNREAD
+    return Silence.STALE

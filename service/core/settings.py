@@ -1,0 +1,32 @@
+"""What the control core needs from the configuration, in SI units."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["ControllerSettings"]
+
+
+@dataclass(frozen=True, slots=True)
+class ControllerSettings:
+    """The control core's settings (SI: seconds, radians).
+
+    `servo_time_constant` is the drives' first-order position response: the tracking-error check allows for the
+    lag it implies (`service.core.safety`). `stale_periods` × the period, but at least `stale_min`, is the longest
+    gap in the STATE frames that is not the MCU going silent.
+    """
+
+    robot: str = "default"
+    rate_hz: int = 500
+    watchdog_ms: int = 100
+    tracking_error: float = math.radians(10.0)
+    tracking_error_time: float = 0.25
+    servo_time_constant: float = 0.020
+    stale_periods: float = 3.0
+    stale_min: float = 0.05
+    handshake_timeout: float = 1.0
+    reconnect_min: float = 0.2
+    reconnect_max: float = 5.0
+    baud: int = 1_000_000
+    codec: str = "binary"
