@@ -62,8 +62,11 @@ class LoopSection(_Section):
     watchdog_ms: int = Field(
         100, ge=10, le=10000, description="MCU watchdog: drives off without SETPOINTs, ms (at least two periods)"
     )
-    tracking_error_deg: float = Field(5.0, gt=0, description="largest commanded-vs-measured drive error, deg")
+    tracking_error_deg: float = Field(5.0, gt=0, description="largest drive error against the servos' expected response, deg")
     tracking_error_time_s: float = Field(0.2, gt=0, description="how long the error may exceed it before a fault, s")
+    servo_time_constant_ms: float = Field(
+        20.0, gt=0, le=1000, description="the servos' first-order position response, ms: the tracking error is "
+        "measured against the lag it implies (20 ms: the simulated servo)")
     stale_periods: float = Field(3, gt=0, description="no STATE for this many periods: fault (stale MCU)")
     stale_min_ms: float = Field(50.0, gt=0, description="but never less than this, ms (host scheduling noise)")
     realtime_priority: int = Field(
