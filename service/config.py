@@ -62,7 +62,8 @@ class LoopSection(_Section):
     watchdog_ms: int = Field(
         100, ge=10, le=10000, description="MCU watchdog: drives off without SETPOINTs, ms (at least two periods)"
     )
-    tracking_error_deg: float = Field(5.0, gt=0, description="largest drive error against the servos' expected response, deg")
+    tracking_error_deg: float = Field(
+        5.0, gt=0, description="largest drive error against the servos' expected response, deg")
     tracking_error_time_s: float = Field(0.2, gt=0, description="how long the error may exceed it before a fault, s")
     servo_time_constant_ms: float = Field(
         20.0, gt=0, le=1000, description="the servos' first-order position response, ms: the tracking error is "
