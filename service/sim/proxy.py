@@ -303,15 +303,15 @@ class FaultProxy:
                     sel.register(sock, mask)
             masks = {s: m for s, m in wanted.items() if m}
             for key, events in sel.select(timeout):
-                sock = key.fileobj
-                if sock is self._wake_r:
+                ready = key.fileobj
+                if ready is self._wake_r:
                     with contextlib.suppress(BlockingIOError):
                         self._wake_r.recv(4096)
-                elif sock is self._listener:
+                elif ready is self._listener:
                     self._accept()
                 else:
-                    assert isinstance(sock, socket.socket)
-                    self._service(sock, events)
+                    assert isinstance(ready, socket.socket)
+                    self._service(ready, events)
             with self._lock:
                 self._take_replays(time.monotonic())
                 dead, self._dead = self._dead, []
