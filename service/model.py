@@ -30,6 +30,7 @@ __all__ = [
     "NotEnabled",
     "PoseReading",
     "StateSnapshot",
+    "Superseded",
 ]
 
 
@@ -167,6 +168,11 @@ class NotEnabled(ControllerError):
 
 class FaultLatched(ControllerError):
     """A fault is latched; POST /v1/reset clears it."""
+
+
+class Superseded(ControllerError):
+    """A newer command changed the drives before this one was confirmed (e.g. a disable while an enable waited for
+    the MCU): this one's outcome no longer counts, and it changed nothing the newer one did."""
 
 
 class CoreUnavailable(ControllerError):

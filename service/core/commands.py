@@ -35,14 +35,11 @@ from service.model import (
     NotConnected,
     NotEnabled,
     PoseReading,
+    Superseded,
 )
 from service.trajectory import MotionLimits
 
 __all__ = ["Commands", "Superseded"]
-
-
-class Superseded(ControllerError):
-    """A newer command changed the drives before this one was confirmed; this one's outcome no longer counts."""
 
 
 @dataclass(slots=True)

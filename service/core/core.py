@@ -37,7 +37,7 @@ from protocol import (
 )
 from service.calibration import Calibration
 from service.core.commander import Advance, Command, Commander
-from service.core.commands import Commands, Superseded, Waiter
+from service.core.commands import Commands, Waiter
 from service.core.listeners import Listeners
 from service.core.liveness import Liveness
 from service.core.modes import ModeMachine
@@ -60,7 +60,7 @@ from service.model import (
 )
 from service.trajectory import MotionLimits
 
-__all__ = ["ControlCore", "Superseded"]
+__all__ = ["ControlCore"]
 
 log = logging.getLogger("service.controller")
 
