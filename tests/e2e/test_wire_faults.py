@@ -44,7 +44,7 @@ SETTLE_S = 8.0
 class Case:
     """One fault: `apply` is called at the fraction `at` of the path's time; `did` says the proxy really did it."""
 
-    apply: Callable[[FaultProxy], None]
+    apply: Callable[[FaultProxy], object]  # what it returns is not used
     did: Callable[[ProxyStats], bool]
     at: float = 0.0
 

@@ -266,7 +266,7 @@ def test_hexapod_proxy_relays_with_its_faults_until_sigint() -> None:
                 "--upstream", f"127.0.0.1:{port}", "--direction", "up", "--flip", "0.01", "--seed", "4"]
         with subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE) as proc:
             try:
-                assert proc.stdout is not None
+                assert proc.stdout is not None and proc.stderr is not None
                 url = proc.stdout.readline().decode().strip()  # printed once it listens
                 assert url.startswith("socket://127.0.0.1:"), (url, proc.stderr.read() if proc.poll() else "")
                 host, _, proxy_port = url.removeprefix("socket://").rpartition(":")

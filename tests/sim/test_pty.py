@@ -25,6 +25,7 @@ from protocol import (
     Frame,
     Hello,
     HelloReply,
+    Message,
     NakReason,
     Setpoint,
     State,
@@ -148,7 +149,8 @@ def test_watchdog_trips_when_the_host_goes_silent_and_clear_fault_recovers(sim: 
 def enabled_mcu(watchdog_ms: int) -> SimulatedMCU:
     """A device model, handshaken, configured (200 Hz) and enabled at t = 0, in simulated time."""
     mcu = SimulatedMCU()
-    for seq, message in enumerate((Hello(1, 0), Config(200, watchdog_ms), Enable()), start=1):
+    messages: tuple[Message, ...] = (Hello(1, 0), Config(200, watchdog_ms), Enable())
+    for seq, message in enumerate(messages, start=1):
         mcu.handle(Frame(seq, message))
     assert mcu.enabled
     return mcu
