@@ -17,7 +17,7 @@ from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from kinematics import ForwardKinematicsDiverged, UnreachablePose
-from service.model import ControllerError, CoreUnavailable, FaultLatched, NotConnected, NotEnabled
+from service.model import ControllerError, CoreUnavailable, FaultLatched, NotConnected, NotEnabled, Superseded
 from service.trajectory import GoalTooFast, InvalidGoal, PathRefused
 
 __all__ = ["CatchAllMiddleware", "install_error_handlers"]
@@ -29,6 +29,7 @@ _CONTROLLER_CODES: tuple[tuple[type[ControllerError], str], ...] = (
     (NotConnected, "not_connected"),
     (NotEnabled, "not_enabled"),
     (FaultLatched, "fault_latched"),
+    (Superseded, "superseded"),
 )
 
 

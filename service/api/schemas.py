@@ -37,10 +37,13 @@ __all__ = [
     "LinkOut",
     "LoopOut",
     "ModeOut",
+    "NotReadyBody",
+    "NotReadyError",
     "PoseIn",
     "PoseOut",
     "PoseReadingOut",
     "ReadingOut",
+    "ReadyOut",
     "StateOut",
 ]
 
@@ -106,7 +109,9 @@ class ModeOut(BaseModel):
 
 
 class ErrorBody(BaseModel):
-    error: str = Field(description="Machine-readable cause, e.g. not_enabled, fault_latched, not_connected")
+    error: str = Field(
+        description="Machine-readable cause, e.g. not_enabled, fault_latched, not_connected, superseded"
+    )
     message: str = Field(description="Human-readable explanation")
 
 
@@ -152,6 +157,10 @@ class LinkOut(BaseModel):
     dropped_bytes: int = Field(description="Bytes discarded while resynchronising [count]")
     naks: int = Field(description="NAKs received from the MCU [count]")
     reconnects: int = Field(description="Times the link was re-established [count]")
+    stale_frames: int = Field(
+        description="STATE frames dropped for an MCU time not after the last one's (duplicated, replayed, "
+        "reordered) [count]"
+    )
 
 
 class LoopOut(BaseModel):
@@ -169,6 +178,9 @@ class LoopOut(BaseModel):
     latency_p50_us: float = Field(description="Median response latency, STATE received → SETPOINT written [µs]")
     latency_p99_us: float = Field(description="99th-percentile response latency [µs]")
     latency_max_us: float = Field(description="Largest response latency in the window [µs]")
+    host_stalls: int = Field(
+        description="Times the stale-MCU check woke too late to judge (this host stalled), never a fault [count]"
+    )
 
 
 class GoalOut(BaseModel):
@@ -267,6 +279,22 @@ class GeometryOut(BaseModel):
 
 
 class HealthOut(BaseModel):
-    status: Literal["ok"]
-    mode: Mode
+    status: Literal["ok"] = Field(description="The daemon runs and its control core answers")
+    mode: Mode = Field(description="The controller's mode; a liveness check does not judge it")
     connected: bool = Field(description="Link to the MCU is up")
+
+
+class ReadyOut(BaseModel):
+    status: Literal["ready"] = Field(description="The link is up and no fault is latched")
+    mode: Mode = Field(description="The controller's mode (disabled, enabled or moving)")
+    connected: Literal[True] = Field(description="Link to the MCU is up")
+
+
+class NotReadyBody(BaseModel):
+    error: Literal["not_ready"]
+    message: str = Field(description="Why not: the link is down, or which fault is latched (and how to clear it)")
+    mode: Mode = Field(description="The controller's mode: disconnected or fault")
+
+
+class NotReadyError(BaseModel):
+    detail: NotReadyBody

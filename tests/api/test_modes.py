@@ -1,4 +1,5 @@
-"""The API while the robot cannot move: no link at all, and a latched fault. Real controller, real server."""
+"""The API while the robot cannot move: no link at all, and a latched fault; /healthz against /readyz. Real controller,
+real server."""
 
 from __future__ import annotations
 
@@ -59,6 +60,48 @@ async def test_disconnected_daemon_answers_without_a_robot(disconnected: httpx.A
     # Kinematics needs only the geometry, so it works with no robot attached.
     assert (await client.post("/v1/kinematics/inverse", json={"pose": home})).status_code == 200
     assert (await client.post("/v1/disable")).json() == {"mode": "disconnected"}
+
+
+async def test_disconnected_is_alive_but_not_ready(disconnected: httpx.AsyncClient) -> None:
+    alive = await disconnected.get("/healthz")
+    assert alive.status_code == 200 and alive.json()["mode"] == "disconnected"
+    ready = await disconnected.get("/readyz")
+    assert ready.status_code == 503
+    detail = ready.json()["detail"]
+    assert detail["error"] == "not_ready" and detail["mode"] == "disconnected"
+    assert "link to the MCU is down" in detail["message"]
+
+
+async def test_readiness_follows_a_latched_fault_and_its_reset(daemon: Daemon) -> None:
+    client = daemon.client
+    ready = await client.get("/readyz")
+    assert ready.status_code == 200, ready.text
+    assert ready.json() == {"status": "ready", "mode": "disabled", "connected": True}
+    assert (await client.post("/v1/enable")).status_code == 200
+    daemon.sim.faults.silent = True  # the MCU goes quiet: a stale-MCU fault latches
+    try:
+
+        async def faulted() -> bool:
+            return (await client.get("/v1/state")).json()["fault"] is not None
+
+        await wait_for(faulted, timeout=20.0, what="a stale-MCU fault")
+    finally:
+        daemon.sim.faults.silent = False
+    fault = (await client.get("/v1/state")).json()["fault"]
+    not_ready = await client.get("/readyz")
+    assert not_ready.status_code == 503
+    detail = not_ready.json()["detail"]
+    assert detail["error"] == "not_ready" and detail["mode"] == "fault"
+    assert f"fault latched: {fault['code']}" in detail["message"] and "/v1/reset" in detail["message"]
+    # Liveness is not readiness: the daemon runs, and says which mode it is in.
+    alive = await client.get("/healthz")
+    assert alive.status_code == 200 and alive.json()["mode"] == "fault"
+
+    async def reset_and_ready() -> bool:
+        await client.post("/v1/reset")  # refused (not_connected) while the link re-establishes
+        return (await client.get("/readyz")).status_code == 200
+
+    await wait_for(reset_and_ready, timeout=20.0, what="ready again after the reset")
 
 
 async def test_latched_fault_is_reported_refused_and_reset(daemon: Daemon) -> None:

@@ -23,7 +23,8 @@ _REFUSED: dict[int | str, dict[str, Any]] = {
     401: {"model": CommandError, "description": "A token is configured and the request does not carry it"},
     409: {
         "model": CommandError,
-        "description": "Not allowed in the current mode (not_enabled, fault_latched, not_connected)",
+        "description": "Not allowed in the current mode (not_enabled, fault_latched, not_connected), or "
+        "overtaken by a later command before the MCU confirmed it (superseded)",
     },
 }
 

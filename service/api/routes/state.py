@@ -1,4 +1,4 @@
-"""Read-only endpoints: full state, measured pose, geometry, a health check. Never need a token."""
+"""Read-only endpoints: full state, measured pose, geometry, liveness and readiness checks. Never need a token."""
 
 from __future__ import annotations
 
@@ -8,7 +8,16 @@ from fastapi import APIRouter, HTTPException, status
 
 from service import views
 from service.api.deps import ControllerDep
-from service.api.schemas import CommandError, GeometryOut, HealthOut, PoseReadingOut, StateOut
+from service.api.schemas import (
+    CommandError,
+    GeometryOut,
+    HealthOut,
+    NotReadyError,
+    PoseReadingOut,
+    ReadyOut,
+    StateOut,
+)
+from service.model import Mode, StateSnapshot
 
 __all__ = ["router"]
 
@@ -60,8 +69,44 @@ async def get_geometry(controller: ControllerDep) -> dict[str, Any]:
 
 
 @router.get(
-    "/healthz", response_model=HealthOut, summary="Liveness: the server answers and the controller runs"
+    "/healthz",
+    response_model=HealthOut,
+    summary="Liveness: 200 while the daemon runs and its control core answers, whatever the mode",
+    responses={503: {"model": CommandError, "description": "The control core did not answer (core_unavailable)"}},
 )
 async def healthz(controller: ControllerDep) -> dict[str, Any]:
     snap = await controller.read_snapshot()
     return {"status": "ok", "mode": snap.mode, "connected": snap.link.connected}
+
+
+def not_ready_because(snap: StateSnapshot) -> str | None:
+    """Why the daemon cannot take commands now (link down, fault latched), or None when it can."""
+    reasons = []
+    if not snap.link.connected or snap.mode is Mode.DISCONNECTED:
+        reasons.append("the link to the MCU is down")
+    if snap.fault is not None:
+        reasons.append(f"fault latched: {snap.fault.code}: {snap.fault.message} (POST /v1/reset clears it)")
+    return "; ".join(reasons) or None
+
+
+@router.get(
+    "/readyz",
+    response_model=ReadyOut,
+    summary="Readiness: 200 only while the link is up and no fault is latched",
+    responses={
+        503: {
+            "model": NotReadyError | CommandError,
+            "description": "Link down or a fault latched (not_ready, naming why), or the control core did not "
+            "answer (core_unavailable)",
+        }
+    },
+)
+async def readyz(controller: ControllerDep) -> dict[str, Any]:
+    snap = await controller.read_snapshot()
+    why = not_ready_because(snap)
+    if why is not None:
+        raise HTTPException(
+            status_code=status.HTTP_503_SERVICE_UNAVAILABLE,
+            detail={"error": "not_ready", "message": why, "mode": snap.mode.value},
+        )
+    return {"status": "ready", "mode": snap.mode, "connected": True}
