@@ -30,7 +30,9 @@ from importlib.metadata import PackageNotFoundError, version
 from typing import Any
 
 from kinematics import Geometry
-from service.api.remote import HttpProcess, QuietServer, WorkerConfig, bound_port, build_server, start_serving
+from service.api.serving import QuietServer, bound_port, build_server, start_serving
+from service.api.supervisor import HttpProcess
+from service.api.wire import WorkerConfig
 from service.bus import StateBus, attach, open_session, zenoh_config
 from service.calibration import Calibration
 from service.config import DaemonConfig, load_config
@@ -264,7 +266,7 @@ class Daemon:
                     WorkerConfig(host=cfg.http.host, port=cfg.http.port, token=cfg.http.token or None,
                                  robot=cfg.robot, geometry=controller.geometry, log_level=cfg.log.level,
                                  log_format=cfg.log.format, cpus=http_cpus),
-                    controller, metrics.render_async, snapshots=controller,
+                    controller, metrics.render_async,
                 )
                 await self.http.start()
             else:

@@ -1,9 +1,14 @@
-"""The HTTP process: ``python -m service.api.worker FD [SNAPSHOT_FD]``, started by the daemon
-(`service.api.remote.HttpProcess`).
+"""The HTTP process: ``python -m service.api.worker FD SNAPSHOT_FD``, started by the daemon
+(`service.api.supervisor.HttpProcess`).
 
-FD is its end of a socket pair. The first message on it is a `WorkerConfig`; the process answers ("listening",
-port) once uvicorn listens, or ("failed", why), and serves the REST API until the daemon closes the socket.
-SNAPSHOT_FD, if given, is its end of the snapshot channel (`SnapshotReader`), which state reads take.
+FD is its end of the main channel (`service.api.wire`). The daemon's hello comes first: of another install, this
+process answers with its own hello (so the daemon can say which) and exits with status 3, having unpickled
+nothing. Otherwise it sends its hello, reads the `WorkerConfig`, answers `Listening` once uvicorn listens (or
+`Failed`), and serves the REST API until the daemon closes the socket. SNAPSHOT_FD is its end of the snapshot
+channel (`service.api.snapshots.SnapshotReader`), which state reads take.
+
+What this process imports matters: the kinematics endpoints are calls to the daemon, so nothing here loads the
+compiled solvers (numba, llvmlite: ~150 MB); tests/api/test_remote.py checks its memory maps for them.
 """
 
 from __future__ import annotations
@@ -15,34 +20,59 @@ import os
 import signal
 import socket
 import sys
-from typing import Any
 
-from service.api.remote import (
-    RemoteController,
-    SnapshotReader,
+from service.api.client import RemoteController
+from service.api.serving import bound_port, build_server, start_serving
+from service.api.snapshots import SnapshotReader
+from service.api.wire import (
+    Failed,
+    Listening,
+    Message,
+    Ping,
+    Pong,
+    SetLogging,
+    VersionMismatch,
     WorkerConfig,
-    bound_port,
-    build_server,
+    check_hello,
+    our_hello,
+    read_hello,
     read_message,
+    send_hello,
     send_message,
-    start_serving,
 )
 from service.logs import setup_logging
 
-__all__ = ["main"]
+__all__ = ["VERSION_MISMATCH", "main"]
 
 log = logging.getLogger("service.api.worker")
 
+# Exit status when the daemon runs another install (the daemon logs both versions).
+VERSION_MISMATCH = 3
 
-async def serve(fd: int, snapshot_fd: int | None = None) -> int:
+
+async def serve(fd: int, snapshot_fd: int) -> int:
     reader, writer = await asyncio.open_unix_connection(sock=socket.socket(fileno=fd))
-    snapshots = None if snapshot_fd is None else SnapshotReader(socket.socket(fileno=snapshot_fd))
+    snapshots = SnapshotReader(socket.socket(fileno=snapshot_fd))
+    try:
+        theirs = await read_hello(reader, "the daemon")
+        if theirs is None:
+            return 0  # the daemon went away before saying hello
+        check_hello(theirs, "the daemon")
+    except VersionMismatch as exc:
+        send_hello(writer)  # the daemon speaks hellos: let it log both versions too
+        await writer.drain()
+        log.error("not serving: %s", exc)
+        return VERSION_MISMATCH
+    except ConnectionError as exc:  # no hello: a daemon from before version checks, which would not read ours
+        log.error("not serving: %s", exc)
+        return VERSION_MISMATCH
+    send_hello(writer)
     first = await read_message(reader)
     if first is None:
         return 0  # the daemon went away before configuring us
-    if first[0] != "config" or not isinstance(first[1], WorkerConfig):
-        raise ConnectionError(f"expected a WorkerConfig first, got {first[0]!r}")
-    config: WorkerConfig = first[1]
+    if not isinstance(first, WorkerConfig):
+        raise ConnectionError(f"expected a WorkerConfig first, got {type(first).__name__}")
+    config = first
     setup_logging(config.log_level, config.log_format)
     if config.cpus and os.sched_getaffinity(0) != config.cpus:
         # A restart comes from the daemon's main thread, pinned to the control core's CPU by loop.core_cpu.
@@ -51,25 +81,29 @@ async def serve(fd: int, snapshot_fd: int | None = None) -> int:
         except OSError as exc:
             log.warning("REST API stays on CPUs %s, not %s: %s", sorted(os.sched_getaffinity(0)),
                         sorted(config.cpus), exc)
-    if snapshots is not None:
-        snapshots.start()
+    snapshots.start()
     controller = RemoteController(reader, writer, robot=config.robot, geometry=config.geometry, snapshots=snapshots)
     server = build_server(controller, controller.render_metrics, host=config.host, port=config.port,
-                          token=config.token)
+                          token=config.token, kinematics=controller)
 
-    def on_message(message: tuple[Any, ...]) -> None:
-        if message[0] == "log":
-            setup_logging(message[1], message[2])
-        elif message[0] == "ping":
-            send_message(writer, ("pong", message[1]))  # from this event loop: proof that it still runs
+    def on_message(message: Message) -> None:
+        match message:
+            case SetLogging(level=level, format=fmt):
+                setup_logging(level, fmt)
+            case Ping(n=n):
+                send_message(writer, Pong(n))  # from this event loop: proof that it still runs
+            case _:
+                log.error("unexpected message from the daemon: %s", type(message).__name__)
 
     try:
         serving = await start_serving(server)
     except OSError as exc:
-        send_message(writer, ("failed", str(exc)))
+        send_message(writer, Failed(str(exc)))
         await writer.drain()
         return 1
-    send_message(writer, ("listening", bound_port(server)))
+    port = bound_port(server)
+    assert port is not None  # it listens
+    send_message(writer, Listening(port))
     controller.open()
     reading = asyncio.create_task(controller.run(on_message), name="daemon-link")
     try:
@@ -88,10 +122,11 @@ def main(argv: list[str]) -> int:
     # or a SIGTERM to every process of the unit (`systemctl kill`) must not take the API down first.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    if len(argv) not in (1, 2) or not all(arg.isdigit() for arg in argv):
-        print("usage: python -m service.api.worker FD [SNAPSHOT_FD]  (started by hexapod serve)", file=sys.stderr)
+    if len(argv) != 2 or not all(arg.isdigit() for arg in argv):
+        print(f"usage: python -m service.api.worker FD SNAPSHOT_FD  (started by hexapod serve; {our_hello()})",
+              file=sys.stderr)
         return 2
-    return asyncio.run(serve(*(int(arg) for arg in argv)))
+    return asyncio.run(serve(int(argv[0]), int(argv[1])))
 
 
 if __name__ == "__main__":

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
+import pickle
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import httpx
 import pytest
@@ -35,6 +39,22 @@ class Daemon:
     url: str
     client: httpx.AsyncClient
     token: str | None
+
+
+class Trap:
+    """Unpickled, it creates the directory ``path``: proof that a pickle was loaded (the version hello's tests)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return os.mkdir, (str(self.path),)
+
+
+def trap_frame(path: Path) -> bytes:
+    """A `Trap` as a message of the daemon's channel (length, pickle): loading it creates ``path``."""
+    body = pickle.dumps(Trap(path))
+    return len(body).to_bytes(4, "big") + body
 
 
 async def wait_for(check: Callable[[], Awaitable[bool]], *, timeout: float, what: str) -> None:

@@ -1,40 +1,43 @@
-"""The REST API in its own process (`service.api.remote`): a real worker process, a real uvicorn in it, the real
-controller in this process on the simulated STM32 over a pty, and httpx over loopback TCP.
+"""The REST API in its own process (`service.api.supervisor`, `client`, `worker`): a real worker process, a real
+uvicorn in it, the real controller in this process on the simulated STM32 over a pty, and httpx over loopback TCP.
 
 What is checked is what crossing the process boundary could break: every call reaches the controller, every
 refusal keeps its status and body, the token is enforced there, a dead worker comes back on the same port, the
-worker ignores SIGTERM and leaves when the daemon closes the socket, and a lost daemon is a 503.
+worker ignores SIGTERM and leaves when the daemon closes the socket, a lost daemon is a 503, and the worker
+loads no numba. The hellos and the snapshot channel have tests of their own (test_wire.py, test_snapshots.py).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import itertools
+import logging
 import os
-import pickle
 import signal
 import socket
 import threading
 from collections.abc import AsyncIterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 
-from kinematics import Geometry, UnreachablePose
+from kinematics import Geometry, Pose, UnreachablePose
 from service.api import create_app
-from service.api.remote import (
-    HttpProcess,
-    RemoteController,
-    SnapshotReader,
-    SnapshotServer,
+from service.api.client import RemoteController
+from service.api.snapshots import SnapshotReader
+from service.api.supervisor import HttpProcess
+from service.api.wire import (
+    CHANNEL,
+    PACKAGE_VERSION,
+    Call,
+    CallResult,
+    VersionMismatch,
     WorkerConfig,
-    pack_exception,
     read_message,
     send_message,
-    unpack_exception,
 )
 from service.calibration import Calibration
 from service.controller import Controller
@@ -42,8 +45,8 @@ from service.metrics import Metrics
 from service.model import ControllerError, CoreUnavailable, FaultLatched, Mode
 from service.reconnect import Backoff
 from service.sim import PtySimulator
-from service.trajectory import GoalTooFast, InvalidGoal, MotionLimits, PathRefused
-from tests.api.conftest import CONNECT_TIMEOUT_S, SETTINGS, TOKEN, wait_for
+from service.trajectory import MotionLimits
+from tests.api.conftest import CONNECT_TIMEOUT_S, SETTINGS, TOKEN, trap_frame, wait_for
 
 HOME = {"x": 0.0, "y": 0.0, "z": 153.0, "roll": 0.0, "pitch": 0.0, "yaw": 0.0}
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -62,15 +65,12 @@ def _config(port: int = 0, token: str | None = TOKEN) -> WorkerConfig:
 
 
 @pytest.fixture
-async def remote(request: pytest.FixtureRequest) -> AsyncIterator[Remote]:
-    # As the daemon runs it: the core on its own thread, state reads on the snapshot channel. A test may ask
-    # for the main channel instead (the fallback without a snapshot source) with indirect parametrization.
-    channel = getattr(request, "param", "snapshot channel")
+async def remote() -> AsyncIterator[Remote]:
+    # As the daemon runs it: the core on its own thread, state reads on the snapshot channel.
     sim = PtySimulator().start()
     controller = Controller(sim.port, geometry=Geometry.default(), calibration=Calibration.default(),
                             limits=MotionLimits(), settings=SETTINGS)
     http = HttpProcess(_config(), controller, Metrics(robot="remote-test").render_async,
-                       snapshots=controller if channel == "snapshot channel" else None,
                        backoff=Backoff(minimum=0.05, maximum=0.2), ping_interval=0.1, ping_timeout=1.5)
     try:
         await controller.start(own_thread=True)
@@ -96,7 +96,6 @@ def _alive(pid: int) -> bool:
     return True
 
 
-@pytest.mark.parametrize("remote", ["snapshot channel", "main channel"], indirect=True)
 async def test_every_route_reaches_the_controller_across_the_process(remote: Remote) -> None:
     client, controller = remote.client, remote.controller
     assert remote.http.pid is not None and remote.http.pid != os.getpid()
@@ -111,10 +110,18 @@ async def test_every_route_reaches_the_controller_across_the_process(remote: Rem
     pose = (await client.get("/v1/pose")).json()
     assert pose["pose"]["z"] == pytest.approx(controller.geometry.home.position[2] * 1e3, abs=1.0)
     assert (await client.get("/healthz")).json() == {"status": "ok", "mode": "disabled", "connected": True}
-    # The geometry went over once, at start; the stateless kinematics run on it in the HTTP process.
+    assert (await client.get("/readyz")).json() == {"status": "ready", "mode": "disabled", "connected": True}
+    # The geometry went over once, at start; the stateless kinematics are calls the daemon solves with it.
     assert (await client.get("/v1/geometry")).json()["home"]["z"] == pytest.approx(pose["pose"]["z"], abs=1.0)
     inverse = await client.post("/v1/kinematics/inverse", json={"pose": HOME})
     assert inverse.status_code == 200 and len(inverse.json()["joints"]) == 6
+    forward = await client.post("/v1/kinematics/forward", json={"drive_angles": inverse.json()["drive_angles"]})
+    assert forward.status_code == 200 and forward.json()["pose"]["z"] == pytest.approx(HOME["z"], abs=1e-6)
+    unreachable = await client.post("/v1/kinematics/inverse", json={"pose": {**HOME, "z": 400.0}})
+    assert unreachable.status_code == 422 and unreachable.json()["detail"]["error"] == "unreachable"
+    diverged = await client.post("/v1/kinematics/forward", json={"drive_angles": [75.0, -75.0] * 3,
+                                                                   "seed": {**HOME, "z": 93.0}})
+    assert diverged.status_code == 422 and diverged.json()["detail"]["error"] == "fk_diverged"
 
     # Refusals keep their status and body: the controller's exception is rebuilt in the HTTP process.
     assert (await client.post("/v1/enable")).status_code == 401  # the token is checked there too
@@ -190,7 +197,7 @@ async def test_a_taken_port_is_an_oserror_naming_it() -> None:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        http = HttpProcess(_config(port=port), _NoController(), Metrics().render_async)
+        http = HttpProcess(_config(port=port), _NoController(), Metrics().render_async)  # type: ignore[arg-type]
         with pytest.raises(OSError, match=f"127.0.0.1:{port}"):
             await http.start()
         await http.close()
@@ -202,10 +209,17 @@ class _NoController:
     robot = "none"
     geometry = Geometry.default()
 
-    async def read_snapshot(self) -> Any:
+    def snapshot(self) -> Any:
         raise FaultLatched("fault latched: mcu_watchdog: test")
 
-    async def enable(self) -> None: ...
+    async def run_on_core(self, fn: Any) -> None:
+        fn()
+
+    async def read_snapshot(self) -> Any:
+        return self.snapshot()
+
+    async def enable(self) -> None:
+        raise FaultLatched("fault latched: mcu_watchdog: test")
 
     async def disable(self) -> None: ...
 
@@ -221,9 +235,11 @@ async def _pair(
     *, opened: bool = True
 ) -> AsyncIterator[tuple[RemoteController, asyncio.StreamReader, asyncio.StreamWriter]]:
     a, b = socket.socketpair()
+    snapshots, snapshots_peer = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     reader, writer = await asyncio.open_unix_connection(sock=a)
     peer_reader, peer_writer = await asyncio.open_unix_connection(sock=b)
-    remote = RemoteController(reader, writer, robot="r", geometry=Geometry.default())
+    remote = RemoteController(reader, writer, robot="r", geometry=Geometry.default(),
+                              snapshots=SnapshotReader(snapshots))
     if opened:
         remote.open()
     try:
@@ -231,21 +247,22 @@ async def _pair(
     finally:
         writer.close()
         peer_writer.close()
+        snapshots_peer.close()
 
 
 async def test_no_call_reaches_the_daemon_before_the_worker_said_it_listens() -> None:
-    """uvicorn accepts requests a moment before the worker sees it started; the daemon must hear
-    ("listening", port) first, so such a request's call waits until `open()`."""
+    """uvicorn accepts requests a moment before the worker sees it started; the daemon must hear `Listening`
+    first, so such a request's call waits until `open()`."""
     async with _pair(opened=False) as (remote, peer_reader, peer_writer):
         runner = asyncio.create_task(remote.run(lambda message: None))
-        early = asyncio.create_task(remote.read_snapshot())
+        early = asyncio.create_task(remote.render_metrics())
         with pytest.raises(TimeoutError):
             await asyncio.wait_for(peer_reader.readexactly(4), 0.3)
         remote.open()
         message = await read_message(peer_reader)
-        assert message is not None and message[:3] == ("call", 0, "read_snapshot")
-        send_message(peer_writer, ("result", 0, "snapshot"))
-        assert await early == "snapshot"
+        assert message == Call(0, "render_metrics", {})
+        send_message(peer_writer, CallResult(0, (b"page", "text/plain")))
+        assert await early == (b"page", "text/plain")
         runner.cancel()
         await asyncio.gather(runner, return_exceptions=True)
 
@@ -273,42 +290,132 @@ async def test_the_daemon_refuses_calls_outside_the_api() -> None:
         async def stop(self) -> None:
             raise Unpicklable("somewhere deep")
 
-    http = HttpProcess(_config(), Controller(), Metrics().render_async)
+    http = HttpProcess(_config(), Controller(), Metrics().render_async)  # type: ignore[arg-type]
     async with _pair() as (remote, peer_reader, peer_writer):
         http._writer = peer_writer  # the daemon's end, without a worker process
         serving = asyncio.create_task(http._serve(peer_reader))
         runner = asyncio.create_task(remote.run(lambda message: None))
         with pytest.raises(ControllerError, match="unknown call 'close'"):
             await remote._call("close")
+        # State reads are not calls on this channel: they take the snapshot channel, answered on the core.
+        with pytest.raises(ControllerError, match="unknown call 'read_snapshot'"):
+            await remote._call("read_snapshot")
         with pytest.raises(FaultLatched, match="mcu_watchdog"):  # a real call's refusal, rebuilt
-            await remote.read_snapshot()
+            await remote.enable()
         # A foreign exception crosses as a RuntimeError naming it (the REST layer's 500), and the link survives.
         with pytest.raises(RuntimeError, match="Unpicklable: somewhere deep"):
             await remote.stop()
         with pytest.raises(FaultLatched):
-            await remote.read_snapshot()
+            await remote.enable()
+        # The kinematics are solved in the daemon, with the geometry it has: a refusal crosses with its fields.
+        with pytest.raises(UnreachablePose) as unreachable:
+            await remote.inverse_kinematics(Pose.from_xyzrpy(0.0, 0.0, 0.4, 0.0, 0.0, 0.0))
+        assert unreachable.value.arms == (0, 1, 2, 3, 4, 5)
         serving.cancel()
         runner.cancel()
         await asyncio.gather(serving, runner, return_exceptions=True)
 
 
-@pytest.mark.parametrize(
-    "exc",
-    [
-        PathRefused("unreachable", [2, 5], ["arm 2: rod too short", "arm 5: rod too short"], 0.25),
-        GoalTooFast("linear_accel_mm_s2", 0.01, 0.3),
-        InvalidGoal("pose.x", float("nan")),
-        UnreachablePose((1,), ("arm 1: drive limit",)),
-        FaultLatched("fault latched: tracking_error: arm 3"),
-    ],
-    ids=lambda exc: type(exc).__name__,
-)
-def test_exceptions_cross_with_their_type_message_and_fields(exc: Exception) -> None:
-    import pickle
+# ----------------------------------------------------------------------------------- what the process holds
 
-    back = unpack_exception(pickle.loads(pickle.dumps(pack_exception(exc))))
-    assert type(back) is type(exc) and str(back) == str(exc)
-    assert {k: repr(v) for k, v in vars(back).items()} == {k: repr(v) for k, v in vars(exc).items()}
+
+def _memory_mb(pid: int) -> tuple[float, float]:
+    """(RSS, PSS) of process ``pid`` in MB: PSS shares each shared page among the processes mapping it."""
+    fields = {}
+    for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines()[1:]:
+        key, value, *_ = line.split()
+        fields[key.rstrip(":")] = int(value) / 1024
+    return fields["Rss"], fields["Pss"]
+
+
+def _mapped(pid: int, *names: str) -> list[str]:
+    return sorted({line.split()[-1] for line in Path(f"/proc/{pid}/maps").read_text().splitlines()
+                   if any(name in line for name in names)})
+
+
+async def test_the_http_process_maps_no_numba_however_it_is_used(
+    remote: Remote, record_property: pytest.RecordProperty
+) -> None:
+    client, pid = remote.client, remote.http.pid
+    assert pid is not None
+    # Everything that handles poses and solutions in the HTTP process: kinematics both ways and a refusal,
+    # a goal, the state with its poses, the geometry with its home pose.
+    inverse = (await client.post("/v1/kinematics/inverse", json={"pose": {**HOME, "roll": 3.0}})).json()
+    assert (await client.post("/v1/kinematics/forward", json={"drive_angles": inverse["drive_angles"]})).is_success
+    assert (await client.post("/v1/kinematics/inverse", json={"pose": {**HOME, "z": 400.0}})).status_code == 422
+    assert (await client.post("/v1/enable", headers=AUTH)).is_success
+    assert (await client.post("/v1/goal", json={"pose": {**HOME, "x": 3.0}}, headers=AUTH)).status_code == 202
+    assert (await client.get("/v1/state")).json()["goal"] is not None
+    assert (await client.get("/v1/geometry")).is_success
+    assert (await client.post("/v1/disable", headers=AUTH)).is_success
+
+    # The check can see them: this process, the daemon's side, maps both.
+    assert _mapped(os.getpid(), "llvmlite") and _mapped(os.getpid(), "numba")
+    assert _mapped(pid, "numba", "llvmlite") == []
+    rss, pss = _memory_mb(pid)
+    record_property("http_process_rss_mb", round(rss, 1))
+    record_property("http_process_pss_mb", round(pss, 1))
+    print(f"HTTP process {pid}: RSS {rss:.1f} MB, PSS {pss:.1f} MB")  # for -rP; the figure is in docs/deploy.md
+
+
+# ------------------------------------------------------------------------------------------ the version hello
+
+
+def _newer_worker(trap: Path | None = None) -> tuple[str, ...]:
+    """The worker as a newer install would start it: the real one with another version, or (with ``trap``) one
+    that sends its hello and then a pickle that creates ``trap`` if the daemon ever unpickled it."""
+    if trap is None:
+        return ("-c", "import sys\nimport service.api.wire as wire\nwire.PACKAGE_VERSION = '9.9.9'\n"
+                      "from service.api.worker import main\nsys.exit(main(sys.argv[1:]))\n")
+    return ("-c", "import socket, sys\nfrom service.api.wire import CHANNEL, Hello, encode_hello\n"
+                  "sock = socket.socket(fileno=int(sys.argv[1]))\n"
+                  f"sock.sendall(encode_hello(Hello('9.9.9', CHANNEL)) + {trap_frame(trap)!r})\n"
+                  "while sock.recv(4096):\n    pass\n")
+
+
+async def test_an_http_process_of_another_install_is_refused_and_nothing_of_it_unpickled(tmp_path: Path) -> None:
+    trap = tmp_path / "unpickled"
+    http = HttpProcess(_config(), _NoController(), Metrics().render_async)  # type: ignore[arg-type]
+    http.worker_command = _newer_worker(trap)
+    try:
+        with pytest.raises(VersionMismatch) as refused:
+            await http.start()
+    finally:
+        await http.close()
+    assert f"runs hexapod 9.9.9 (channel {CHANNEL}), this process hexapod {PACKAGE_VERSION}" in str(refused.value)
+    assert not trap.exists()
+
+
+async def test_a_restart_from_a_newer_install_is_refused_with_both_versions_until_they_agree(
+    remote: Remote, caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level(logging.ERROR, logger="service.api.supervisor")
+    pid = remote.http.pid
+    assert pid is not None
+    remote.http.worker_command = _newer_worker()  # an upgrade replaced the files; then the HTTP process dies
+    os.kill(pid, signal.SIGKILL)
+
+    def refusals() -> list[logging.LogRecord]:
+        return [r for r in caplog.records if "runs hexapod 9.9.9" in r.getMessage()]
+
+    async def refused() -> bool:
+        return bool(refusals())
+
+    await wait_for(refused, timeout=60.0, what="the daemon to refuse the newer HTTP process")
+    record = refusals()[0]
+    assert record.levelno == logging.ERROR and f"this process hexapod {PACKAGE_VERSION}" in record.getMessage()
+    assert remote.http.restarts == 0
+
+    remote.http.worker_command = HttpProcess.worker_command  # the versions agree again
+
+    async def back() -> bool:
+        if remote.http.restarts < 1:
+            return False
+        with contextlib.suppress(httpx.TransportError):
+            return (await remote.client.get("/readyz")).status_code == 200
+        return False
+
+    await wait_for(back, timeout=60.0, what="an HTTP process of the same install to be started and to answer")
 
 
 # ------------------------------------------------------------------------------------------ the snapshot channel
@@ -332,8 +439,9 @@ async def test_state_reads_are_served_on_the_core_thread_not_by_the_main_channel
     monkeypatch.setattr(controller, "read_snapshot", not_here)
     replies = await asyncio.gather(*(remote.client.get(path) for path in ("/v1/state", "/v1/pose", "/healthz") * 5))
     assert [r.status_code for r in replies] == [200] * 15
-    core = controller._thread
-    assert core is not None and threads == {core.ident} != {threading.get_ident()}
+    core: list[int] = []
+    await controller.run_on_core(lambda: core.append(threading.get_ident()))
+    assert threads == set(core) != {threading.get_ident()}
 
 
 async def test_a_new_http_process_gets_a_new_snapshot_channel(remote: Remote) -> None:
@@ -352,80 +460,3 @@ async def test_a_new_http_process_gets_a_new_snapshot_channel(remote: Remote) ->
 
     await wait_for(replaced, timeout=30.0, what="a new HTTP process serving state reads")
     assert remote.http._snapshot_server is not first and first._sock.fileno() == -1  # the old one is closed
-
-
-@contextlib.asynccontextmanager
-async def _channel(snapshot: Any) -> AsyncIterator[tuple[SnapshotReader, SnapshotServer]]:
-    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-    server, reader = SnapshotServer(ours, snapshot), SnapshotReader(theirs)
-    server.start()
-    reader.start()
-    try:
-        yield reader, server
-    finally:
-        server.close()
-        reader.close()
-
-
-async def test_snapshot_replies_find_their_requests() -> None:
-    count = itertools.count()
-    async with _channel(lambda: {"n": next(count)}) as (reader, _server):
-        replies = await asyncio.gather(*(reader.read(timeout=5.0) for _ in range(40)))
-    assert sorted(r["n"] for r in replies) == list(range(40))  # type: ignore[index]
-
-
-async def test_a_snapshot_that_fails_is_a_503_for_that_read_only() -> None:
-    fail = [True]
-
-    def snapshot() -> Any:
-        if fail[0]:
-            fail[0] = False
-            raise RuntimeError("no snapshot")
-        return "fine"
-
-    async with _channel(snapshot) as (reader, _server):
-        with pytest.raises(CoreUnavailable, match="did not answer"):
-            await reader.read(timeout=0.2)
-        assert await reader.read(timeout=5.0) == "fine"
-
-
-async def test_a_late_reply_is_dropped_and_the_next_read_gets_its_own() -> None:
-    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-    reader = SnapshotReader(theirs)
-    reader.start()
-    try:
-        with pytest.raises(CoreUnavailable):
-            await reader.read(timeout=0.05)  # nobody answers request 0
-        late = ours.recv(64)
-        ours.send(late + pickle.dumps("stale"))
-        pending = asyncio.create_task(reader.read(timeout=5.0))
-        await asyncio.sleep(0.05)
-        request = ours.recv(64)
-        assert request != late
-        ours.send(request + pickle.dumps("fresh"))
-        assert await pending == "fresh"
-    finally:
-        reader.close()
-        ours.close()
-
-
-async def test_a_closed_channel_fails_reads_at_once() -> None:
-    async with _channel(lambda: "x") as (reader, server):
-        pending = asyncio.create_task(reader.read(timeout=30.0))
-        await asyncio.sleep(0)
-        server.close()  # the daemon's end goes: the pending read and later ones fail now, not in 30 s
-        async with asyncio.timeout(5.0):
-            with pytest.raises(CoreUnavailable, match="gone"):
-                await pending
-            with pytest.raises(CoreUnavailable, match="gone"):
-                await reader.read()
-
-
-async def test_a_read_on_a_channel_whose_daemon_end_closed_fails_at_once() -> None:
-    ours, theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-    reader = SnapshotReader(theirs)
-    reader.start()
-    ours.close()  # before the loop has seen the end of the stream: the request's own send fails
-    async with asyncio.timeout(5.0):
-        with pytest.raises(CoreUnavailable, match="gone"):
-            await reader.read()

@@ -1,15 +1,17 @@
-"""Stateless kinematics on the geometry: no token, no effect on the controller, works while disconnected."""
+"""Stateless kinematics on the geometry: no token, no effect on the controller, works while disconnected.
+
+Solved where the geometry's solvers are loaded: in the daemon, through `KinematicsAPI` (the HTTP process asks it).
+"""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
-import numpy as np
 from fastapi import APIRouter
 
-from kinematics import forward, inverse
 from service import views
-from service.api.deps import GeometryDep
+from service.api.deps import KinematicsDep
 from service.api.schemas import (
     CommandError,
     ForwardRequest,
@@ -34,8 +36,8 @@ router = APIRouter(prefix="/v1/kinematics", tags=["kinematics"])
         422: {"model": CommandError, "description": "Unreachable: names the arms (0-based) and causes"}
     },
 )
-async def post_inverse(body: InverseRequest, geometry: GeometryDep) -> dict[str, Any]:
-    solution = inverse(geometry, views.pose_from_dict(body.pose.model_dump()))
+async def post_inverse(body: InverseRequest, kinematics: KinematicsDep) -> dict[str, Any]:
+    solution = await kinematics.inverse_kinematics(views.pose_from_dict(body.pose.model_dump()))
     return {
         "drive_angles": views.degrees(solution.drive_angles),
         "joints": [views.degrees(arm) for arm in solution.joints],
@@ -49,10 +51,9 @@ async def post_inverse(body: InverseRequest, geometry: GeometryDep) -> dict[str,
     summary="Platform pose for six drive angles (Newton from the seed, default the home pose)",
     responses={422: {"model": CommandError, "description": "Did not converge near the seed (fk_diverged)"}},
 )
-async def post_forward(body: ForwardRequest, geometry: GeometryDep) -> dict[str, Any]:
-    seed = geometry.home if body.seed is None else views.pose_from_dict(body.seed.model_dump())
-    angles = np.radians(np.asarray(body.drive_angles, dtype=float))
-    solution = forward(geometry, angles, seed)
+async def post_forward(body: ForwardRequest, kinematics: KinematicsDep) -> dict[str, Any]:
+    seed = None if body.seed is None else views.pose_from_dict(body.seed.model_dump())
+    solution = await kinematics.forward_kinematics([math.radians(a) for a in body.drive_angles], seed)
     return {
         "pose": views.pose_dict(solution.pose),
         "iterations": solution.iterations,

@@ -1,0 +1,140 @@
+"""The HTTP process's side of the channel: `RemoteController`, the `DaemonAPI` the routes use.
+
+Each method is a `Call` to the daemon, answered with a `CallResult` or `CallError` of the same number; state
+reads take the snapshot channel (`SnapshotReader`). The kinematics endpoints are calls too: the daemon solves
+with its geometry, so this process never loads the compiled solvers (numba), about 150 MB it would otherwise hold.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import pickle
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from kinematics import FKSolution, Geometry, IKSolution, Pose
+from service.api.snapshots import SnapshotReader
+from service.api.wire import (
+    Call,
+    CallError,
+    CallResult,
+    Message,
+    Pending,
+    read_message,
+    send_message,
+    unpack_exception,
+)
+from service.model import CoreUnavailable, GoalAccepted, StateSnapshot
+
+__all__ = ["CALL_TIMEOUT_S", "RemoteController"]
+
+log = logging.getLogger(__name__)
+
+# A call that takes longer than this means the core is wedged; the request is answered 503, not left hanging.
+CALL_TIMEOUT_S = 30.0
+
+
+class RemoteController:
+    """`DaemonAPI` in the HTTP process: each method is a call to the daemon, which runs it.
+
+    Args:
+        reader, writer: the main channel, after the hellos.
+        robot, geometry: from the daemon's `WorkerConfig`.
+        snapshots: the snapshot channel, which `read_snapshot` takes.
+    """
+
+    def __init__(
+        self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *, robot: str, geometry: Geometry,
+        snapshots: SnapshotReader,
+    ) -> None:
+        self.robot = robot
+        self.geometry = geometry
+        self._snapshots = snapshots
+        self._reader = reader
+        self._writer = writer
+        self._waiting = Pending()
+        self._lost: BaseException | None = None
+        # Closed until the daemon has heard `Listening`: uvicorn accepts requests a moment before the worker
+        # sees that it started, and a call must not reach the daemon ahead of that message.
+        self._open = asyncio.Event()
+
+    def open(self) -> None:
+        """Let calls go to the daemon (after `Listening` has been sent)."""
+        self._open.set()
+
+    async def read_snapshot(self) -> StateSnapshot:
+        return await self._snapshots.read()
+
+    async def enable(self) -> None:
+        await self._call("enable")
+
+    async def disable(self) -> None:
+        await self._call("disable")
+
+    async def stop(self) -> None:
+        await self._call("stop")
+
+    async def reset(self) -> None:
+        await self._call("reset")
+
+    async def submit_goal(
+        self, pose: Pose, *, duration: float | None = None, relative: bool = False
+    ) -> GoalAccepted:
+        accepted: GoalAccepted = await self._call("submit_goal", pose=pose, duration=duration, relative=relative)
+        return accepted
+
+    async def inverse_kinematics(self, pose: Pose) -> IKSolution:
+        solution: IKSolution = await self._call("inverse_kinematics", pose=pose)
+        return solution
+
+    async def forward_kinematics(self, drive_angles: Sequence[float], seed: Pose | None = None) -> FKSolution:
+        solution: FKSolution = await self._call("forward_kinematics", drive_angles=drive_angles, seed=seed)
+        return solution
+
+    async def render_metrics(self) -> tuple[bytes, str]:
+        rendered: tuple[bytes, str] = await self._call("render_metrics")
+        return rendered
+
+    async def run(self, on_message: Callable[[Message], None]) -> None:
+        """Read the daemon's replies (and pass any other message to `on_message`) until it closes the socket."""
+        try:
+            while True:
+                try:
+                    message = await read_message(self._reader)
+                except (pickle.UnpicklingError, AttributeError, ImportError, TypeError, ValueError) as exc:
+                    # One reply we cannot read: its call times out (503); the others go on.
+                    log.error("unreadable message from the daemon: %s: %s", type(exc).__name__, exc)
+                    continue
+                match message:
+                    case None:
+                        break
+                    case CallResult(id=call_id, value=value):
+                        if (future := self._waiting.take(call_id)) is not None:  # else it timed out already
+                            future.set_result(value)
+                    case CallError(id=call_id, exception=packed):
+                        if (future := self._waiting.take(call_id)) is not None:
+                            future.set_exception(unpack_exception(packed))
+                    case _:
+                        on_message(message)
+        finally:
+            self._lost = CoreUnavailable("the daemon's control process is gone")
+            self._snapshots.close()
+            self._open.set()  # calls waiting to be let through fail now, not at their timeout
+            self._waiting.fail_all(self._lost)
+
+    async def _call(self, method: str, **kwargs: Any) -> Any:
+        if self._lost is not None:
+            raise self._lost
+        call_id, future = self._waiting.add()  # before sending: the answer may come back before we await it
+        try:
+            async with asyncio.timeout(CALL_TIMEOUT_S):
+                await self._open.wait()
+                if self._lost is not None:
+                    raise self._lost
+                send_message(self._writer, Call(call_id, method, kwargs))
+                return await future
+        except TimeoutError:
+            raise CoreUnavailable(f"the control core did not answer {method} in {CALL_TIMEOUT_S:g} s") from None
+        finally:
+            self._waiting.discard(call_id)

@@ -1,0 +1,72 @@
+"""The REST app in uvicorn, as the daemon serves it: in its HTTP process, or inline on the daemon's own loop."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+from collections.abc import Awaitable, Callable, Generator
+
+import uvicorn
+
+from service.api.app import create_app
+from service.api.deps import ControllerAPI, KinematicsAPI
+from service.metrics import add_metrics_route
+
+__all__ = ["MetricsRender", "QuietServer", "bound_port", "build_server", "start_serving"]
+
+MetricsRender = Callable[[], Awaitable[tuple[bytes, str]]]
+
+
+class QuietServer(uvicorn.Server):
+    """uvicorn without its signal handlers: the daemon owns signals and decides the shutdown order."""
+
+    @contextlib.contextmanager
+    def capture_signals(self) -> Generator[None, None, None]:
+        yield
+
+
+def build_server(
+    controller: ControllerAPI, render_metrics: MetricsRender, *, host: str, port: int, token: str | None,
+    kinematics: KinematicsAPI | None = None,
+) -> QuietServer:
+    """The REST app around `controller`, with GET /metrics, in uvicorn as the daemon runs it (in the HTTP process,
+    or inline on its own loop). `kinematics` as `create_app` takes it."""
+    app = create_app(controller, token=token, kinematics=kinematics)
+    add_metrics_route(app, render_metrics)
+    return QuietServer(uvicorn.Config(app, host=host, port=port, log_config=None, access_log=False, lifespan="off"))
+
+
+async def start_serving(server: QuietServer) -> asyncio.Task[None]:
+    """Run `server` in a task and return the task once the server listens.
+
+    Raises:
+        OSError: it could not listen, naming the address (uvicorn logs the cause, such as the address in use).
+    """
+    where = f"{server.config.host}:{server.config.port}"
+
+    async def serve() -> None:
+        try:
+            await server.serve()
+        except SystemExit:
+            # uvicorn exits when it cannot bind; a SystemExit out of a task would end the event loop at once,
+            # skipping the clean stop. Make it an ordinary start-up error.
+            raise OSError(f"HTTP server could not listen on {where}") from None
+
+    task = asyncio.create_task(serve(), name="http")
+    while not server.started:
+        if task.done():
+            task.result()  # re-raises why uvicorn could not start
+            raise OSError(f"HTTP server could not listen on {where}: uvicorn stopped during start-up")
+        await asyncio.sleep(0.01)
+    return task
+
+
+def bound_port(server: uvicorn.Server) -> int | None:
+    """The port `server` listens on (the OS's choice with port 0), or None before it listens."""
+    if not server.started:
+        return None
+    for srv in server.servers:
+        for sock in srv.sockets:
+            return int(sock.getsockname()[1])
+    return None
+

@@ -1,0 +1,344 @@
+"""The channel between the daemon and its HTTP process: framing, the messages, and the version hello.
+
+Framing: each message is a 4-byte big-endian length and a body. The first body each way is a `Hello` in JSON;
+every later one is a pickled message dataclass. Both ends are this package, started together over a socket pair
+no other process holds, so pickle is safe here, and it keeps snapshots and poses as they are — as long as both
+ends are the same install. An upgrade replaces the files under a running daemon; an HTTP process (re)started
+then runs the new code, whose classes may not be the ones the daemon pickles. So before any pickle crosses,
+each end sends its package version and `CHANNEL` and checks the other's (`check_hello`): a mismatch is refused,
+and nothing of that process is unpickled.
+
+Messages are frozen dataclasses, one per kind, dispatched on their type. The calls the HTTP process may make are
+the async methods of `DaemonAPI` (the REST API's `ControllerAPI` and `KinematicsAPI`, and the metrics page),
+less `read_snapshot`, which takes the snapshot channel (`service.api.snapshots`).
+
+Exceptions cross as (class, args, attributes), rebuilt without calling ``__init__``: most of ours take named
+fields there (`PathRefused(error, arms, reasons, at)`), which plain pickling of an exception cannot rebuild.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import hashlib
+import inspect
+import itertools
+import json
+import pickle
+import struct
+from dataclasses import dataclass
+from importlib.metadata import PackageNotFoundError, version
+from typing import Any, Protocol
+
+from kinematics import Geometry
+from service.api.deps import ControllerAPI, KinematicsAPI
+from service.logs import LogFormat
+
+__all__ = [
+    "CALLS",
+    "CHANNEL",
+    "MESSAGES",
+    "PACKAGE_VERSION",
+    "Call",
+    "CallError",
+    "CallResult",
+    "DaemonAPI",
+    "Failed",
+    "Hello",
+    "Listening",
+    "Message",
+    "PackedException",
+    "Pending",
+    "Ping",
+    "Pong",
+    "SetLogging",
+    "VersionMismatch",
+    "WorkerConfig",
+    "async_methods",
+    "check_hello",
+    "encode_hello",
+    "our_hello",
+    "pack_exception",
+    "read_hello",
+    "read_message",
+    "send_hello",
+    "send_message",
+    "unpack_exception",
+]
+
+_HEADER = struct.Struct("!I")
+_MAX_MESSAGE = 16 * 1024 * 1024
+# A hello is a few dozen bytes; anything longer is not one (a pickle from an install without hellos).
+_MAX_HELLO = 4096
+_HELLO_TAG = "hexapod-http-channel"
+# Bump on a change of meaning the fingerprint in CHANNEL cannot see (it sees the messages' fields and the
+# calls' signatures). Revision 1 was the tuples without a hello.
+_CHANNEL_REVISION = 2
+
+PackedException = tuple[type[BaseException], tuple[Any, ...], dict[str, Any]]
+
+
+class DaemonAPI(ControllerAPI, KinematicsAPI, Protocol):
+    """Everything the HTTP process asks of the daemon: what the routes need, and the Prometheus page."""
+
+    async def render_metrics(self) -> tuple[bytes, str]: ...
+
+
+def async_methods(protocol: type) -> frozenset[str]:
+    """The public async methods of ``protocol``, its bases' included."""
+    return frozenset(name for name, member in inspect.getmembers(protocol, inspect.iscoroutinefunction)
+                     if not name.startswith("_"))
+
+
+# The daemon's calls the HTTP process may make; anything else is refused (a bug, never a user's input).
+CALLS = async_methods(DaemonAPI) - {"read_snapshot"}
+
+
+# ------------------------------------------------------------------------------------------------ the messages
+
+
+@dataclass(frozen=True, slots=True)
+class WorkerConfig:
+    """What the HTTP process needs, the daemon's first message (not on the command line: the token is secret)."""
+
+    host: str
+    port: int
+    token: str | None
+    robot: str
+    geometry: Geometry
+    log_level: str
+    log_format: LogFormat
+    cpus: frozenset[int] | None = None  # the CPUs to run on, whatever the starting thread was pinned to
+
+
+@dataclass(frozen=True, slots=True)
+class Listening:
+    """The HTTP process's answer to its config: uvicorn listens, on `port` (the OS's choice for port 0)."""
+
+    port: int
+
+
+@dataclass(frozen=True, slots=True)
+class Failed:
+    """The HTTP process's answer to its config: it could not listen; `reason` names the address."""
+
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class Call:
+    """From the HTTP process: run ``method(**kwargs)`` of `DaemonAPI` and answer with the same `id`."""
+
+    id: int
+    method: str
+    kwargs: dict[str, Any]
+
+
+@dataclass(frozen=True, slots=True)
+class CallResult:
+    id: int
+    value: Any
+
+
+@dataclass(frozen=True, slots=True)
+class CallError:
+    id: int
+    exception: PackedException
+
+
+@dataclass(frozen=True, slots=True)
+class Ping:
+    """From the daemon; answered with `Pong` from the HTTP process's event loop, proof that it still runs."""
+
+    n: int
+
+
+@dataclass(frozen=True, slots=True)
+class Pong:
+    n: int
+
+
+@dataclass(frozen=True, slots=True)
+class SetLogging:
+    """From the daemon: a reloaded log level and format (SIGHUP reaches the daemon only)."""
+
+    level: str
+    format: LogFormat
+
+
+Message = WorkerConfig | Listening | Failed | Call | CallResult | CallError | Ping | Pong | SetLogging
+MESSAGES: tuple[type[Message], ...] = (WorkerConfig, Listening, Failed, Call, CallResult, CallError, Ping, Pong,
+                                       SetLogging)
+
+
+def send_message(writer: asyncio.StreamWriter, message: Message) -> None:
+    body = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    writer.write(_HEADER.pack(len(body)) + body)  # one write: concurrent senders never interleave
+
+
+async def _read_frame(reader: asyncio.StreamReader, limit: int) -> bytes | None:
+    try:
+        (size,) = _HEADER.unpack(await reader.readexactly(_HEADER.size))
+        if size > limit:
+            raise ConnectionError(f"message of {size} bytes from the other process (limit {limit})")
+        return await reader.readexactly(size)
+    except asyncio.IncompleteReadError:
+        return None
+
+
+async def read_message(reader: asyncio.StreamReader) -> Message | None:
+    """The next message, or None at end of stream. Only after the hellos (`read_hello`) agreed.
+
+    Raises:
+        ConnectionError: a body that is not one of `MESSAGES` (or is too long).
+        pickle.UnpicklingError, AttributeError, ImportError, ...: a body that does not unpickle.
+    """
+    body = await _read_frame(reader, _MAX_MESSAGE)
+    if body is None:
+        return None
+    message = pickle.loads(body)
+    if not isinstance(message, MESSAGES):
+        raise ConnectionError(f"malformed message from the other process: {type(message).__name__}")
+    return message
+
+
+# --------------------------------------------------------------------------------------------------- the hello
+
+
+def _package_version() -> str:
+    try:
+        return version("hexapod")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+def _fingerprint() -> str:
+    """A digest of every message's fields and every call's signature: a change to either changes CHANNEL."""
+    parts = [f"{cls.__qualname__}({', '.join(f'{f.name}: {f.type}' for f in dataclasses.fields(cls))})"
+             for cls in MESSAGES]
+    parts += [f"{name}{inspect.signature(getattr(DaemonAPI, name))}" for name in sorted(CALLS)]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:12]
+
+
+# Read once, at import: during an upgrade the installed metadata changes under a running daemon, which must go
+# on naming the version it runs, not the one on disk.
+PACKAGE_VERSION = _package_version()
+CHANNEL = f"{_CHANNEL_REVISION}.{_fingerprint()}"
+
+
+@dataclass(frozen=True, slots=True)
+class Hello:
+    """The first message each way, in JSON: which install an end runs."""
+
+    version: str
+    channel: str
+
+    def __str__(self) -> str:
+        return f"hexapod {self.version} (channel {self.channel})"
+
+
+def our_hello() -> Hello:
+    return Hello(PACKAGE_VERSION, CHANNEL)
+
+
+class VersionMismatch(ConnectionError):
+    """The other end runs another install: refused before anything of it is unpickled."""
+
+    def __init__(self, peer: str, theirs: Hello, ours: Hello) -> None:
+        super().__init__(
+            f"{peer} runs {theirs}, this process {ours}: a new install replaced the files under a running daemon; "
+            "restart the daemon (systemctl restart hexapod) to finish the upgrade"
+        )
+        self.theirs = theirs
+        self.ours = ours
+
+
+def encode_hello(hello: Hello) -> bytes:
+    """``hello`` as it goes on the wire, framed."""
+    body = json.dumps({"hello": _HELLO_TAG, "version": hello.version, "channel": hello.channel}).encode()
+    return _HEADER.pack(len(body)) + body
+
+
+def send_hello(writer: asyncio.StreamWriter) -> None:
+    writer.write(encode_hello(our_hello()))
+
+
+async def read_hello(reader: asyncio.StreamReader, peer: str) -> Hello | None:
+    """The other end's hello, or None at end of stream. Never unpickles.
+
+    Raises:
+        ConnectionError: the first message is not a hello (an install from before hellos sends a pickle first).
+    """
+    no_hello = ConnectionError(f"{peer} sent no hello first (an install from before version checks?); "
+                               f"this process runs {our_hello()}")
+    try:
+        body = await _read_frame(reader, _MAX_HELLO)
+    except ConnectionError:  # too long for a hello: not read, let alone unpickled
+        raise no_hello from None
+    if body is None:
+        return None
+    try:
+        fields = json.loads(body.decode())
+        if fields.pop("hello") != _HELLO_TAG:
+            raise ValueError(fields)
+        return Hello(version=str(fields["version"]), channel=str(fields["channel"]))
+    except (UnicodeDecodeError, ValueError, TypeError, KeyError, AttributeError):
+        raise no_hello from None
+
+
+def check_hello(theirs: Hello, peer: str) -> None:
+    """Raise `VersionMismatch` unless the other end runs this package version and channel."""
+    ours = our_hello()
+    if theirs != ours:
+        raise VersionMismatch(peer, theirs, ours)
+
+
+# ------------------------------------------------------------------------------------------------- exceptions
+
+# Exceptions of these packages (and builtins) cross as they are; the HTTP process can import their classes.
+_OUR_PACKAGES = ("builtins", "kinematics", "protocol", "service")
+
+
+def pack_exception(exc: BaseException) -> PackedException:
+    """(class, args, attributes) of ``exc``; an exception of another package becomes a RuntimeError naming it
+    (the REST layer's 500), since its class may not unpickle on the other side."""
+    cls = type(exc)
+    if cls.__module__.split(".")[0] not in _OUR_PACKAGES or "<locals>" in cls.__qualname__:
+        return RuntimeError, (f"{cls.__module__}.{cls.__qualname__}: {exc}",), {}
+    return cls, exc.args, dict(vars(exc))
+
+
+def unpack_exception(packed: PackedException) -> BaseException:
+    cls, args, attrs = packed
+    exc = cls.__new__(cls, *args)
+    exc.args = args
+    vars(exc).update(attrs)
+    return exc
+
+
+class Pending:
+    """Requests awaiting their reply, by number: calls on this channel, and state reads on the snapshot one."""
+
+    def __init__(self) -> None:
+        self._ids = itertools.count()
+        self._futures: dict[int, asyncio.Future[Any]] = {}
+
+    def add(self) -> tuple[int, asyncio.Future[Any]]:
+        request_id = next(self._ids)
+        future: asyncio.Future[Any] = asyncio.get_running_loop().create_future()
+        self._futures[request_id] = future
+        return request_id, future
+
+    def take(self, request_id: int) -> asyncio.Future[Any] | None:
+        """The future still waiting for reply ``request_id``, no longer kept; None if that request has ended."""
+        future = self._futures.pop(request_id, None)
+        return None if future is None or future.done() else future
+
+    def discard(self, request_id: int) -> None:
+        self._futures.pop(request_id, None)
+
+    def fail_all(self, exc: BaseException) -> None:
+        for future in self._futures.values():
+            if not future.done():
+                future.set_exception(exc)
+        self._futures.clear()
