@@ -146,6 +146,7 @@ def settings_from_config(cfg: DaemonConfig) -> ControllerSettings:
         watchdog_ms=cfg.loop.watchdog_ms,
         tracking_error=math.radians(cfg.loop.tracking_error_deg),
         tracking_error_time=cfg.loop.tracking_error_time_s,
+        servo_time_constant=cfg.loop.servo_time_constant_ms / 1000.0,
         stale_periods=cfg.loop.stale_periods,
         stale_min=cfg.loop.stale_min_ms / 1000.0,
         handshake_timeout=cfg.link.handshake_timeout_s,
@@ -186,6 +187,7 @@ class Daemon:
     metrics: Metrics | None = None
     _stop: asyncio.Event = field(default_factory=asyncio.Event)
     _force: bool = False
+    _reload: asyncio.Future[None] | None = None
     _cleanups: list[Callable[[], None]] = field(default_factory=list)
 
     @property
@@ -359,7 +361,8 @@ class Daemon:
         if self.http is not None:
             self.http.set_logging(new.log.level, new.log.format)
         if self.controller is not None:
-            self.controller.limits = limits_from_config(new)
+            # Applied on the core's loop: no attribute of the core is written from this thread.
+            self._reload = asyncio.ensure_future(self.controller.set_limits(limits_from_config(new)))
         ignored = [k for k in ("link", "http", "loop", "zenoh", "geometry", "calibration", "robot")
                    if getattr(new, k) != getattr(self.config, k)]
         self.config = self.config.model_copy(update={"limits": new.limits, "log": new.log})

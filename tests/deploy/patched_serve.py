@@ -22,18 +22,19 @@ from pathlib import Path
 from typing import Any
 
 from service import controller
+from service.core import core
 from service.cli import main
 
 
 def _install_stall(flag: Path) -> None:
-    on_state = controller.Controller._on_state
+    tick = core.ControlCore._tick
 
-    def stalling_on_state(self: controller.Controller, state: Any, t_rx: float) -> None:
+    def stalling_tick(self: core.ControlCore, event: Any, t_rx: float) -> None:
         while flag.exists():
             time.sleep(0.01)
-        on_state(self, state, t_rx)
+        tick(self, event, t_rx)
 
-    controller.Controller._on_state = stalling_on_state  # type: ignore[method-assign]
+    core.ControlCore._tick = stalling_tick  # type: ignore[method-assign]
 
 
 def _install_wedged_close() -> None:

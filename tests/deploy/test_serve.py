@@ -378,7 +378,7 @@ def test_a_stalled_control_loop_stops_the_pings(serve: Callable[..., Served], si
                                                  tmp_path: Path) -> None:
     """The watchdog must see the control loop itself, not a timer that pings regardless.
 
-    The stall: `patched_serve.py` makes the controller's STATE handler block while a flag file exists, so the
+    The stall: `patched_serve.py` makes the control core's tick block while a flag file exists, so the
     control loop is stuck inside a tick as it would be on a blocking call or a deadlock. A pinger in its own
     thread would keep pinging through that; the daemon's must fall silent, and resume once the tick returns.
     Then, stalled again, it gets what systemd sends on a missed deadline (WatchdogSignal=SIGABRT, with the unit's
@@ -415,7 +415,7 @@ def test_a_stalled_control_loop_stops_the_pings(serve: Callable[..., Served], si
     time.sleep(0.5)
     d.signal(signal.SIGABRT)
     assert d.wait(timeout=10.0) == -signal.SIGABRT
-    assert "in stalling_on_state" in d.stderr()
+    assert "in stalling_tick" in d.stderr()
 
 
 def test_a_silent_mcu_is_a_fault_and_the_pings_go_on(serve: Callable[..., Served], sim: TcpSimulator) -> None:
