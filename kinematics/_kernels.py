@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import importlib
 import sys
-import threading
 from collections.abc import Callable
 from types import ModuleType
 from typing import Any
@@ -35,7 +34,6 @@ FORWARD_CONVERGED, FORWARD_DIVERGED, FORWARD_FAR = 0, 1, 2
 
 # (module, global) of every stand-in handed out, so that loading can replace each one.
 _sites: list[tuple[str, str]] = []
-_lock = threading.Lock()
 _compiled: ModuleType | None = None
 
 
@@ -76,27 +74,29 @@ def kernels(module: str, *names: str, twins: dict[str, Callable[..., Any]] | Non
         One object per name: the kernel itself if the kernels are loaded already, else its stand-in.
     """
     twins = twins or {}
-    with _lock:
-        if _compiled is not None:
-            return tuple(getattr(_compiled, name) for name in names)
-        _sites.extend((module, name) for name in names)
-        return tuple(_StandIn(name, twins.get(name)) for name in names)
+    if _compiled is not None:
+        return tuple(getattr(_compiled, name) for name in names)
+    _sites.extend((module, name) for name in names)
+    return tuple(_StandIn(name, twins.get(name)) for name in names)
 
 
 def load() -> ModuleType:
-    """Import the compiled kernels (once) and put them in place of every stand-in; returns ``_compiled``."""
+    """Import the compiled kernels (once) and put them in place of every stand-in; returns ``_compiled``.
+
+    No lock of our own (kinematics does no threading): the import system runs ``_compiled`` once however many
+    threads ask, and putting a kernel in place is idempotent, so two threads loading at once both leave every
+    global set to the same kernel; a stand-in still in place meanwhile calls `load` and gets it too. `kernels` runs
+    at module import, under the import lock.
+    """
     global _compiled
     if _compiled is not None:
         return _compiled
-    with _lock:
-        if _compiled is None:
-            compiled = importlib.import_module("kinematics._compiled")
-            for module, name in _sites:
-                namespace = sys.modules.get(module)
-                if namespace is not None:
-                    setattr(namespace, name, getattr(compiled, name))
-            _sites.clear()
-            _compiled = compiled
+    compiled = importlib.import_module("kinematics._compiled")
+    for module, name in list(_sites):
+        namespace = sys.modules.get(module)
+        if namespace is not None:
+            setattr(namespace, name, getattr(compiled, name))
+    _compiled = compiled
     return _compiled
 
 
