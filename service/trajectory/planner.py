@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from kinematics import (
     Geometry,
@@ -51,6 +50,10 @@ _MAX_CHECK_SAMPLES = 10_000
 
 def _rotvec_between(start: Pose, goal: Pose) -> FloatArray:
     """Rotation vector (3,) in the base frame taking start's orientation to goal's: R1 = Exp(c)·R0."""
+    # Imported here, not at the top: the REST API's process imports this package for its errors and must not pay
+    # scipy's ~28 MB for planning it never does (a plan is milliseconds; the import, once, is nothing beside it).
+    from scipy.spatial.transform import Rotation
+
     # Both are a Pose's orthonormal matrices, so scipy's check of the product (a third of the call) is skipped.
     rotvec: FloatArray = Rotation.from_matrix(goal.rotation @ start.rotation.T, assume_valid=True).as_rotvec()
     return rotvec
@@ -363,6 +366,7 @@ def stop_trajectory(start: Pose, twist: Twist, limits: MotionLimits) -> Trajecto
     InvalidGoal
         A NaN or infinite component in ``start`` or ``twist``.
     """
+    from scipy.spatial.transform import Rotation  # lazily, as in _rotvec_between
     _check_pose(start, "start")
     v0 = _finite(twist.linear, ("x", "y", "z"), "twist.linear")
     w0 = _finite(twist.angular, ("x", "y", "z"), "twist.angular")
