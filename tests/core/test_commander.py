@@ -314,6 +314,19 @@ def test_hold_and_release_toggle_active() -> None:
     assert not commander.active and not commander.moving
 
 
+def test_release_drops_the_motion() -> None:
+    """Released mid-motion (a fault), the next hold starts at rest, not on the old path."""
+    commander = _moving()
+    _schedule(commander)
+    commander.release()
+    assert not commander.moving and commander.trajectory is None and commander.scheduled is None
+    assert commander.twist.is_zero()
+    commander.hold(commander.pose, commander.angles, commander.joints, commander.time)
+    cmd = commander.compute(commander.time + PERIOD)
+    assert cmd.trajectory is None
+    np.testing.assert_array_equal(cmd.angles, commander.angles)
+
+
 # ---------------------------------------------------------------------------------------------- version
 
 def _moving() -> Commander:
@@ -376,6 +389,23 @@ def test_a_command_computed_ahead_is_stale_after_a_switch() -> None:
         assert outcome is Advance.MOVING and commander.version == before
     assert outcome is Advance.SWITCHED and commander.version > before
     assert not commander.is_current(cmd, t) and commander.scheduled is None
+
+
+def test_no_arrival_while_a_replacement_is_scheduled() -> None:
+    """The old path ends before the switch: it holds its end (no "arrived", which would finish the new goal's
+    predecessor twice), the replacement takes over at the switch, and only its end is an arrival."""
+    commander = held()
+    old = _Jump(HOME, near_home(0, 0, 0.01))  # done after one tick
+    commander.start(old, 0.0)
+    switch_at = 5 * PERIOD
+    commander.schedule(plan(GEOMETRY, old.goal, near_home(2, 0, 0), LIMITS), switch_at)
+    ticks = Ticks(commander)
+    while commander.time + PERIOD < switch_at - 1e-9:
+        assert ticks.tick()[1] is Advance.MOVING
+    assert ticks.tick()[1] is Advance.SWITCHED
+    ticks.until_arrived(1000)
+    assert commander.pose == near_home(2, 0, 0)
+    assert ticks.outcomes.count(Advance.ARRIVED) == 1
 
 
 def test_a_step_along_the_path_keeps_the_version() -> None:
