@@ -77,6 +77,7 @@ class Link:
         self._transport: asyncio.BaseTransport | None = None
         self._fd = -1
         self._closed = False
+        self._gone: asyncio.Future[None] | None = None  # done once the transport has really let go of the port
 
     async def open(self) -> None:
         """Open the URL. Raises `LinkError` naming the URL and the cause."""
@@ -91,6 +92,7 @@ class Link:
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkError(f"cannot open {self.url}: {exc}") from exc
         self._transport = transport
+        self._gone = loop.create_future()
         sock = transport.get_extra_info("socket")
         port = getattr(transport, "serial", None)
         try:
@@ -127,9 +129,20 @@ class Link:
         return int(buf[0])
 
     def close(self) -> None:
+        """Stop writing and start closing; the port is released a moment later (`wait_closed`)."""
         if self._transport is not None and not self._closed:
             self._closed = True
             self._transport.close()
+
+    async def wait_closed(self, timeout: float = 2.0) -> None:
+        """Close, and return once the port is released: serial_asyncio_fast closes it in a task of its own,
+        through the executor, and a link reopened before that would find the device busy."""
+        self.close()
+        if self._gone is not None and not self._gone.done():
+            try:
+                await asyncio.wait_for(asyncio.shield(self._gone), timeout)
+            except TimeoutError:
+                log.warning("%s: the port did not close within %.1f s", self.url, timeout)
 
     def _data_received(self, data: bytes) -> None:
         t_rx = time.perf_counter()
@@ -142,4 +155,6 @@ class Link:
 
     def _connection_lost(self, exc: Exception | None) -> None:
         self._closed = True
+        if self._gone is not None and not self._gone.done():
+            self._gone.set_result(None)
         self._on_lost(exc)

@@ -106,27 +106,9 @@ def no_leftover_tasks(request: pytest.FixtureRequest, no_leftover_threads: None)
         request.getfixturevalue("_loop_leftovers")
 
 
-# Closes that the product starts but does not wait for, owned by others and reported to them: the check waits
-# up to CLOSE_GRACE_S for a task of these coroutines to end, instead of failing the test at once, and still
-# fails it if the task has not ended by then. Remove an entry with its fix.
-#   serial_asyncio_fast's transport.close() closes the port in a task of its own, through the executor;
-#   service.link.Link.close() returns without waiting for it (connection_lost), so every test that closes a
-#   controller on a pty leaves that task behind. Link needs a close that waits for connection_lost, and the
-#   controller's close to await it.
-CLOSES_NOT_AWAITED = frozenset({"SerialTransport._call_connection_lost"})
-CLOSE_GRACE_S = 5.0
-
-
 @pytest.fixture
 async def _loop_leftovers() -> AsyncIterator[None]:
     yield
-    loop = asyncio.get_running_loop()
     current = asyncio.current_task()  # this teardown runs as a task of its own
-    closing = {task for task in asyncio.all_tasks(loop) if _coroutine_name(task) in CLOSES_NOT_AWAITED}
-    # What else is left is judged as the test left it, before the loop runs on for the closes.
-    left = leftover_tasks_and_timers(loop, ignore={*closing, *([current] if current else [])})
-    if closing:
-        await asyncio.wait(closing, timeout=CLOSE_GRACE_S)
-        left += sorted(f"{_describe_task(task)}, still closing after {CLOSE_GRACE_S} s"
-                       for task in closing if not task.done())
+    left = leftover_tasks_and_timers(asyncio.get_running_loop(), ignore=() if current is None else (current,))
     assert not left, "test left on its event loop:\n  " + "\n  ".join(left)

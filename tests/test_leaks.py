@@ -73,17 +73,8 @@ def test_a_task_asleep_is_reported_with_its_timer(loop: asyncio.AbstractEventLoo
 
 LEAKING_TESTS = '''
 import asyncio
-import time
 
 import pytest
-
-
-class SerialTransport:
-    # Named as serial_asyncio_fast's, whose close the check waits for (CLOSES_NOT_AWAITED).
-    async def _call_connection_lost(self, hang):
-        if hang:
-            await asyncio.Event().wait()
-        await asyncio.get_running_loop().run_in_executor(None, time.sleep, 0.05)
 
 
 @pytest.fixture
@@ -110,14 +101,6 @@ async def test_cleans_up(tidy):
     await asyncio.gather(task, return_exceptions=True)
 
 
-async def test_a_known_close_in_flight_is_waited_for():
-    asyncio.create_task(SerialTransport()._call_connection_lost(hang=False))
-
-
-async def test_a_known_close_that_hangs_fails():
-    asyncio.create_task(SerialTransport()._call_connection_lost(hang=True), name="hung-close")
-
-
 def test_sync_tests_are_not_checked():
     loop = asyncio.new_event_loop()
     loop.call_later(3600.0, print)
@@ -126,19 +109,15 @@ def test_sync_tests_are_not_checked():
 
 
 def test_the_fixture_fails_an_async_test_that_leaks_naming_what(pytester: pytest.Pytester) -> None:
-    conftest = CONFTEST.read_text()
-    assert "CLOSE_GRACE_S = 5.0" in conftest
-    pytester.makeconftest(conftest.replace("CLOSE_GRACE_S = 5.0", "CLOSE_GRACE_S = 0.5"))
+    pytester.makeconftest(CONFTEST.read_text())
     pytester.makeini('[pytest]\nasyncio_mode = auto\nasyncio_default_fixture_loop_scope = function\n')
     pytester.makepyfile(test_leaky=LEAKING_TESTS)
     result = pytester.runpytest_subprocess("-p", "no:randomly", "-p", "no:cacheprovider")
     # A test whose body passes and whose teardown fails counts once in each.
-    result.assert_outcomes(passed=6, errors=3)
+    result.assert_outcomes(passed=4, errors=2)
     output = result.stdout.str()
     errors = {line.split()[1] for line in output.splitlines() if line.startswith("ERROR test_leaky.py::")}
-    assert errors == {"test_leaky.py::test_leaks_a_task", "test_leaky.py::test_leaks_a_timer",
-                      "test_leaky.py::test_a_known_close_that_hangs_fails"}, output
+    assert errors == {"test_leaky.py::test_leaks_a_task", "test_leaky.py::test_leaks_a_timer"}, output
     assert "orphan-task" in output and "orphan-timer" in output
-    assert "hung-close" in output and "still closing after 0.5 s" in output
     # The fixture's own task, cancelled and awaited at its teardown, is not reported.
     assert "fixture-task" not in output

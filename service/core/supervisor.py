@@ -49,16 +49,22 @@ class LinkSupervisor:
             try:
                 await self._connect_once(backoff)
             except asyncio.CancelledError:
-                core.link_down("closing")
+                await self._drop("closing")
                 raise
             except (LinkError, HandshakeError, ProtocolError, OSError) as exc:
                 log.warning("link %s: %s", core.url, exc)
             except Exception:
                 log.exception("link %s: unexpected error", core.url)
-            core.link_down("link lost")
+            await self._drop("link lost")
             if self.closing:
                 break
             await asyncio.sleep(backoff.next_delay())
+
+    async def _drop(self, reason: str) -> None:
+        link = self.core.link
+        self.core.link_down(reason)
+        if link is not None:
+            await link.wait_closed()
 
     async def _connect_once(self, backoff: Backoff) -> None:
         core, settings = self.core, self.core.settings
