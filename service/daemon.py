@@ -27,10 +27,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from kinematics import Geometry
-from service.api.serving import QuietServer, bound_port, build_server, start_serving
 from service.api.supervisor import HttpProcess
 from service.api.wire import WorkerConfig
 from service.bus import StateBus, attach, open_session, zenoh_config
@@ -43,6 +42,10 @@ from service.model import Event, EventKind, Mode
 from service.sdnotify import Notifier, watchdog_interval
 from service.sim import PtySimulator
 from service.trajectory import MotionLimits
+
+if TYPE_CHECKING:
+    # FastAPI and uvicorn load only for HEXAPOD_HTTP=inline: the daemon's REST API runs in a process of its own.
+    from service.api.serving import QuietServer
 
 __all__ = ["Daemon", "build_controller", "run_daemon"]
 
@@ -195,7 +198,11 @@ class Daemon:
         """The port the REST API listens on (useful with port 0), once it listens."""
         if self.http is not None:
             return self.http.port
-        return None if self.server is None else bound_port(self.server)
+        if self.server is None:
+            return None
+        from service.api.serving import bound_port
+
+        return bound_port(self.server)
 
     def stop(self) -> None:
         self._stop.set()
@@ -303,6 +310,8 @@ class Daemon:
 
     async def _start_inline_http(self, controller: Controller, metrics: Metrics) -> asyncio.Task[None]:
         cfg = self.config.http
+        from service.api.serving import build_server, start_serving
+
         self.server = server = build_server(controller, metrics.render_async, host=cfg.host, port=cfg.port,
                                             token=cfg.token or None)
         return await start_serving(server)

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import threading
 from collections.abc import Awaitable, Callable
+from typing import TYPE_CHECKING
 
-from fastapi import FastAPI, Response
 from prometheus_client import (
     CONTENT_TYPE_LATEST,
     CollectorRegistry,
@@ -26,6 +26,9 @@ from prometheus_client import (
 )
 
 from service.model import Event, EventKind, Mode, StateSnapshot
+
+if TYPE_CHECKING:
+    from fastapi import FastAPI
 
 __all__ = ["LATENCY_BUCKETS", "Metrics", "add_metrics_route"]
 
@@ -258,6 +261,8 @@ def add_metrics_route(app: FastAPI, render: Callable[[], Awaitable[tuple[bytes, 
     `render` returns what `Metrics.render` does: awaited, because in the HTTP process the registry is in the
     daemon (`service.api.remote.RemoteController.render_metrics`); in one process, `Metrics.render_async`.
     """
+
+    from fastapi import Response  # here: the daemon keeps the registry but serves no HTTP itself
 
     async def get_metrics() -> Response:
         body, content_type = await render()

@@ -1,6 +1,24 @@
-"""The daemon's REST API: `create_app(controller, token=...)` builds a FastAPI app around a controller."""
+"""The daemon's REST API: `create_app(controller, token=...)` builds a FastAPI app around a controller.
 
-from service.api.app import create_app
-from service.api.deps import ControllerAPI
+`create_app` is loaded on first use: the daemon imports this package for its channel to the HTTP process and must not
+load FastAPI, which only the HTTP process runs.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+from service.api.contract import ControllerAPI
+
+if TYPE_CHECKING:
+    from service.api.app import create_app
 
 __all__ = ["ControllerAPI", "create_app"]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "create_app":
+        from service.api.app import create_app
+
+        return create_app
+    raise AttributeError(f"module 'service.api' has no attribute {name!r}")

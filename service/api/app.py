@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from fastapi import FastAPI
 
-from service.api.deps import ControllerAPI, GeometryKinematics, KinematicsAPI
+from service.api.contract import ControllerAPI, GeometryKinematics, KinematicsAPI
 from service.api.errors import install_error_handlers
 from service.api.routes import commands, state
 from service.api.routes import kinematics as kinematics_routes

@@ -4,17 +4,16 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-from collections.abc import Awaitable, Callable, Generator
+from collections.abc import Generator
 
 import uvicorn
 
 from service.api.app import create_app
-from service.api.deps import ControllerAPI, KinematicsAPI
+from service.api.contract import ControllerAPI, KinematicsAPI, MetricsRender
 from service.metrics import add_metrics_route
 
 __all__ = ["MetricsRender", "QuietServer", "bound_port", "build_server", "start_serving"]
 
-MetricsRender = Callable[[], Awaitable[tuple[bytes, str]]]
 
 
 class QuietServer(uvicorn.Server):

@@ -27,8 +27,7 @@ import sys
 from collections.abc import Awaitable, Callable
 from typing import Any, Protocol
 
-from service.api.deps import ControllerAPI, GeometryKinematics, KinematicsAPI
-from service.api.serving import MetricsRender
+from service.api.contract import ControllerAPI, GeometryKinematics, KinematicsAPI, MetricsRender
 from service.api.snapshots import SnapshotServer, SnapshotSource
 from service.api.wire import (
     CALLS,

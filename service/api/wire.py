@@ -31,7 +31,7 @@ from importlib.metadata import PackageNotFoundError, version
 from typing import Any, Protocol
 
 from kinematics import Geometry
-from service.api.deps import ControllerAPI, KinematicsAPI
+from service.api.contract import ControllerAPI, KinematicsAPI
 from service.logs import LogFormat
 
 __all__ = [
