@@ -140,8 +140,9 @@ class Ticks:
 
 # ---------------------------------------------------------------------------------------------- planned goals
 
-# Goals within ±5 mm and ±2.5° of home: every pose the wanted path and the clamped command take stays within
-# forward kinematics' assembly-mode window (20 mm, 10°) of each other; see test_jump_commanded_pose_is_fk.
+# Goals within ±5 mm and ±2.5° of home, so that the wanted path never runs more than forward kinematics'
+# assembly-mode window (20 mm, 10°) ahead of the clamped command (a few mm here); beyond it the commanded pose
+# goes wrong: test_jump_far_commanded_pose_is_fk_of_angles.
 _MM = st.floats(-5.0, 5.0, allow_nan=False)
 _DEG = st.floats(-2.5, 2.5, allow_nan=False)
 GOALS = st.builds(near_home, _MM, _MM, _MM, _DEG, _DEG, _DEG)
