@@ -55,7 +55,7 @@ class Command:
 
     t: float
     version: int
-    setpoint: Setpoint | None  # None when IK failed (`error`)
+    setpoint: Setpoint | None  # None when IK failed (`error`), or when not active
     angles: FloatArray  # (6,) rad, the clamped drive angles the SETPOINT carries
     joints: FloatArray  # (6, 3) rad
     pose: Pose
@@ -220,7 +220,11 @@ class Commander:
                 and -SAME_TICK_S <= command.t - t <= SAME_TICK_S)
 
     def compute(self, t: float) -> Command:
-        """The command for MCU time `t` from the current state, changing nothing. Needs `active`."""
+        """The command for MCU time `t` from the current state, changing nothing. Not `active` (before `hold`, after
+        `release`), there is nothing to send: the command carries no SETPOINT and holds the state as it is."""
+        if not self._active:
+            return Command(t, self.version, None, self._angles, self._joints, self._pose, self._twist, None, self._t0,
+                           False, False, False)
         trajectory, t0, took_over = self._trajectory, self._t0, False
         scheduled = self._scheduled
         if scheduled is not None and t >= scheduled[1]:
@@ -243,16 +247,17 @@ class Commander:
         clamped_target = np.minimum(np.maximum(clamped_target, self._lo), self._hi)
         clamped = trajectory is not None and not np.array_equal(clamped_target, target)
         if clamped:
-            pose, joints = self._pose_of(clamped_target, pose)
+            pose, joints = self._pose_of(clamped_target)
             done = False  # not there yet: the path's end is sampled again until the clamped drives reach it
         setpoint = Setpoint(tuple(clamped_target.tolist()))  # type: ignore[arg-type]
         return Command(t, self.version, setpoint, clamped_target, joints, pose, twist, trajectory, t0, took_over,
                        done, clamped)
 
-    def _pose_of(self, angles: FloatArray, near: Pose) -> tuple[Pose, FloatArray]:
-        """The pose and joints the clamped `angles` give (FK seeded at the pose the path wanted)."""
+    def _pose_of(self, angles: FloatArray) -> tuple[Pose, FloatArray]:
+        """The pose and joints the clamped `angles` give: FK seeded at the last commanded pose, the FK of angles one
+        clamp step away (the pose the path wanted can be beyond FK's 20 mm / 10° assembly-mode window)."""
         try:
-            pose = forward(self.geometry, angles, seed=near).pose
+            pose = forward(self.geometry, angles, seed=self._pose).pose
             return pose, inverse(self.geometry, pose, seed=self._joints).joints
         except (ForwardKinematicsDiverged, KinematicsError):
             # The angles are within the drive limits and a step from the last ones, whose pose is known: say that.

@@ -124,13 +124,16 @@ class SafetyMonitor:
         if confirmed and not mcu_enabled:
             return Fault("mcu_disabled", "the MCU turned the drives off by itself")
         expected, following = self._expected, self._following
-        if expected is None or following is None or measured is None:
+        if expected is None or following is None:
             return None
         dt = t - self._t
         self._t = t
         if dt > 0:
             expected = following + (expected - following) * math.exp(-dt / self._tau)
+        # The servos follow the SETPOINTs whether or not they can be measured: so does the model.
         self._expected, self._following = expected, applied
+        if measured is None:
+            return None
         errors = [abs(e - m) for e, m in zip(expected.tolist(), measured, strict=True)]
         self.error = error = max(errors)
         if error <= self.settings.tracking_error:

@@ -242,8 +242,6 @@ def test_jump_near_commanded_pose_is_fk_of_angles() -> None:
     Ticks(commander).until_arrived(1000, fk=True)
 
 
-@pytest.mark.xfail(strict=True, reason="clamped pose: FK is seeded at the wanted pose, which can be beyond FK's "
-                                       "20 mm window; the fallback then reports the last pose for new angles")
 def test_jump_far_commanded_pose_is_fk_of_angles() -> None:
     """When the clamp bites, the commanded pose is the FK of the clamped angles, however far the path jumped."""
     commander = held()
@@ -281,7 +279,6 @@ def test_unreachable_trajectory_pose_fails_without_a_setpoint() -> None:
 
 # ---------------------------------------------------------------------------------------------- active or not
 
-@pytest.mark.xfail(strict=True, reason="compute() does not check `active`: it returns a SETPOINT after release")
 def test_no_setpoint_after_release() -> None:
     commander = held()
     commander.start(plan(GEOMETRY, HOME, near_home(3, 0, 0), LIMITS), 0.0)
@@ -295,7 +292,6 @@ def test_no_setpoint_after_release() -> None:
     assert cmd.setpoint is None
 
 
-@pytest.mark.xfail(strict=True, reason="compute() does not check `active`: before any hold it commands all zeros")
 def test_no_setpoint_before_hold() -> None:
     commander = Commander(GEOMETRY, LIMITS, PERIOD)
     assert not commander.active

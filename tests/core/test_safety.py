@@ -314,8 +314,6 @@ def test_no_measurement_no_tracking_judgement() -> None:
         assert fault is None
 
 
-@pytest.mark.xfail(strict=True, reason="SafetyMonitor.check returns before advancing the servo model when "
-                                       "measured is None: the SETPOINTs applied in a gap are dropped")
 def test_a_measurement_gap_does_not_skew_the_model() -> None:
     """Forward kinematics had nothing for 50 ms mid-motion: the servos kept following the SETPOINTs, and so must
     the model, or the first measurement after the gap shows an error the drives do not have."""
