@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from kinematics import Geometry, Pose, UnreachablePose, inverse
-from protocol import ClearFault, Disable, Enable, HostSession
+from protocol import ClearFault, Disable, Enable, HostSession, ProtocolError
 from service.core.commander import Command, Commander
 from service.core.listeners import Listeners
 from service.core.modes import ModeMachine
@@ -176,9 +176,14 @@ class Commands:
             self.go(Mode.DISCONNECTED, "fault cleared; link down")
             return
         assert self.loop is not None
+        try:
+            disable = session.send(Disable(), tag=generation)
+            clear = session.send(ClearFault(), tag=generation)
+        except ProtocolError as exc:  # the MCU was reset: the session waits for the supervisor's new handshake
+            raise NotConnected(f"the link to the MCU at {self.url} is starting over ({exc}); try again") from exc
         waiter = self._reset_wait = Waiter(generation, self.loop.create_future())
-        self.write(session.send(Disable(), tag=generation))
-        self.write(session.send(ClearFault(), tag=generation))
+        self.write(disable)
+        self.write(clear)
         try:
             # STATE frames already on their way still carry the old fault bits: wait for one that does not.
             await asyncio.wait_for(asyncio.shield(waiter.future), self.settings.handshake_timeout)

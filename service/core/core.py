@@ -40,7 +40,7 @@ from service.core.commander import Advance, Command, Commander
 from service.core.commands import Commands, Waiter
 from service.core.listeners import Listeners
 from service.core.liveness import Liveness
-from service.core.modes import ModeMachine
+from service.core.modes import ModeMachine, is_enabled
 from service.core.planning import PlanBasis, SwitchLead
 from service.core.safety import Fault, SafetyMonitor, SafetySettings, mcu_fault
 from service.core.settings import ControllerSettings
@@ -63,6 +63,9 @@ from service.trajectory import MotionLimits
 __all__ = ["ControlCore"]
 
 log = logging.getLogger("service.controller")
+
+# How a goal ends when the drives stop being enabled, by the mode they go to (`goal_finished`'s `result`).
+_GOAL_END = {Mode.DISABLED: "disabled", Mode.FAULT: "fault", Mode.DISCONNECTED: "link lost"}
 
 _SEQ_HALF = 1 << 15
 
@@ -337,6 +340,10 @@ class ControlCore(Commands):
             self.listeners.emit(EventKind.GOAL_FINISHED, id=goal_id, result=how)
 
     def go(self, mode: Mode, reason: str) -> None:
+        """Change mode (along the table: `modes.TRANSITIONS`). Leaving the enabled modes ends the goal in force,
+        whichever way they are left: a disable, a fault, an unconfirmed or refused ENABLE, the link lost."""
+        if self.goal is not None and self.modes.enabled and not is_enabled(mode) and self.modes.allows(mode):
+            self.finish_goal(_GOAL_END.get(mode, mode.value))
         change = self.modes.go(mode, reason)
         if change is None:
             return
