@@ -1,0 +1,451 @@
+"""`ControlCore` driven entirely in memory: one event loop with a virtual clock, a fake link, a real `HostSession`
+and a real `SimulatedMCU` talking through the real codec. No pty, no thread, no wall-clock waits.
+
+Time passes only in `pump`: each tick hands the MCU the frames the host wrote since the last tick, moves it one
+period on, sends its replies and its STATE to `core.on_data`, and moves the loop's clock one period on, so the
+timeouts (`enable`'s and `reset`'s confirmations, the stale-MCU and dead-link timers) fire after a known number of
+ticks. The core's modules (`service.core.*`) read `time.monotonic()` for those timers: for the harness's life they
+read the loop's clock instead, so a silent MCU is noticed in virtual time too.
+
+A task mirrors `service.core.supervisor.LinkSupervisor.run` (HELLO → reply → CONFIG + DISABLE → first STATE →
+`core.connected` → `core.liveness.start`, then wait for the link to be lost, `link_down`, a pause, again), with a
+fixed pause instead of the jittered backoff so that runs repeat exactly.
+
+`wire` (tests/core/wire.py) is the MCU's end, with the wire faults. Every frame the host writes is decoded again
+and recorded (`Written`) with the core's mode at that moment; the events, the command tasks and, tick by tick, the
+MCU's time on the core and whether the core and the MCU have the drives on are recorded too, for the invariants.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+from unittest import mock
+
+import numpy as np
+
+from kinematics import Geometry, Pose
+from protocol import (
+    ANGLE_RESOLUTION_DEG,
+    ClearFault,
+    Disable,
+    Enable,
+    FaultCode,
+    Frame,
+    HandshakeFailed,
+    HostSession,
+    Message,
+    SessionEvent,
+    Setpoint,
+    StateReceived,
+    Synced,
+    codec,
+)
+from service.calibration import Calibration
+from service.core.core import ControlCore
+from service.core.listeners import Listeners
+from service.core.planning import Planned, plan_goal
+from service.core.settings import ControllerSettings
+from service.link import LinkError
+from service.model import Event, GoalAccepted, Mode
+from service.sim import SimulatedMCU
+from service.trajectory import MotionLimits
+from tests.core.wire import McuWire
+
+__all__ = ["SETTINGS", "WIRE_STEP", "CommandRun", "CoreHarness", "EventRecord", "FakeLink", "VirtualClockLoop",
+           "Written", "setpoint_violations"]
+
+SETTINGS = ControllerSettings(rate_hz=100, watchdog_ms=100, handshake_timeout=0.2, reconnect_min=0.05,
+                              reconnect_max=0.2)
+WIRE_STEP = math.radians(ANGLE_RESOLUTION_DEG)  # rad, one step of the wire's angle quantisation
+# Loop turns after each tick: a command's task resumes a few callbacks after the future it waits on is set
+# (shield → wait_for → task), and each turn runs one layer of them.
+_TURNS = 8
+
+
+class VirtualClockLoop(asyncio.SelectorEventLoop):
+    """An event loop whose `time()` moves only by `advance`: timers fire after a known number of ticks.
+
+    It must never wait with nothing ready (it would sleep the virtual delay in real time and find its clock
+    unmoved): the harness runs it only on coroutines that yield with `asyncio.sleep(0)`.
+    """
+
+    def __init__(self) -> None:
+        self._now = 0.0
+        super().__init__()
+
+    def time(self) -> float:
+        return self._now
+
+    def advance(self, seconds: float) -> None:
+        self._now += seconds
+
+
+class _LoopTime:
+    """Stands in for the `time` module in the core's modules: `monotonic()` is the loop's clock, the rest real."""
+
+    def __init__(self, loop: VirtualClockLoop) -> None:
+        self._loop = loop
+
+    def monotonic(self) -> float:
+        return self._loop.time()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(time, name)
+
+
+@dataclass(frozen=True, slots=True)
+class Written:
+    """One frame the host wrote, decoded again, with the core's state at the moment it was written."""
+
+    tick: int
+    frame: Frame
+    mode: Mode
+    drive_generation: int
+    commanded: tuple[float, ...]  # the commander's angles then (for an ENABLE: the hold the drives start at)
+    drive_speed: float  # rad/s, the limit in force then
+
+
+@dataclass(slots=True)
+class CommandRun:
+    """A command run as a task; `generation`: the first one `core.new_generation` gave it (None: none yet)."""
+
+    name: str
+    task: asyncio.Task[Any]
+    tick: int
+    generation: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class EventRecord:
+    """An event the core emitted, the command whose task emitted it (None: a tick), and the drive generation and
+    the commanded pose (None unless the commander was active) then."""
+
+    tick: int
+    event: Event
+    cause: CommandRun | None
+    drive_generation: int
+    commanded: Pose | None
+
+
+class FakeLink:
+    """What the core and the supervisor need of `service.link.Link` (`is_open`, `write`, `unread`, `close`,
+    `wait_closed`); writes go to the harness."""
+
+    def __init__(self, harness: CoreHarness) -> None:
+        self._harness = harness
+        self._open = True
+
+    @property
+    def is_open(self) -> bool:
+        return self._open
+
+    def write(self, data: bytes) -> None:
+        if not self._open:
+            raise LinkError("mem://: link is not open")
+        self._harness.host_wrote(data)
+
+    def unread(self) -> int:
+        return 0
+
+    def close(self) -> None:
+        self._open = False
+
+    async def wait_closed(self) -> None:
+        """Closed at once: nothing to wait for (the supervisor awaits it after `link_down`)."""
+
+
+class CoreHarness:
+    """A `ControlCore` and a `SimulatedMCU` on one `VirtualClockLoop`. Call `close()` when done.
+
+    Args:
+        settings: the core's settings (default `SETTINGS`: 100 Hz, a 0.2 s confirmation timeout).
+        geometry, calibration, limits: the core's (defaults: the shipped ones).
+        mcu: the device (default: a `SimulatedMCU` without ADC noise, so that runs repeat exactly).
+    """
+
+    def __init__(self, settings: ControllerSettings = SETTINGS, *, geometry: Geometry | None = None,
+                 calibration: Calibration | None = None, limits: MotionLimits | None = None,
+                 mcu: SimulatedMCU | None = None) -> None:
+        self.settings = settings
+        self.period = 1.0 / settings.rate_hz
+        self.loop = VirtualClockLoop()
+        self._patches = contextlib.ExitStack()
+        clock = _LoopTime(self.loop)
+        for name, module in list(sys.modules.items()):
+            if name.startswith("service.core.") and getattr(module, "time", None) is time:
+                self._patches.enter_context(mock.patch.object(module, "time", clock))
+        try:
+            self.core = core = ControlCore("mem://", geometry=geometry or Geometry.default(),
+                                           calibration=calibration or Calibration.default(),
+                                           limits=limits or MotionLimits(), settings=settings, listeners=Listeners())
+        except BaseException:
+            self._patches.close()
+            self.loop.close()
+            raise
+        core.loop = self.loop
+        self.mcu = mcu if mcu is not None else SimulatedMCU(noise_counts=0.0)
+        self.wire = McuWire(self.mcu, settings.codec)
+        self._tap = codec(settings.codec)[0]
+        self.tick = 0
+        self.written: list[Written] = []
+        self.events: list[EventRecord] = []
+        self.commands: list[CommandRun] = []
+        self.timeline: list[tuple[int, Mode, bool]] = []  # after each tick: (tick, the core's mode, MCU enabled)
+        # After each frame, from a session's first STATE on: (session number, its timeline, core.mcu_time_us).
+        self.mcu_times: list[tuple[int, int, int | None]] = []
+        self.sessions = 0  # HostSessions made so far: the number of the current one
+        self.connections = 0  # handshakes completed
+        self._runs: dict[asyncio.Task[Any], CommandRun] = {}
+        self._landing: list[str] = []  # commands to start with the next tick's frames
+        self._supervisor: asyncio.Task[None] | None = None
+        core.listeners.add(on_event=self._on_event)
+        new_generation = core.new_generation
+
+        def tracked(*, drives: bool) -> int:  # which command took which generation, seen from inside the core
+            generation = new_generation(drives=drives)
+            run = self._current_run()
+            if run is not None and run.generation is None:
+                run.generation = generation
+            return generation
+
+        core.new_generation = tracked  # type: ignore[method-assign]
+
+    # ------------------------------------------------------------------ the link
+
+    def host_wrote(self, data: bytes) -> None:
+        """The core wrote `data` (one frame: the session encodes one per call): queue it and record what it was."""
+        self.wire.to_mcu(data)
+        self._tap.feed(data)
+        core = self.core
+        for frame in self._tap:
+            self.written.append(Written(self.tick, frame, core.modes.mode, core.drive_generation,
+                                        tuple(core.commander.angles.tolist()), core.limits.drive_speed))
+
+    def sent(self, kind: type[Message], since: int = 0) -> list[Written]:
+        """The frames of type `kind` the host wrote at or after tick `since`."""
+        return [w for w in self.written if isinstance(w.frame.message, kind) and w.tick >= since]
+
+    def setpoint_angles(self, since: int = 0) -> list[np.ndarray]:
+        """The angles (rad, as on the wire) of the SETPOINTs the host wrote at or after tick `since`."""
+        return [np.array(w.frame.message.angles) for w in self.sent(Setpoint, since)
+                if isinstance(w.frame.message, Setpoint)]
+
+    def connect(self, max_ticks: int = 100) -> None:
+        """Start the supervisor and pump until the core is connected and DISABLED (AssertionError if it is not)."""
+        self._supervisor = self.loop.create_task(self._supervise(), name="supervisor")
+        self.pump_until(lambda: self.core.modes.mode is Mode.DISABLED, max_ticks, "connected")
+
+    async def _supervise(self) -> None:
+        try:
+            while True:
+                lost = await self._connect_once()
+                if lost is not None:
+                    await lost
+                await self._drop("link lost")
+                await asyncio.sleep(self.settings.reconnect_min)
+        except asyncio.CancelledError:
+            await self._drop("closing")
+            raise
+
+    async def _drop(self, reason: str) -> None:
+        link = self.core.link
+        self.core.link_down(reason)
+        if isinstance(link, FakeLink):
+            await link.wait_closed()
+
+    async def _connect_once(self) -> asyncio.Future[Exception | None] | None:
+        """The handshake; the future the link's loss will set, or None if the handshake failed."""
+        core, settings = self.core, self.settings
+        lost: asyncio.Future[Exception | None] = self.loop.create_future()
+        core.liveness.lost_future = lost
+        link, session = FakeLink(self), HostSession(settings.codec, channels=6)
+        self.sessions += 1
+        core.link, core.session = link, session  # type: ignore[assignment]
+        link.write(session.hello())
+        synced = await self._expect(lost, Synced)
+        if not isinstance(synced, Synced):
+            return None
+        link.write(session.configure(settings.rate_hz, settings.watchdog_ms))
+        link.write(session.send(Disable()))
+        first = await self._expect(lost, StateReceived)
+        if not isinstance(first, StateReceived):
+            return None
+        clear = first.state.watchdog_tripped and first.state.fault in (FaultCode.WATCHDOG, FaultCode.NONE)
+        if clear:
+            link.write(session.send(ClearFault()))
+        if self.connections:
+            core.reconnects += 1
+        self.connections += 1
+        core.connected(".".join(map(str, synced.reply.firmware)), clear)
+        core.liveness.start(lost)
+        return lost
+
+    async def _expect(self, lost: asyncio.Future[Exception | None], kind: type) -> SessionEvent | None:
+        """The next session event of `kind`, others skipped (`LinkSupervisor._expect`); None on a timeout, a lost
+        link or a failed handshake."""
+        deadline = self.loop.time() + self.settings.handshake_timeout
+        while True:
+            waiter: asyncio.Future[SessionEvent] = self.loop.create_future()
+            self.core.supervisor_waiter = waiter
+            try:
+                either: set[asyncio.Future[Any]] = {waiter, lost}
+                done, _ = await asyncio.wait(either, timeout=max(0.0, deadline - self.loop.time()),
+                                            return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                self.core.supervisor_waiter = None
+                if not waiter.done():
+                    waiter.cancel()
+            if waiter not in done or isinstance(event := waiter.result(), HandshakeFailed):
+                return None
+            if isinstance(event, kind):
+                return event
+
+    # ------------------------------------------------------------------ time
+
+    def pump(self, ticks: int = 1) -> None:
+        """Let `ticks` MCU periods pass (see the module's docstring)."""
+        self.loop.run_until_complete(self._pump(ticks))
+
+    def pump_until(self, predicate: Callable[[], bool], max_ticks: int, what: str = "the condition") -> int:
+        """Pump until `predicate()`; the ticks it took. Raises AssertionError after `max_ticks`."""
+        for n in range(max_ticks + 1):
+            if predicate():
+                return n
+            self.pump()
+        raise AssertionError(f"{what} not reached within {max_ticks} ticks")
+
+    def settle(self) -> None:
+        """Let the loop run what is ready (commands' tasks) without time passing."""
+        self.loop.run_until_complete(self._turns())
+
+    async def _turns(self) -> None:
+        for _ in range(_TURNS):
+            await asyncio.sleep(0)
+
+    async def _pump(self, ticks: int) -> None:
+        for _ in range(ticks):
+            self._one_tick()
+            await self._turns()
+            self.timeline.append((self.tick, self.core.modes.mode, self.mcu.enabled))
+
+    def _one_tick(self) -> None:
+        self.tick += 1
+        arrived = self.wire.tick(round(self.period * 1e9))
+        self.loop.advance(self.period)
+        while self._landing:
+            self._create(self._landing.pop(0))
+        core = self.core
+        for data in arrived:
+            core.on_data(data, time.perf_counter())
+            session = core.session
+            if session is not None and session.time_us is not None:
+                self.mcu_times.append((self.sessions, session.time_us, core.mcu_time_us))
+
+    # ------------------------------------------------------------------ commands and goals
+
+    def start(self, name: str, *, now: bool = True) -> CommandRun:
+        """Run `core.<name>()` (enable, disable, stop, reset) as a task, as far as it goes at once. With `now`
+        False, after one tick instead: it lands with that tick's frames, ahead of the tasks they wake (as a command
+        from another thread, already queued on the loop when the frames are read, does)."""
+        if not now:
+            self._landing.append(name)
+            self.pump()
+            return self.commands[-1]
+        run = self._create(name)
+        self.settle()
+        return run
+
+    def _create(self, name: str) -> CommandRun:
+        task = self.loop.create_task(getattr(self.core, name)(), name=f"core.{name}")
+        run = self._runs[task] = CommandRun(name, task, self.tick)
+        self.commands.append(run)
+        return run
+
+    def finish(self, run: CommandRun, max_ticks: int = 200) -> BaseException | None:
+        """Pump until `run` is done; its exception (None if it returned)."""
+        self.pump_until(run.task.done, max_ticks, f"core.{run.name}() finishing")
+        return run.task.exception()
+
+    def plan(self, pose: Pose, duration: float | None = None, relative: bool = False) -> Planned | None:
+        """`plan_goal` from the basis the core published at its last tick, as `Controller.submit_goal` does."""
+        core = self.core
+        return plan_goal(core.geometry, core.basis, pose, duration, relative, core.lead.seconds)
+
+    def submit(self, planned: Planned | None) -> GoalAccepted | None:
+        """Install `planned` as `Controller`'s install callback does, if `core.usable`. Raises its refusal."""
+        if planned is None or not self.core.usable(planned):
+            return None
+        return self.core.install(planned, time.perf_counter())
+
+    def install_trajectory(self, trajectory: Any) -> GoalAccepted:
+        """Install `trajectory` (anything with `sample`, `duration`, `goal`) from rest, bypassing the planner."""
+        commander = self.core.commander
+        planned = Planned(commander.version, commander.time, trajectory.goal, None, trajectory, None, 0.0)
+        assert self.core.usable(planned), "not enabled, or the commander moved on"
+        return self.core.install(planned, time.perf_counter())
+
+    def _current_run(self) -> CommandRun | None:
+        task = asyncio.current_task(self.loop)
+        return None if task is None else self._runs.get(task)
+
+    def _on_event(self, event: Event) -> None:
+        core = self.core
+        commanded = core.commander.pose if core.commander.active else None
+        self.events.append(EventRecord(self.tick, event, self._current_run(), core.drive_generation, commanded))
+
+    def mode_reasons(self) -> list[str]:
+        return [str(r.event.data["reason"]) for r in self.events if r.event.kind.value == "mode"]
+
+    def faults(self) -> list[str]:
+        return [str(r.event.data["code"]) for r in self.events if r.event.kind.value == "fault"]
+
+    # ------------------------------------------------------------------ the end
+
+    def close(self) -> None:
+        """Cancel what is left on the loop (commands, the supervisor, the liveness timers), close it, un-patch."""
+        try:
+            pending = [t for t in asyncio.all_tasks(self.loop) if not t.done()]
+            for task in pending:
+                task.cancel()
+            if pending:
+                self.loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
+            self.core.liveness.cancel()
+            for run in self.commands:  # retrieved, so that none is logged as "never retrieved"
+                if run.task.done() and not run.task.cancelled():
+                    run.task.exception()
+            self.loop.close()
+        finally:
+            self._patches.close()
+
+
+def setpoint_violations(written: list[Written], geometry: Geometry, period: float) -> list[str]:
+    """What is wrong with the SETPOINTs among `written`: outside the drive limits; further than `drive_speed ×
+    period` (the limit in force when it was sent) + one wire step from the previous SETPOINT (for the first after
+    an ENABLE: from the hold); sent while the core was not enabled. Empty if nothing is."""
+    lo, hi = (float(v) for v in geometry.drive_limits)
+    problems: list[str] = []
+    previous: np.ndarray | None = None
+    for w in written:
+        message = w.frame.message
+        if isinstance(message, Enable):
+            previous = np.array(w.commanded)
+        if not isinstance(message, Setpoint):
+            continue
+        angles = np.array(message.angles)
+        where = f"tick {w.tick}: SETPOINT #{w.frame.seq}"
+        if w.mode not in (Mode.ENABLED, Mode.MOVING):
+            problems.append(f"{where} sent in mode {w.mode.value}")
+        if np.any(angles < lo - WIRE_STEP) or np.any(angles > hi + WIRE_STEP):
+            problems.append(f"{where} outside the drive limits: {np.degrees(angles).round(3).tolist()}°")
+        step = w.drive_speed * period + WIRE_STEP
+        if previous is not None and (jump := float(np.max(np.abs(angles - previous)))) > step:
+            problems.append(f"{where} moved a drive {math.degrees(jump):.3f}° in one step")
+        previous = angles
+    return problems
