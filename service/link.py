@@ -93,10 +93,10 @@ class Link:
             raise LinkError(f"cannot open {self.url}: {exc}") from exc
         self._transport = transport
         self._gone = loop.create_future()
-        sock = transport.get_extra_info("socket")
-        port = getattr(transport, "serial", None)
+        # socket:// runs on asyncio's TCP transport, a device on serial_asyncio_fast's: either has one fd.
+        holder: Any = transport.get_extra_info("socket") or getattr(transport, "serial", None)
         try:
-            self._fd = sock.fileno() if sock is not None else port.fileno() if port is not None else -1
+            self._fd = int(holder.fileno()) if holder is not None else -1
         except (OSError, AttributeError, ValueError):
             self._fd = -1
 

@@ -249,7 +249,7 @@ class Commander:
         if clamped:
             pose, joints = self._pose_of(clamped_target)
             done = False  # not there yet: the path's end is sampled again until the clamped drives reach it
-        setpoint = Setpoint(tuple(clamped_target.tolist()))  # type: ignore[arg-type]
+        setpoint = Setpoint(tuple(clamped_target.tolist()))
         return Command(t, self.version, setpoint, clamped_target, joints, pose, twist, trajectory, t0, took_over,
                        done, clamped)
 

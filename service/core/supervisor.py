@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from typing import TypeVar
+from typing import Any, TypeVar
 
 from protocol import (
     ClearFault,
@@ -105,7 +105,8 @@ class LinkSupervisor:
             waiter: asyncio.Future[SessionEvent] = loop.create_future()
             core.supervisor_waiter = waiter
             try:
-                done, _ = await asyncio.wait({waiter, lost}, timeout=max(0.0, deadline - loop.time()),
+                pending: set[asyncio.Future[Any]] = {waiter, lost}
+                done, _ = await asyncio.wait(pending, timeout=max(0.0, deadline - loop.time()),
                                             return_when=asyncio.FIRST_COMPLETED)
             finally:
                 core.supervisor_waiter = None
