@@ -7,13 +7,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from kinematics import Pose
 from service.model import Event, LinkStats, LoopStats, PoseReading, StateSnapshot
 
+if TYPE_CHECKING:
+    from kinematics import FKSolution, Geometry, IKSolution
+
 __all__ = [
     "event_dict",
+    "forward_dict",
+    "geometry_dict",
+    "inverse_dict",
     "pose_dict",
     "pose_from_dict",
     "reading_dict",
@@ -51,6 +57,29 @@ def pose_from_dict(d: Mapping[str, float]) -> Pose:
 
 def degrees(angles: Iterable[float]) -> list[float]:
     return [math.degrees(a) for a in angles]
+
+
+def geometry_dict(geometry: Geometry) -> dict[str, Any]:
+    """The geometry in mm/deg (`Geometry.to_mapping`) and its home pose (`pose_dict`) under ``home``."""
+    return {**geometry.to_mapping(), "home": pose_dict(geometry.home)}
+
+
+def inverse_dict(solution: IKSolution) -> dict[str, Any]:
+    """An inverse-kinematics solution: the six drive angles and each arm's three joint angles, in degrees."""
+    return {
+        "drive_angles": degrees(solution.drive_angles),
+        "joints": [degrees(arm) for arm in solution.joints],
+        "iterations": int(solution.iterations),
+    }
+
+
+def forward_dict(solution: FKSolution) -> dict[str, Any]:
+    """A forward-kinematics solution: the pose, the Newton steps taken, the residual in mm."""
+    return {
+        "pose": pose_dict(solution.pose),
+        "iterations": int(solution.iterations),
+        "residual_mm": float(solution.residual) * _M_TO_MM,
+    }
 
 
 def reading_dict(reading: PoseReading | None) -> dict[str, Any] | None:
