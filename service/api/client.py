@@ -3,6 +3,7 @@
 Each method is a `Call` to the daemon, answered with a `CallResult` or `CallError` of the same number; state
 reads take the snapshot channel (`SnapshotReader`). The kinematics endpoints are calls too: the daemon solves
 with its geometry, so this process never loads the compiled solvers (numba), about 150 MB it would otherwise hold.
+Everything is plain data both ways (`service.api.contract`): this process imports neither numpy nor `kinematics`.
 """
 
 from __future__ import annotations
@@ -10,10 +11,10 @@ from __future__ import annotations
 import asyncio
 import logging
 import pickle
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
-from kinematics import FKSolution, Geometry, IKSolution, Pose
+from service.api.contract import PoseMapping, State, Unavailable
 from service.api.snapshots import SnapshotReader
 from service.api.wire import (
     Call,
@@ -25,7 +26,6 @@ from service.api.wire import (
     send_message,
     unpack_exception,
 )
-from service.model import CoreUnavailable, GoalAccepted, StateSnapshot
 
 __all__ = ["CALL_TIMEOUT_S", "RemoteController"]
 
@@ -40,13 +40,13 @@ class RemoteController:
 
     Args:
         reader, writer: the main channel, after the hellos.
-        robot, geometry: from the daemon's `WorkerConfig`.
-        snapshots: the snapshot channel, which `read_snapshot` takes.
+        robot, geometry: from the daemon's `WorkerSetup`; the geometry as GET /v1/geometry returns it.
+        snapshots: the snapshot channel, which `read_state` takes.
     """
 
     def __init__(
-        self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *, robot: str, geometry: Geometry,
-        snapshots: SnapshotReader,
+        self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, *, robot: str,
+        geometry: Mapping[str, Any], snapshots: SnapshotReader,
     ) -> None:
         self.robot = robot
         self.geometry = geometry
@@ -54,7 +54,7 @@ class RemoteController:
         self._reader = reader
         self._writer = writer
         self._waiting = Pending()
-        self._lost: BaseException | None = None
+        self._lost: Unavailable | None = None
         # Closed until the daemon has heard `Listening`: uvicorn accepts requests a moment before the worker
         # sees that it started, and a call must not reach the daemon ahead of that message.
         self._open = asyncio.Event()
@@ -63,7 +63,7 @@ class RemoteController:
         """Let calls go to the daemon (after `Listening` has been sent)."""
         self._open.set()
 
-    async def read_snapshot(self) -> StateSnapshot:
+    async def read_state(self) -> State:
         return await self._snapshots.read()
 
     async def enable(self) -> None:
@@ -79,17 +79,21 @@ class RemoteController:
         await self._call("reset")
 
     async def submit_goal(
-        self, pose: Pose, *, duration: float | None = None, relative: bool = False
-    ) -> GoalAccepted:
-        accepted: GoalAccepted = await self._call("submit_goal", pose=pose, duration=duration, relative=relative)
+        self, pose: PoseMapping, *, duration: float | None = None, relative: bool = False
+    ) -> dict[str, Any]:
+        accepted: dict[str, Any] = await self._call("submit_goal", pose=dict(pose), duration=duration,
+                                                    relative=relative)
         return accepted
 
-    async def inverse_kinematics(self, pose: Pose) -> IKSolution:
-        solution: IKSolution = await self._call("inverse_kinematics", pose=pose)
+    async def inverse_kinematics(self, pose: PoseMapping) -> dict[str, Any]:
+        solution: dict[str, Any] = await self._call("inverse_kinematics", pose=dict(pose))
         return solution
 
-    async def forward_kinematics(self, drive_angles: Sequence[float], seed: Pose | None = None) -> FKSolution:
-        solution: FKSolution = await self._call("forward_kinematics", drive_angles=drive_angles, seed=seed)
+    async def forward_kinematics(
+        self, drive_angles: Sequence[float], seed: PoseMapping | None = None
+    ) -> dict[str, Any]:
+        solution: dict[str, Any] = await self._call("forward_kinematics", drive_angles=list(drive_angles),
+                                                    seed=None if seed is None else dict(seed))
         return solution
 
     async def render_metrics(self) -> tuple[bytes, str]:
@@ -118,23 +122,23 @@ class RemoteController:
                     case _:
                         on_message(message)
         finally:
-            self._lost = CoreUnavailable("the daemon's control process is gone")
+            self._lost = Unavailable("the daemon's control process is gone")
             self._snapshots.close()
             self._open.set()  # calls waiting to be let through fail now, not at their timeout
             self._waiting.fail_all(self._lost)
 
     async def _call(self, method: str, **kwargs: Any) -> Any:
         if self._lost is not None:
-            raise self._lost
+            raise Unavailable(str(self._lost))  # a new one: raising one instance again grows its traceback
         call_id, future = self._waiting.add()  # before sending: the answer may come back before we await it
         try:
             async with asyncio.timeout(CALL_TIMEOUT_S):
                 await self._open.wait()
                 if self._lost is not None:
-                    raise self._lost
+                    raise Unavailable(str(self._lost))
                 send_message(self._writer, Call(call_id, method, kwargs))
                 return await future
         except TimeoutError:
-            raise CoreUnavailable(f"the control core did not answer {method} in {CALL_TIMEOUT_S:g} s") from None
+            raise Unavailable(f"the control core did not answer {method} in {CALL_TIMEOUT_S:g} s") from None
         finally:
             self._waiting.discard(call_id)

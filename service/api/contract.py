@@ -1,34 +1,52 @@
-"""What the REST API needs of the daemon, as protocols with no web framework in them.
+"""What the REST routes need of the daemon, in plain data: protocols, and the refusals they raise.
 
-Both ends of the HTTP process's channel build on these (`wire`, `supervisor`), and the daemon imports them without
-loading FastAPI, Starlette or uvicorn, which only its HTTP process needs (~25 MB of memory it would otherwise hold).
+Plain data means JSON-ready dicts, lists, strings and numbers, in the external units (millimetres, degrees,
+seconds): what a request body holds and what a response body will. The HTTP process runs on nothing else, so
+it imports neither numpy nor the kinematics (~20 MiB of its memory); the daemon turns its controller's SI objects
+into these (`service.api.local.LocalAPI`, which also serves one-process mode). No web framework here either:
+the daemon imports this module and must not load FastAPI, Starlette or uvicorn.
 """
 
 from __future__ import annotations
 
-from collections.abc import Awaitable, Callable, Sequence
-from typing import Protocol
+from collections.abc import Awaitable, Callable, Mapping, Sequence
+from typing import Any, Protocol, runtime_checkable
 
-from kinematics import FKSolution, Geometry, IKSolution, Pose, forward, inverse
-from service.model import GoalAccepted, StateSnapshot
-
-__all__ = ["ControllerAPI", "GeometryKinematics", "KinematicsAPI", "MetricsRender"]
+__all__ = [
+    "ControllerAPI",
+    "KinematicsAPI",
+    "MetricsRender",
+    "PoseMapping",
+    "Refusal",
+    "RemoteError",
+    "RestAPI",
+    "State",
+    "Unavailable",
+]
 
 MetricsRender = Callable[[], Awaitable[tuple[bytes, str]]]
 """Renders the Prometheus exposition: (body, content type)."""
 
+State = dict[str, Any]
+"""A snapshot as GET /v1/state returns it: `service.views.state_dict(snapshot, full=True)`. Shared by every read
+of that snapshot: read it, never change it."""
+
+PoseMapping = Mapping[str, float]
+"""A pose as the REST API takes and gives it: x, y, z [mm], roll, pitch, yaw [deg]."""
+
 
 class ControllerAPI(Protocol):
-    """The part of `service.controller.Controller` the REST API uses (see docs/architecture.md).
+    """The controller as the REST routes use it: its state and its commands, in plain data.
 
-    Every call is async, reading the state too: in the daemon the API runs in a process of its own, and each
-    call is a message to the controller (`service.api.client.RemoteController`).
+    Every call is async, reading the state too: in the daemon the API runs in a process of its own, and each call
+    is a message to the controller (`service.api.client.RemoteController`). Each refusal is a `Refusal`.
     """
 
     robot: str
-    geometry: Geometry
+    geometry: Mapping[str, Any]
+    """GET /v1/geometry's body: `Geometry.to_mapping()` and the home pose."""
 
-    async def read_snapshot(self) -> StateSnapshot: ...
+    async def read_state(self) -> State: ...
 
     async def enable(self) -> None: ...
 
@@ -39,36 +57,63 @@ class ControllerAPI(Protocol):
     async def reset(self) -> None: ...
 
     async def submit_goal(
-        self, pose: Pose, *, duration: float | None = None, relative: bool = False
-    ) -> GoalAccepted: ...
+        self, pose: PoseMapping, *, duration: float | None = None, relative: bool = False
+    ) -> dict[str, Any]:
+        """POST /v1/goal's 202 body, ``{"id", "duration"}``."""
+        ...
 
 
 class KinematicsAPI(Protocol):
-    """The stateless kinematics of /v1/kinematics/*, on the robot's geometry, SI units.
+    """The stateless kinematics of /v1/kinematics/*, on the robot's geometry; each returns the route's body.
 
-    Async like `ControllerAPI`: in the daemon's HTTP process each is a call to the daemon, which solves with its
-    geometry (`service.api.client.RemoteController`), so that process never loads the compiled solvers.
+    In the daemon's HTTP process each is a call to the daemon, which solves with its geometry, so that process
+    never loads the compiled solvers. Each refusal (unreachable, fk_diverged) is a `Refusal`.
     """
 
-    async def inverse_kinematics(self, pose: Pose) -> IKSolution: ...
+    async def inverse_kinematics(self, pose: PoseMapping) -> dict[str, Any]: ...
 
-    async def forward_kinematics(self, drive_angles: Sequence[float], seed: Pose | None = None) -> FKSolution: ...
+    async def forward_kinematics(
+        self, drive_angles: Sequence[float], seed: PoseMapping | None = None
+    ) -> dict[str, Any]:
+        """``drive_angles`` in degrees; without a seed, Newton starts from the home pose."""
+        ...
 
 
-class GeometryKinematics:
-    """`KinematicsAPI` solved in this process: the daemon's answer to those calls, and an app's own otherwise.
+@runtime_checkable
+class RestAPI(ControllerAPI, KinematicsAPI, Protocol):
+    """Everything an app is built around (`service.api.create_app`)."""
+
+
+class Refusal(Exception):
+    """A request the daemon refused, as its HTTP answer: the status, and the body's ``detail`` (plain data).
+
+    Raised by the plain API for every refusal of the controller, the planner or the kinematics, and rendered by
+    `service.api.errors` as ``{"detail": detail}``. It crosses the process boundary as it is.
 
     Args:
-        geometry: the robot's geometry; forward kinematics without a seed start from its home pose.
+        status: the HTTP status (409, 422, 503).
+        detail: JSON-ready, with at least ``error`` (a code) and ``message``.
     """
 
-    def __init__(self, geometry: Geometry) -> None:
-        self.geometry = geometry
+    def __init__(self, status: int, detail: dict[str, Any]) -> None:
+        super().__init__(str(detail.get("message", "")))
+        self.status = status
+        self.detail = detail
 
-    async def inverse_kinematics(self, pose: Pose) -> IKSolution:
-        """Raises `kinematics.UnreachablePose` naming the arms that cannot reach."""
-        return inverse(self.geometry, pose)
 
-    async def forward_kinematics(self, drive_angles: Sequence[float], seed: Pose | None = None) -> FKSolution:
-        """Raises `kinematics.ForwardKinematicsDiverged` (no pose near the seed) or `PoseError` (not 6 angles)."""
-        return forward(self.geometry, drive_angles, self.geometry.home if seed is None else seed)
+class Unavailable(Refusal):
+    """The daemon is gone, or its control core did not answer in time: 503 ``core_unavailable``."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(503, {"error": "core_unavailable", "message": message})
+
+
+class RemoteError(Exception):
+    """An unexpected error in the daemon, of a class this process does not import: its name and message.
+
+    Rendered as the 500 that error would have been in one process (`service.api.errors.CatchAllMiddleware`).
+    """
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind

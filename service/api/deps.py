@@ -1,4 +1,4 @@
-"""What a route can ask for: the controller of this app and, for commands, a valid bearer token.
+"""What a route can ask for: the app's plain-data API and, for commands, a valid bearer token.
 
 Both are async on purpose: FastAPI runs a plain `def` dependency in a worker thread, and the API has no
 blocking work that would justify one.
@@ -12,43 +12,17 @@ from typing import Annotated
 from fastapi import Depends, HTTPException, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from kinematics import Geometry
-from service.api.contract import ControllerAPI, GeometryKinematics, KinematicsAPI
+from service.api.contract import RestAPI
 
-__all__ = [
-    "ControllerAPI",
-    "ControllerDep",
-    "GeometryDep",
-    "GeometryKinematics",
-    "KinematicsAPI",
-    "KinematicsDep",
-    "get_controller",
-    "get_kinematics",
-    "require_token",
-]
+__all__ = ["ApiDep", "RestAPI", "get_api", "require_token"]
 
 
-async def get_controller(request: Request) -> ControllerAPI:
-    controller: ControllerAPI = request.app.state.controller
-    return controller
+async def get_api(request: Request) -> RestAPI:
+    api: RestAPI = request.app.state.api
+    return api
 
 
-ControllerDep = Annotated[ControllerAPI, Depends(get_controller)]
-
-
-async def get_geometry(controller: ControllerDep) -> Geometry:
-    return controller.geometry
-
-
-GeometryDep = Annotated[Geometry, Depends(get_geometry)]
-
-
-async def get_kinematics(request: Request) -> KinematicsAPI:
-    kinematics: KinematicsAPI = request.app.state.kinematics
-    return kinematics
-
-
-KinematicsDep = Annotated[KinematicsAPI, Depends(get_kinematics)]
+ApiDep = Annotated[RestAPI, Depends(get_api)]
 
 # auto_error=False: a missing header is our 401 (with the WWW-Authenticate challenge), not HTTPBearer's 403.
 _bearer = HTTPBearer(

@@ -1,7 +1,10 @@
-"""How the daemon's errors become HTTP responses: one table, so REST clients see one shape per cause.
+"""How the daemon's errors become HTTP responses: every refusal is a `Refusal`, rendered here as it says.
 
-Controller refusals (wrong mode) are 409, a control core the API cannot reach is 503, a goal or pose the robot
-cannot do is 422, anything unexpected is a 500 with the traceback in the log — and the server keeps serving.
+Which refusal each cause is (409 for a controller in the wrong mode, 503 for a control core that does not answer,
+422 for a goal or pose the robot cannot do) is decided where the controller is, by one table
+(`service.api.refusals`), so that REST clients see one shape per cause in either process. Here: the `Refusal`,
+an invalid request body (422), and anything unexpected, a 500 with the traceback in the log — and the server
+keeps serving.
 """
 
 from __future__ import annotations
@@ -16,64 +19,20 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from kinematics import ForwardKinematicsDiverged, UnreachablePose
-from service.model import ControllerError, CoreUnavailable, FaultLatched, NotConnected, NotEnabled, Superseded
-from service.trajectory import GoalTooFast, InvalidGoal, PathRefused
+from service.api.contract import Refusal, RemoteError
 
 __all__ = ["CatchAllMiddleware", "install_error_handlers"]
 
 log = logging.getLogger(__name__)
-
-# Most specific first: a subclass of NotEnabled must not be reported as its parent's code by accident.
-_CONTROLLER_CODES: tuple[tuple[type[ControllerError], str], ...] = (
-    (NotConnected, "not_connected"),
-    (NotEnabled, "not_enabled"),
-    (FaultLatched, "fault_latched"),
-    (Superseded, "superseded"),
-)
 
 
 def _detail(status: int, **detail: Any) -> JSONResponse:
     return JSONResponse(status_code=status, content={"detail": detail})
 
 
-async def _controller_error(request: Request, exc: Exception) -> JSONResponse:
-    code = next((c for cls, c in _CONTROLLER_CODES if isinstance(exc, cls)), "controller_error")
-    return _detail(409, error=code, message=str(exc) or type(exc).__name__)
-
-
-async def _core_unavailable(request: Request, exc: Exception) -> JSONResponse:
-    return _detail(503, error="core_unavailable", message=str(exc))
-
-
-async def _path_refused(request: Request, exc: Exception) -> JSONResponse:
-    assert isinstance(exc, PathRefused)
-    return _detail(422, **exc.detail(), message=str(exc))
-
-
-async def _too_fast(request: Request, exc: Exception) -> JSONResponse:
-    assert isinstance(exc, GoalTooFast)
-    return _detail(422, error="too_fast", limit=exc.limit, minimum_duration=exc.minimum, message=str(exc))
-
-
-async def _invalid_goal(request: Request, exc: Exception) -> JSONResponse:
-    assert isinstance(exc, InvalidGoal)
-    return _detail(422, error="invalid_goal", field=exc.field, message=str(exc))
-
-
-async def _unreachable(request: Request, exc: Exception) -> JSONResponse:
-    assert isinstance(exc, UnreachablePose)
-    return _detail(
-        422,
-        error="unreachable",
-        arms=[int(a) for a in exc.arms],
-        reasons=list(exc.reasons),
-        message=str(exc),
-    )
-
-
-async def _diverged(request: Request, exc: Exception) -> JSONResponse:
-    return _detail(422, error="fk_diverged", message=f"forward kinematics did not converge: {exc}")
+async def _refusal(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, Refusal)
+    return _detail(exc.status, **exc.detail)
 
 
 def _json_safe(value: Any) -> Any:
@@ -96,13 +55,7 @@ async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
 def install_error_handlers(app: FastAPI) -> None:
     """Register the domain-error → HTTP mapping on `app`."""
     app.add_exception_handler(RequestValidationError, _validation_error)
-    app.add_exception_handler(ControllerError, _controller_error)
-    app.add_exception_handler(CoreUnavailable, _core_unavailable)  # the more specific class wins
-    app.add_exception_handler(PathRefused, _path_refused)
-    app.add_exception_handler(GoalTooFast, _too_fast)
-    app.add_exception_handler(InvalidGoal, _invalid_goal)
-    app.add_exception_handler(UnreachablePose, _unreachable)
-    app.add_exception_handler(ForwardKinematicsDiverged, _diverged)
+    app.add_exception_handler(Refusal, _refusal)
     app.add_middleware(CatchAllMiddleware)
 
 
@@ -135,5 +88,7 @@ class CatchAllMiddleware:
             if started:
                 # Headers are out already; the server closes the connection, which is all that is left to do.
                 return
-            response = _detail(500, error="internal", message=f"internal error: {type(exc).__name__}: {exc}")
+            # The daemon's error by its own name, as one process would have answered.
+            kind = exc.kind if isinstance(exc, RemoteError) else type(exc).__name__
+            response = _detail(500, error="internal", message=f"internal error: {kind}: {exc}")
             await response(scope, receive, send)

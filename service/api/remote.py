@@ -3,13 +3,17 @@
 Why a process: in one process every HTTP request's Python work (routing, pydantic, JSON) holds the GIL that the
 control core needs to answer a STATE, and at 200 requests/s that is where the core's late SETPOINTs came from
 (bench/loop.py, docs/performance.md "Control loop"). The HTTP process has a GIL of its own; for each request the
-daemon only sends a snapshot's pickle or runs a command, tens of microseconds. It has a memory of its own too,
-and imports neither numba nor the compiled solvers: the kinematics endpoints are calls to the daemon.
+daemon only sends a snapshot's encoded state or runs a command, tens of microseconds. It has a memory of its own
+too, and imports neither numba nor the compiled solvers (the kinematics endpoints are calls to the daemon) nor
+numpy: everything on the channel is plain data in mm/deg.
 
 The parts, one module each:
 
+- `service.api.contract`: the plain-data API the routes use, and its `Refusal`;
 - `service.api.wire`: framing, the message dataclasses, the version hello, exceptions across the boundary;
 - `service.api.snapshots`: the snapshot channel, state reads answered on the control core's loop;
+- `service.api.local`: `LocalAPI`, in the daemon: the plain-data API on the controller, answering the calls;
+- `service.api.refusals`: which `Refusal` each of the controller's, planner's and kinematics' errors is;
 - `service.api.supervisor`: `HttpProcess`, in the daemon: spawn, answer calls, ping, restart with backoff, end;
 - `service.api.client`: `RemoteController`, in the HTTP process: the `DaemonAPI` the routes use;
 - `service.api.serving`: the app in uvicorn, as both the HTTP process and the daemon's inline mode run it;
@@ -25,7 +29,7 @@ from service.api.client import RemoteController
 from service.api.serving import QuietServer, bound_port, build_server, start_serving
 from service.api.snapshots import SnapshotReader, SnapshotServer, SnapshotSource
 from service.api.supervisor import HttpProcess
-from service.api.wire import WorkerConfig, pack_exception, read_message, send_message, unpack_exception
+from service.api.wire import WorkerConfig, WorkerSetup, pack_exception, read_message, send_message, unpack_exception
 
 __all__ = [
     "HttpProcess",
@@ -35,6 +39,7 @@ __all__ = [
     "SnapshotServer",
     "SnapshotSource",
     "WorkerConfig",
+    "WorkerSetup",
     "bound_port",
     "build_server",
     "pack_exception",

@@ -8,11 +8,10 @@ a 422 that names the field, before any controller code sees it.
 
 from __future__ import annotations
 
+import enum
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, FiniteFloat
-
-from service.model import Mode
 
 __all__ = [
     "ARMS",
@@ -36,6 +35,7 @@ __all__ = [
     "InverseResponse",
     "LinkOut",
     "LoopOut",
+    "Mode",
     "ModeOut",
     "NotReadyBody",
     "NotReadyError",
@@ -48,6 +48,18 @@ __all__ = [
 ]
 
 ARMS = 6
+
+
+class Mode(enum.StrEnum):
+    """The controller's mode. `moving` is `enabled` with a goal in progress."""
+
+    # `service.model.Mode`, copied: that module imports numpy, which the HTTP process does without. Same name,
+    # values and docstring, so that the OpenAPI schema is the same; tests/api/test_api.py holds them equal.
+    DISCONNECTED = "disconnected"
+    DISABLED = "disabled"
+    ENABLED = "enabled"
+    MOVING = "moving"
+    FAULT = "fault"
 
 DriveAngles = Annotated[
     list[FiniteFloat],

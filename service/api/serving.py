@@ -5,15 +5,18 @@ from __future__ import annotations
 import asyncio
 import contextlib
 from collections.abc import Generator
+from typing import TYPE_CHECKING
 
 import uvicorn
+from fastapi import FastAPI, Response
 
 from service.api.app import create_app
-from service.api.contract import ControllerAPI, KinematicsAPI, MetricsRender
-from service.metrics import add_metrics_route
+from service.api.contract import MetricsRender, RestAPI
 
-__all__ = ["MetricsRender", "QuietServer", "bound_port", "build_server", "start_serving"]
+if TYPE_CHECKING:
+    from service.api.local import CoreAPI
 
+__all__ = ["MetricsRender", "QuietServer", "add_metrics_route", "bound_port", "build_server", "start_serving"]
 
 
 class QuietServer(uvicorn.Server):
@@ -24,13 +27,27 @@ class QuietServer(uvicorn.Server):
         yield
 
 
+def add_metrics_route(app: FastAPI, render: MetricsRender) -> None:
+    """Add `GET /metrics` (Prometheus text format) to `app`; unauthenticated, like every GET.
+
+    `service.metrics.add_metrics_route` does the same; this one is here because that module imports the
+    controller's model, and with it numpy, which the HTTP process does without. `render` returns what
+    `Metrics.render` does: awaited, because in the HTTP process the registry is in the daemon.
+    """
+
+    async def get_metrics() -> Response:
+        body, content_type = await render()
+        return Response(content=body, media_type=content_type)
+
+    app.add_api_route("/metrics", get_metrics, methods=["GET"], include_in_schema=False)
+
+
 def build_server(
-    controller: ControllerAPI, render_metrics: MetricsRender, *, host: str, port: int, token: str | None,
-    kinematics: KinematicsAPI | None = None,
+    controller: RestAPI | CoreAPI, render_metrics: MetricsRender, *, host: str, port: int, token: str | None
 ) -> QuietServer:
     """The REST app around `controller`, with GET /metrics, in uvicorn as the daemon runs it (in the HTTP process,
-    or inline on its own loop). `kinematics` as `create_app` takes it."""
-    app = create_app(controller, token=token, kinematics=kinematics)
+    around its `RemoteController`, or inline on its own loop, around the `Controller`: see `create_app`)."""
+    app = create_app(controller, token=token)
     add_metrics_route(app, render_metrics)
     return QuietServer(uvicorn.Config(app, host=host, port=port, log_config=None, access_log=False, lifespan="off"))
 
@@ -68,4 +85,3 @@ def bound_port(server: uvicorn.Server) -> int | None:
         for sock in srv.sockets:
             return int(sock.getsockname()[1])
     return None
-

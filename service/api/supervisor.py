@@ -3,11 +3,13 @@
 Start: a socket pair for the main channel and a SOCK_SEQPACKET one for state reads (`service.api.snapshots`,
 served on the control core's loop), then ``python -m service.api.worker FD SNAPSHOT_FD``. On the main channel
 the hellos come first (`service.api.wire`): a worker of another install is refused before anything of it is
-unpickled. Then the `WorkerConfig`, and the worker's `Listening` (or `Failed`).
+unpickled. Then the `WorkerSetup` (the `WorkerConfig`, its geometry as plain data), and the worker's `Listening`
+(or `Failed`). The snapshot channel carries each snapshot's state, plain data (`service.api.local.encode_state`).
 
-Run: each `Call` is answered in a task of its own, with the controller's command, the kinematics solved on its
-geometry, or the metrics page. A `Ping` every `ping_interval`; a worker that dies, or answers no ping for
-`ping_timeout`, is killed and started again on the same port, after a backoff.
+Run: each `Call` is answered in a task of its own, by `service.api.local.LocalAPI` on the controller (a command,
+the kinematics solved on its geometry: plain data in and out, refusals as `Refusal`), or with the metrics page.
+A `Ping` every `ping_interval`; a worker that dies, or answers no ping for `ping_timeout`, is killed and started
+again on the same port, after a backoff.
 
 Shutdown order: the daemon disables the drives first, then `close` ends the HTTP process by closing its socket
 (it ignores SIGINT and SIGTERM, so that the daemon alone decides when), killing it if it is still there in 5 s.
@@ -27,7 +29,9 @@ import sys
 from collections.abc import Awaitable, Callable
 from typing import Any, Protocol
 
-from service.api.contract import ControllerAPI, GeometryKinematics, KinematicsAPI, MetricsRender
+from service import views
+from service.api.contract import MetricsRender, Refusal
+from service.api.local import CoreAPI, LocalAPI, encode_state
 from service.api.snapshots import SnapshotServer, SnapshotSource
 from service.api.wire import (
     CALLS,
@@ -41,7 +45,7 @@ from service.api.wire import (
     Pong,
     SetLogging,
     WorkerConfig,
-    async_methods,
+    WorkerSetup,
     check_hello,
     pack_exception,
     read_hello,
@@ -50,10 +54,10 @@ from service.api.wire import (
     send_message,
 )
 from service.logs import LogFormat
-from service.model import ControllerError
+from service.model import ControllerError, StateSnapshot
 from service.reconnect import Backoff
 
-__all__ = ["DaemonController", "HttpProcess", "answers"]
+__all__ = ["DaemonController", "HttpProcess", "answers", "worker_setup"]
 
 log = logging.getLogger(__name__)
 
@@ -65,21 +69,21 @@ _CORE_CALL_TIMEOUT_S = 2.0
 Answer = Callable[..., Awaitable[Any]]
 
 
-class DaemonController(ControllerAPI, SnapshotSource, Protocol):
+class DaemonController(CoreAPI, SnapshotSource, Protocol):
     """What the HTTP process's calls and state reads run on (`service.controller.Controller`)."""
 
 
-def answers(controller: ControllerAPI, render_metrics: MetricsRender) -> dict[str, Answer]:
-    """What answers each of `CALLS` in the daemon: the controller's commands, kinematics on its geometry, metrics."""
-    kinematics = GeometryKinematics(controller.geometry)
-    solved_here = async_methods(KinematicsAPI)
-    table: dict[str, Answer] = {}
-    for name in CALLS:
-        if name == "render_metrics":
-            table[name] = render_metrics
-        else:
-            table[name] = getattr(kinematics if name in solved_here else controller, name)
-    return table
+def answers(controller: CoreAPI, render_metrics: MetricsRender) -> dict[str, Answer]:
+    """What answers each of `CALLS` in the daemon: `LocalAPI` on ``controller``, and the metrics page."""
+    api = LocalAPI(controller)
+    return {name: render_metrics if name == "render_metrics" else getattr(api, name) for name in CALLS}
+
+
+def worker_setup(config: WorkerConfig) -> WorkerSetup:
+    """``config`` as the HTTP process gets it: the geometry as GET /v1/geometry's body, plain data."""
+    return WorkerSetup(host=config.host, port=config.port, token=config.token, robot=config.robot,
+                       geometry=views.geometry_dict(config.geometry), log_level=config.log_level,
+                       log_format=config.log_format, cpus=config.cpus)
 
 
 class HttpProcess:
@@ -113,7 +117,7 @@ class HttpProcess:
         self.ping_timeout = ping_timeout
         self.controller = controller
         self._answers = answers(controller, render_metrics)
-        self._snapshot_server: SnapshotServer | None = None
+        self._snapshot_server: SnapshotServer[StateSnapshot] | None = None
         self.backoff = backoff or Backoff(minimum=0.5, maximum=10.0)
         self.port: int | None = None
         self.restarts = 0
@@ -159,7 +163,7 @@ class HttpProcess:
         ours, theirs = socket.socketpair()
         snapshot_ours, snapshot_theirs = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
         fds = [theirs, snapshot_theirs]
-        self._snapshot_server = SnapshotServer(snapshot_ours, self.controller.snapshot)
+        self._snapshot_server = SnapshotServer(snapshot_ours, self.controller.snapshot, encode_state)
         # Keep systemd's notify socket to the daemon: READY and WATCHDOG are its word alone.
         env = {k: v for k, v in os.environ.items() if k not in ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID")}
         try:
@@ -215,7 +219,7 @@ class HttpProcess:
         if theirs is None:
             return None
         check_hello(theirs, peer)
-        send_message(writer, config)
+        send_message(writer, worker_setup(config))
         try:
             return await read_message(reader)
         except (pickle.UnpicklingError, AttributeError, ImportError, TypeError, ValueError) as exc:
@@ -287,8 +291,9 @@ class HttpProcess:
         reply: CallResult | CallError
         try:
             target = self._answers.get(method)
-            if target is None:
-                raise ControllerError(f"unknown call {method!r} from the HTTP process")
+            if target is None:  # a bug, never a user's input: a 409 as any controller error
+                raise Refusal(409, {"error": "controller_error",
+                                    "message": f"unknown call {method!r} from the HTTP process"})
             reply = CallResult(call_id, await target(**kwargs))
         except Exception as exc:
             reply = CallError(call_id, pack_exception(exc))

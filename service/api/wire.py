@@ -2,18 +2,20 @@
 
 Framing: each message is a 4-byte big-endian length and a body. The first body each way is a `Hello` in JSON;
 every later one is a pickled message dataclass. Both ends are this package, started together over a socket pair
-no other process holds, so pickle is safe here, and it keeps snapshots and poses as they are — as long as both
-ends are the same install. An upgrade replaces the files under a running daemon; an HTTP process (re)started
-then runs the new code, whose classes may not be the ones the daemon pickles. So before any pickle crosses,
-each end sends its package version and `CHANNEL` and checks the other's (`check_hello`): a mismatch is refused,
-and nothing of that process is unpickled.
+no other process holds, so pickle is safe here — as long as both ends are the same install. An upgrade replaces
+the files under a running daemon; an HTTP process (re)started then runs the new code, whose classes may not be
+the ones the daemon pickles. So before any pickle crosses, each end sends its package version and `CHANNEL` and
+checks the other's (`check_hello`): a mismatch is refused, and nothing of that process is unpickled.
 
-Messages are frozen dataclasses, one per kind, dispatched on their type. The calls the HTTP process may make are
-the async methods of `DaemonAPI` (the REST API's `ControllerAPI` and `KinematicsAPI`, and the metrics page),
-less `read_snapshot`, which takes the snapshot channel (`service.api.snapshots`).
+What crosses is plain data (`service.api.contract`): the calls' arguments and results, the state, the geometry
+are dicts, lists, strings and numbers in mm/deg, never a `kinematics` object, so the HTTP process never imports
+numpy to unpickle one. Messages are frozen dataclasses, one per kind, dispatched on their type. The calls the
+HTTP process may make are the async methods of `DaemonAPI` (the routes' `RestAPI`, and the metrics page), less
+`read_state`, which takes the snapshot channel (`service.api.snapshots`).
 
-Exceptions cross as (class, args, attributes), rebuilt without calling ``__init__``: most of ours take named
-fields there (`PathRefused(error, arms, reasons, at)`), which plain pickling of an exception cannot rebuild.
+Exceptions cross as (class, args, attributes), rebuilt without calling ``__init__``, and only of classes the HTTP
+process has loaded anyway: `Refusal` (every refusal, made one in the daemon), builtins, and for any other a
+`RemoteError` (or a RuntimeError) naming it: unpickling, say, a `service.model` class would import numpy.
 """
 
 from __future__ import annotations
@@ -28,11 +30,13 @@ import pickle
 import struct
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
-from kinematics import Geometry
-from service.api.contract import ControllerAPI, KinematicsAPI
+from service.api.contract import Refusal, RemoteError, RestAPI
 from service.logs import LogFormat
+
+if TYPE_CHECKING:
+    from kinematics import Geometry
 
 __all__ = [
     "CALLS",
@@ -54,6 +58,7 @@ __all__ = [
     "SetLogging",
     "VersionMismatch",
     "WorkerConfig",
+    "WorkerSetup",
     "async_methods",
     "check_hello",
     "encode_hello",
@@ -72,13 +77,14 @@ _MAX_MESSAGE = 16 * 1024 * 1024
 _MAX_HELLO = 4096
 _HELLO_TAG = "hexapod-http-channel"
 # Bump on a change of meaning the fingerprint in CHANNEL cannot see (it sees the messages' fields and the
-# calls' signatures). Revision 1 was the tuples without a hello.
-_CHANNEL_REVISION = 2
+# calls' signatures). Revision 1 was the tuples without a hello; 2 pickled snapshots and `kinematics` objects;
+# 3 carries plain data only, the snapshot channel the state dict rather than the snapshot.
+_CHANNEL_REVISION = 3
 
 PackedException = tuple[type[BaseException], tuple[Any, ...], dict[str, Any]]
 
 
-class DaemonAPI(ControllerAPI, KinematicsAPI, Protocol):
+class DaemonAPI(RestAPI, Protocol):
     """Everything the HTTP process asks of the daemon: what the routes need, and the Prometheus page."""
 
     async def render_metrics(self) -> tuple[bytes, str]: ...
@@ -91,7 +97,7 @@ def async_methods(protocol: type) -> frozenset[str]:
 
 
 # The daemon's calls the HTTP process may make; anything else is refused (a bug, never a user's input).
-CALLS = async_methods(DaemonAPI) - {"read_snapshot"}
+CALLS = async_methods(DaemonAPI) - {"read_state"}
 
 
 # ------------------------------------------------------------------------------------------------ the messages
@@ -99,7 +105,8 @@ CALLS = async_methods(DaemonAPI) - {"read_snapshot"}
 
 @dataclass(frozen=True, slots=True)
 class WorkerConfig:
-    """What the HTTP process needs, the daemon's first message (not on the command line: the token is secret)."""
+    """How the daemon configures its HTTP process (`service.api.supervisor.HttpProcess`); not itself a message:
+    it goes as a `WorkerSetup`, the geometry in plain data."""
 
     host: str
     port: int
@@ -109,6 +116,20 @@ class WorkerConfig:
     log_level: str
     log_format: LogFormat
     cpus: frozenset[int] | None = None  # the CPUs to run on, whatever the starting thread was pinned to
+
+
+@dataclass(frozen=True, slots=True)
+class WorkerSetup:
+    """What the HTTP process needs, the daemon's first message (not on the command line: the token is secret)."""
+
+    host: str
+    port: int
+    token: str | None
+    robot: str
+    geometry: dict[str, Any]  # GET /v1/geometry's body: `Geometry.to_mapping()` and the home pose
+    log_level: str
+    log_format: LogFormat
+    cpus: frozenset[int] | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -166,8 +187,8 @@ class SetLogging:
     format: LogFormat
 
 
-Message = WorkerConfig | Listening | Failed | Call | CallResult | CallError | Ping | Pong | SetLogging
-MESSAGES: tuple[type[Message], ...] = (WorkerConfig, Listening, Failed, Call, CallResult, CallError, Ping, Pong,
+Message = WorkerSetup | Listening | Failed | Call | CallResult | CallError | Ping | Pong | SetLogging
+MESSAGES: tuple[type[Message], ...] = (WorkerSetup, Listening, Failed, Call, CallResult, CallError, Ping, Pong,
                                        SetLogging)
 
 
@@ -295,17 +316,27 @@ def check_hello(theirs: Hello, peer: str) -> None:
 
 # ------------------------------------------------------------------------------------------------- exceptions
 
-# Exceptions of these packages (and builtins) cross as they are; the HTTP process can import their classes.
-_OUR_PACKAGES = ("builtins", "kinematics", "protocol", "service")
+# Exceptions of these packages are ours: one that is no `Refusal` crosses as a `RemoteError` with its name.
+_OUR_PACKAGES = ("kinematics", "protocol", "service")
+_PLAIN = (str, int, float, bool, bytes, type(None))
 
 
 def pack_exception(exc: BaseException) -> PackedException:
-    """(class, args, attributes) of ``exc``; an exception of another package becomes a RuntimeError naming it
-    (the REST layer's 500), since its class may not unpickle on the other side."""
+    """(class, args, attributes) of ``exc``, of a class the HTTP process can unpickle without importing anything.
+
+    A `Refusal` (plain data by construction) and a builtin exception cross as they are, a builtin's arguments
+    as their str unless plain; one of our other classes becomes a `RemoteError` with its name, another package's
+    a RuntimeError naming it (both the REST layer's 500).
+    """
     cls = type(exc)
-    if cls.__module__.split(".")[0] not in _OUR_PACKAGES or "<locals>" in cls.__qualname__:
-        return RuntimeError, (f"{cls.__module__}.{cls.__qualname__}: {exc}",), {}
-    return cls, exc.args, dict(vars(exc))
+    if isinstance(exc, Refusal | RemoteError):
+        return cls, exc.args, dict(vars(exc))
+    if cls.__module__ == "builtins":
+        # The exact types: a numpy float is a float, and would pickle as numpy's.
+        return cls, tuple(a if type(a) in _PLAIN else str(a) for a in exc.args), {}
+    if cls.__module__.split(".")[0] in _OUR_PACKAGES and "<locals>" not in cls.__qualname__:
+        return RemoteError, (str(exc),), {"kind": cls.__name__}
+    return RuntimeError, (f"{cls.__module__}.{cls.__qualname__}: {exc}",), {}
 
 
 def unpack_exception(packed: PackedException) -> BaseException:

@@ -3,12 +3,13 @@
 
 FD is its end of the main channel (`service.api.wire`). The daemon's hello comes first: of another install, this
 process answers with its own hello (so the daemon can say which) and exits with status 3, having unpickled
-nothing. Otherwise it sends its hello, reads the `WorkerConfig`, answers `Listening` once uvicorn listens (or
+nothing. Otherwise it sends its hello, reads the `WorkerSetup`, answers `Listening` once uvicorn listens (or
 `Failed`), and serves the REST API until the daemon closes the socket. SNAPSHOT_FD is its end of the snapshot
 channel (`service.api.snapshots.SnapshotReader`), which state reads take.
 
 What this process imports matters: the kinematics endpoints are calls to the daemon, so nothing here loads the
-compiled solvers (numba, llvmlite: ~150 MB); tests/api/test_remote.py checks its memory maps for them.
+compiled solvers (numba, llvmlite: ~150 MB), and everything from the daemon is plain data, so nothing loads
+numpy, scipy or `kinematics` either; tests/api/test_remote.py checks its memory maps for them.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from service.api.wire import (
     Pong,
     SetLogging,
     VersionMismatch,
-    WorkerConfig,
+    WorkerSetup,
     check_hello,
     our_hello,
     read_hello,
@@ -70,8 +71,8 @@ async def serve(fd: int, snapshot_fd: int) -> int:
     first = await read_message(reader)
     if first is None:
         return 0  # the daemon went away before configuring us
-    if not isinstance(first, WorkerConfig):
-        raise ConnectionError(f"expected a WorkerConfig first, got {type(first).__name__}")
+    if not isinstance(first, WorkerSetup):
+        raise ConnectionError(f"expected a WorkerSetup first, got {type(first).__name__}")
     config = first
     setup_logging(config.log_level, config.log_format)
     if config.cpus and os.sched_getaffinity(0) != config.cpus:
@@ -84,7 +85,7 @@ async def serve(fd: int, snapshot_fd: int) -> int:
     snapshots.start()
     controller = RemoteController(reader, writer, robot=config.robot, geometry=config.geometry, snapshots=snapshots)
     server = build_server(controller, controller.render_metrics, host=config.host, port=config.port,
-                          token=config.token, kinematics=controller)
+                          token=config.token)
 
     def on_message(message: Message) -> None:
         match message:

@@ -12,6 +12,8 @@ from typing import Any
 import httpx
 import pytest
 
+from service.api import schemas
+from service.model import Mode
 from service.views import state_dict
 from tests.api.conftest import Daemon, wait_for
 
@@ -383,3 +385,10 @@ def test_unit_walk_flags_a_field_without_unit() -> None:
     schema = {"components": {"schemas": {"M": {"properties": {"v": {"type": "number", "description": "speed"}}}}}}
     props = numeric_properties(schema)
     assert [(m, f) for m, f, p in props if not UNIT.search(p.get("description", ""))] == [("M", "v")]
+
+
+def test_the_apis_modes_are_the_controllers() -> None:
+    # The schemas' Mode is a copy (service.model imports numpy, which the HTTP process does without): the mode a
+    # body carries, and the OpenAPI schema's "Mode", hold only while the two agree.
+    assert [(m.name, m.value) for m in schemas.Mode] == [(m.name, m.value) for m in Mode]
+    assert schemas.Mode.__doc__ == Mode.__doc__

@@ -4,7 +4,8 @@ uvicorn in it, the real controller in this process on the simulated STM32 over a
 What is checked is what crossing the process boundary could break: every call reaches the controller, every
 refusal keeps its status and body, the token is enforced there, a dead worker comes back on the same port, the
 worker ignores SIGTERM and leaves when the daemon closes the socket, a lost daemon is a 503, and the worker
-loads no numba. The hellos and the snapshot channel have tests of their own (test_wire.py, test_snapshots.py).
+loads neither numba nor numpy nor scipy. The hellos and the snapshot channel have tests of their own
+(test_wire.py, test_snapshots.py).
 """
 
 from __future__ import annotations
@@ -24,9 +25,11 @@ from typing import Any
 import httpx
 import pytest
 
-from kinematics import Geometry, Pose, UnreachablePose
+from kinematics import Geometry
+from service import views
 from service.api import create_app
 from service.api.client import RemoteController
+from service.api.contract import Refusal, Unavailable
 from service.api.snapshots import SnapshotReader
 from service.api.supervisor import HttpProcess
 from service.api.wire import (
@@ -42,7 +45,7 @@ from service.api.wire import (
 from service.calibration import Calibration
 from service.controller import Controller
 from service.metrics import Metrics
-from service.model import ControllerError, CoreUnavailable, FaultLatched, Mode
+from service.model import FaultLatched, Mode
 from service.reconnect import Backoff
 from service.sim import PtySimulator
 from service.trajectory import MotionLimits
@@ -123,7 +126,7 @@ async def test_every_route_reaches_the_controller_across_the_process(remote: Rem
                                                                    "seed": {**HOME, "z": 93.0}})
     assert diverged.status_code == 422 and diverged.json()["detail"]["error"] == "fk_diverged"
 
-    # Refusals keep their status and body: the controller's exception is rebuilt in the HTTP process.
+    # Refusals keep their status and body: the daemon makes each a `Refusal`, which the HTTP process renders.
     assert (await client.post("/v1/enable")).status_code == 401  # the token is checked there too
     refused = await client.post("/v1/goal", json={"pose": HOME}, headers=AUTH)
     assert refused.status_code == 409 and refused.json()["detail"]["error"] == "not_enabled"
@@ -197,7 +200,7 @@ async def test_a_taken_port_is_an_oserror_naming_it() -> None:
         taken.bind(("127.0.0.1", 0))
         taken.listen()
         port = taken.getsockname()[1]
-        http = HttpProcess(_config(port=port), _NoController(), Metrics().render_async)  # type: ignore[arg-type]
+        http = HttpProcess(_config(port=port), _NoController(), Metrics().render_async)
         with pytest.raises(OSError, match=f"127.0.0.1:{port}"):
             await http.start()
         await http.close()
@@ -238,7 +241,7 @@ async def _pair(
     snapshots, snapshots_peer = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     reader, writer = await asyncio.open_unix_connection(sock=a)
     peer_reader, peer_writer = await asyncio.open_unix_connection(sock=b)
-    remote = RemoteController(reader, writer, robot="r", geometry=Geometry.default(),
+    remote = RemoteController(reader, writer, robot="r", geometry=views.geometry_dict(Geometry.default()),
                               snapshots=SnapshotReader(snapshots))
     if opened:
         remote.open()
@@ -274,7 +277,7 @@ async def test_a_lost_daemon_is_a_503_for_pending_and_later_requests() -> None:
         await peer_reader.readexactly(4)  # the call went out; the daemon dies before answering
         peer_writer.close()
         await runner
-        with pytest.raises(CoreUnavailable, match="gone"):
+        with pytest.raises(Unavailable, match="gone"):
             await pending
         app = create_app(remote)
         async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://t") as client:
@@ -290,27 +293,29 @@ async def test_the_daemon_refuses_calls_outside_the_api() -> None:
         async def stop(self) -> None:
             raise Unpicklable("somewhere deep")
 
-    http = HttpProcess(_config(), Controller(), Metrics().render_async)  # type: ignore[arg-type]
+    http = HttpProcess(_config(), Controller(), Metrics().render_async)
     async with _pair() as (remote, peer_reader, peer_writer):
         http._writer = peer_writer  # the daemon's end, without a worker process
         serving = asyncio.create_task(http._serve(peer_reader))
         runner = asyncio.create_task(remote.run(lambda message: None))
-        with pytest.raises(ControllerError, match="unknown call 'close'"):
+        with pytest.raises(Refusal, match="unknown call 'close'") as unknown:
             await remote._call("close")
+        assert unknown.value.status == 409
         # State reads are not calls on this channel: they take the snapshot channel, answered on the core.
-        with pytest.raises(ControllerError, match="unknown call 'read_snapshot'"):
-            await remote._call("read_snapshot")
-        with pytest.raises(FaultLatched, match="mcu_watchdog"):  # a real call's refusal, rebuilt
+        with pytest.raises(Refusal, match="unknown call 'read_state'"):
+            await remote._call("read_state")
+        with pytest.raises(Refusal, match="mcu_watchdog") as fault:  # a real call's refusal, as its answer
             await remote.enable()
+        assert (fault.value.status, fault.value.detail["error"]) == (409, "fault_latched")
         # A foreign exception crosses as a RuntimeError naming it (the REST layer's 500), and the link survives.
         with pytest.raises(RuntimeError, match="Unpicklable: somewhere deep"):
             await remote.stop()
-        with pytest.raises(FaultLatched):
+        with pytest.raises(Refusal, match="mcu_watchdog"):
             await remote.enable()
         # The kinematics are solved in the daemon, with the geometry it has: a refusal crosses with its fields.
-        with pytest.raises(UnreachablePose) as unreachable:
-            await remote.inverse_kinematics(Pose.from_xyzrpy(0.0, 0.0, 0.4, 0.0, 0.0, 0.0))
-        assert unreachable.value.arms == (0, 1, 2, 3, 4, 5)
+        with pytest.raises(Refusal) as unreachable:
+            await remote.inverse_kinematics({**HOME, "z": 400.0})
+        assert unreachable.value.status == 422 and unreachable.value.detail["arms"] == [0, 1, 2, 3, 4, 5]
         serving.cancel()
         runner.cancel()
         await asyncio.gather(serving, runner, return_exceptions=True)
@@ -320,7 +325,7 @@ async def test_the_daemon_refuses_calls_outside_the_api() -> None:
 
 
 def _memory_mb(pid: int) -> tuple[float, float]:
-    """(RSS, PSS) of process ``pid`` in MB: PSS shares each shared page among the processes mapping it."""
+    """(RSS, PSS) of process ``pid`` in MiB: PSS shares each shared page among the processes mapping it."""
     fields = {}
     for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines()[1:]:
         key, value, *_ = line.split()
@@ -333,29 +338,35 @@ def _mapped(pid: int, *names: str) -> list[str]:
                    if any(name in line for name in names)})
 
 
-async def test_the_http_process_maps_no_numba_however_it_is_used(
+async def test_the_http_process_maps_no_numba_numpy_or_scipy_however_it_is_used(
     remote: Remote, record_property: pytest.RecordProperty
 ) -> None:
     client, pid = remote.client, remote.http.pid
     assert pid is not None
-    # Everything that handles poses and solutions in the HTTP process: kinematics both ways and a refusal,
-    # a goal, the state with its poses, the geometry with its home pose.
+    # Everything that handled poses and solutions in the HTTP process: kinematics both ways and a refusal,
+    # a goal and its refusals, the state with its poses, the measured pose, the geometry with its home pose.
     inverse = (await client.post("/v1/kinematics/inverse", json={"pose": {**HOME, "roll": 3.0}})).json()
     assert (await client.post("/v1/kinematics/forward", json={"drive_angles": inverse["drive_angles"]})).is_success
     assert (await client.post("/v1/kinematics/inverse", json={"pose": {**HOME, "z": 400.0}})).status_code == 422
     assert (await client.post("/v1/enable", headers=AUTH)).is_success
+    assert (await client.post("/v1/goal", json={"pose": {**HOME, "x": 500.0}}, headers=AUTH)).status_code == 422
+    too_fast = {"pose": {**HOME, "x": 20.0}, "duration": 0.01}
+    assert (await client.post("/v1/goal", json=too_fast, headers=AUTH)).status_code == 422
     assert (await client.post("/v1/goal", json={"pose": {**HOME, "x": 3.0}}, headers=AUTH)).status_code == 202
     assert (await client.get("/v1/state")).json()["goal"] is not None
+    assert (await client.get("/v1/pose")).is_success and (await client.get("/readyz")).is_success
     assert (await client.get("/v1/geometry")).is_success
     assert (await client.post("/v1/disable", headers=AUTH)).is_success
+    assert (await client.get("/metrics")).is_success
 
-    # The check can see them: this process, the daemon's side, maps both.
-    assert _mapped(os.getpid(), "llvmlite") and _mapped(os.getpid(), "numba")
-    assert _mapped(pid, "numba", "llvmlite") == []
+    # The check can see them: this process, the daemon's side, maps them all.
+    compiled = ("numba", "llvmlite", "_multiarray_umath", "scipy")
+    assert all(_mapped(os.getpid(), name) for name in compiled)
+    assert _mapped(pid, *compiled) == []
     rss, pss = _memory_mb(pid)
     record_property("http_process_rss_mb", round(rss, 1))
     record_property("http_process_pss_mb", round(pss, 1))
-    print(f"HTTP process {pid}: RSS {rss:.1f} MB, PSS {pss:.1f} MB")  # for -rP; the figure is in docs/deploy.md
+    print(f"HTTP process {pid}: RSS {rss:.1f} MiB, PSS {pss:.1f} MiB")  # for -rP; the figure is in docs/deploy.md
 
 
 # ------------------------------------------------------------------------------------------ the version hello
@@ -375,7 +386,7 @@ def _newer_worker(trap: Path | None = None) -> tuple[str, ...]:
 
 async def test_an_http_process_of_another_install_is_refused_and_nothing_of_it_unpickled(tmp_path: Path) -> None:
     trap = tmp_path / "unpickled"
-    http = HttpProcess(_config(), _NoController(), Metrics().render_async)  # type: ignore[arg-type]
+    http = HttpProcess(_config(), _NoController(), Metrics().render_async)
     http.worker_command = _newer_worker(trap)
     try:
         with pytest.raises(VersionMismatch) as refused:

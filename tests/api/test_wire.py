@@ -1,5 +1,8 @@
 """The channel's definitions (`service.api.wire`): the calls, the messages, exceptions, and the version hello.
 
+What crosses is plain data: every call's reply and every refusal is checked with `encode_plain`, which refuses
+anything else, and read back in a process that then has not imported numpy.
+
 The hello's promise is that an end of another install is refused before anything it sent is unpickled. Every
 test of it sends, after (or instead of) the hello, a pickle whose unpickling would create a directory, and
 checks that the directory never appears: in the daemon's end here, in a real worker process below, and in a
@@ -18,11 +21,15 @@ from collections.abc import AsyncIterator
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
-from kinematics import Geometry, Pose, UnreachablePose
+from kinematics import ForwardKinematicsDiverged, Geometry, UnreachablePose
 from service.api.client import RemoteController
-from service.api.supervisor import answers
+from service.api.contract import Refusal, RemoteError
+from service.api.refusals import refusal
+from service.api.snapshots import encode_plain
+from service.api.supervisor import answers, worker_setup
 from service.api.wire import (
     CALLS,
     CHANNEL,
@@ -34,11 +41,13 @@ from service.api.wire import (
     Failed,
     Hello,
     Listening,
+    Message,
     Ping,
     Pong,
     SetLogging,
     VersionMismatch,
     WorkerConfig,
+    WorkerSetup,
     check_hello,
     encode_hello,
     pack_exception,
@@ -48,11 +57,41 @@ from service.api.wire import (
     send_message,
     unpack_exception,
 )
-from service.model import FaultLatched
-from service.trajectory import GoalTooFast, InvalidGoal, PathRefused
+from service.model import (
+    ControllerError,
+    CoreUnavailable,
+    FaultLatched,
+    GoalAccepted,
+    NotConnected,
+    NotEnabled,
+    Superseded,
+)
+from service.trajectory import GoalTooFast, InvalidGoal, InvalidLimits, PathRefused
 from tests.api.conftest import Trap, trap_frame
 
 NEWER = Hello("9.9.9", CHANNEL)
+HOME = {"x": 0.0, "y": 0.0, "z": 153.0, "roll": 0.0, "pitch": 0.0, "yaw": 0.0}
+
+
+class _Controller:
+    """A controller whose commands are noted, and whose goals are accepted with numpy numbers in them."""
+
+    robot = "r"
+    geometry = Geometry.default()
+
+    def __init__(self) -> None:
+        self.calls: list[tuple[str, Any]] = []
+
+    async def enable(self) -> None:
+        self.calls.append(("enable", None))
+
+    async def submit_goal(self, pose: Any, *, duration: float | None = None, relative: bool = False) -> GoalAccepted:
+        self.calls.append(("submit_goal", (pose, duration, relative)))
+        return GoalAccepted("g-1", np.float64(0.75))
+
+
+async def _render() -> tuple[bytes, str]:
+    return b"page", "text/plain"
 
 
 @contextlib.asynccontextmanager
@@ -71,27 +110,35 @@ def test_the_calls_are_the_apis_async_methods_but_state_reads() -> None:
                      "forward_kinematics", "render_metrics"} == CALLS
     # Both ends have every one: the HTTP process's client, and what answers it in the daemon.
     assert all(callable(getattr(RemoteController, name, None)) for name in CALLS)
+    table = answers(_Controller(), _render)  # type: ignore[arg-type]
+    assert set(table) == CALLS and table["render_metrics"] is _render
 
-    async def render() -> tuple[bytes, str]:
-        return b"", "text/plain"
 
-    class Controller:
-        geometry = Geometry.default()
-
-        def __getattr__(self, name: str) -> Any:
-            return (name, "controller")
-
-    table = answers(Controller(), render)  # type: ignore[arg-type]
-    assert set(table) == CALLS and table["render_metrics"] is render
-    assert table["enable"] == ("enable", "controller")
-    assert table["inverse_kinematics"].__self__.geometry is Controller.geometry  # type: ignore[attr-defined]
+async def test_the_daemon_answers_calls_in_plain_data_and_builds_the_pose_itself() -> None:
+    controller = _Controller()
+    table = answers(controller, _render)  # type: ignore[arg-type]
+    await table["enable"]()
+    accepted = await table["submit_goal"](pose={**HOME, "x": 5.0, "yaw": 90.0}, duration=None, relative=True)
+    assert accepted == {"id": "g-1", "duration": 0.75} and type(accepted["duration"]) is float
+    (_, (pose, duration, relative)) = controller.calls[1]
+    assert controller.calls[0] == ("enable", None) and (duration, relative) == (None, True)
+    assert pose.position.tolist() == pytest.approx([0.005, 0.0, 0.153]) and pose.rpy[2] == pytest.approx(np.pi / 2)
+    inverse = await table["inverse_kinematics"](pose={**HOME, "roll": 2.0})
+    forward = await table["forward_kinematics"](drive_angles=inverse["drive_angles"], seed=None)
+    assert forward["pose"]["roll"] == pytest.approx(2.0, abs=1e-6) and forward["residual_mm"] < 1e-6
+    assert len(inverse["joints"]) == 6 and all(len(arm) == 3 for arm in inverse["joints"])
+    for reply in (accepted, inverse, forward):
+        encode_plain(reply)  # raises on anything but plain data: a numpy float, an array
 
 
 async def test_every_message_arrives_as_its_own_type() -> None:
     config = WorkerConfig("127.0.0.1", 0, None, "r", Geometry.default(), "info", "json", frozenset({0}))
-    messages = [config, Listening(8000), Failed("no"), Call(1, "enable", {}), CallResult(1, None),
-                CallError(2, pack_exception(FaultLatched("x"))), Ping(3), Pong(3), SetLogging("debug", "text")]
-    assert {type(m) for m in messages} == set(MESSAGES)
+    setup = worker_setup(config)
+    assert setup.geometry["home"]["z"] == pytest.approx(153.0, abs=5.0) and setup.cpus == frozenset({0})
+    messages: list[Message] = [setup, Listening(8000), Failed("no"), Call(1, "enable", {}), CallResult(1, None),
+                CallError(2, pack_exception(Refusal(409, {"error": "fault_latched", "message": "x"}))), Ping(3),
+                Pong(3), SetLogging("debug", "text")]
+    assert {type(m) for m in messages} == set(MESSAGES) and WorkerConfig not in set[type](MESSAGES)
     async with _streams() as (reader, _writer, theirs):
         _, peer = await asyncio.open_unix_connection(sock=theirs)
         for message in messages:
@@ -99,23 +146,63 @@ async def test_every_message_arrives_as_its_own_type() -> None:
         received = [await read_message(reader) for _ in messages]
     assert [type(m) for m in received] == [type(m) for m in messages]
     assert received[:5] == messages[:5] and received[6:] == messages[6:]
+    assert isinstance(received[0], WorkerSetup) and encode_plain(received[0].geometry)
 
 
-@pytest.mark.parametrize(
-    "exc",
-    [
-        PathRefused("unreachable", [2, 5], ["arm 2: rod too short", "arm 5: rod too short"], 0.25),
-        GoalTooFast("linear_accel_mm_s2", 0.01, 0.3),
-        InvalidGoal("pose.x", float("nan")),
-        UnreachablePose((1,), ("arm 1: drive limit",)),
-        FaultLatched("fault latched: tracking_error: arm 3"),
-    ],
-    ids=lambda exc: type(exc).__name__,
-)
-def test_exceptions_cross_with_their_type_message_and_fields(exc: Exception) -> None:
-    back = unpack_exception(pickle.loads(pickle.dumps(pack_exception(exc))))
-    assert type(back) is type(exc) and str(back) == str(exc)
-    assert {k: repr(v) for k, v in vars(back).items()} == {k: repr(v) for k, v in vars(exc).items()}
+# The refusal bodies as the API has always sent them (the keys in their order), for each cause.
+REFUSALS = [
+    # numpy numbers where the planner and the kinematics may put them (typed int, they are not always).
+    (PathRefused("unreachable", [np.int64(2), 5], ["arm 2: rod too short", "arm 5: rod too short"],  # type: ignore[list-item]
+                 np.float64(0.25)),
+     422, {"error": "unreachable", "arms": [2, 5], "reasons": ["arm 2: rod too short", "arm 5: rod too short"],
+           "at": 0.25, "message": "path refused (unreachable) at 0.250 of the path: arm 2: rod too short; "
+                                  "arm 5: rod too short"}),
+    (GoalTooFast("linear_accel_mm_s2", 0.01, np.float64(0.3)),
+     422, {"error": "too_fast", "limit": "linear_accel_mm_s2", "minimum_duration": 0.3,
+           "message": "duration 0.010 s is too short (fastest feasible 0.300 s): linear_accel_mm_s2 binds"}),
+    (InvalidGoal("pose.x", float("nan")), 422,
+     {"error": "invalid_goal", "field": "pose.x", "message": "pose.x = nan: must be finite"}),
+    (UnreachablePose((np.int64(1),), ("arm 1: drive limit",)), 422,  # type: ignore[arg-type]
+     {"error": "unreachable", "arms": [1], "reasons": ["arm 1: drive limit"],
+      "message": "unreachable pose: arm 1: drive limit"}),
+    (ForwardKinematicsDiverged("18 mm from its seed", 7, 1e-3), 422,
+     {"error": "fk_diverged", "message": "forward kinematics did not converge: 18 mm from its seed"}),
+    (FaultLatched("fault latched: tracking_error: arm 3"), 409,
+     {"error": "fault_latched", "message": "fault latched: tracking_error: arm 3"}),
+    (NotEnabled("drives off"), 409, {"error": "not_enabled", "message": "drives off"}),
+    (NotConnected("link down"), 409, {"error": "not_connected", "message": "link down"}),
+    (Superseded("overtaken"), 409, {"error": "superseded", "message": "overtaken"}),
+    (ControllerError(), 409, {"error": "controller_error", "message": "ControllerError"}),
+    (CoreUnavailable("wedged"), 503, {"error": "core_unavailable", "message": "wedged"}),
+]
+
+
+@pytest.mark.parametrize(("exc", "status", "detail"), REFUSALS, ids=lambda v: type(v).__name__)
+def test_refusals_cross_as_their_status_and_body_in_plain_data(
+    exc: Exception, status: int, detail: dict[str, Any]
+) -> None:
+    answer = refusal(exc)
+    assert answer is not None
+    encode_plain(answer.detail)  # no numpy number left, though the exception held some
+    back = unpack_exception(pickle.loads(pickle.dumps(pack_exception(answer))))
+    assert type(back) is Refusal and back.status == status and str(back) == detail["message"]
+    assert list(back.detail.items()) == list(detail.items())
+
+
+def test_other_errors_cross_by_name_as_classes_the_http_process_has() -> None:
+    assert refusal(InvalidLimits("k", 1.0, "bad")) is None  # no refusal: a bug, the 500 names it
+    ours = unpack_exception(pack_exception(InvalidLimits("k", 1.0, "bad")))
+    assert type(ours) is RemoteError and ours.kind == "InvalidLimits" and str(ours) == "motion limit 'k' = 1.0: bad"
+    builtin = unpack_exception(pack_exception(KeyError("x")))
+    assert type(builtin) is KeyError and str(builtin) == "'x'"
+    numeric = pack_exception(ValueError("off by", np.float64(0.5)))  # a numpy number would pickle as numpy's
+    assert numeric[1] == ("off by", "0.5") and encode_plain(numeric[1])
+
+    class Foreign(Exception):
+        pass
+
+    foreign = unpack_exception(pack_exception(Foreign("deep")))
+    assert type(foreign) is RuntimeError and str(foreign).endswith("Foreign: deep")
 
 
 # ----------------------------------------------------------------------------------------------------- hellos
@@ -193,15 +280,23 @@ def test_a_worker_refuses_a_daemon_from_before_hellos_and_sends_it_nothing(tmp_p
     assert code == 3 and received == b"" and not trap.exists()
 
 
-def test_kinematics_calls_carry_poses_and_solutions_without_numba_on_the_reading_side(tmp_path: Path) -> None:
-    # What a kinematics call's reply holds crosses to a process that has not loaded the solvers.
-    from kinematics import inverse
-
-    geometry = Geometry.default()
-    solution = inverse(geometry, Pose.from_xyzrpy(0.0, 0.0, geometry.home.position[2], 0.0, 0.1, 0.0))
-    path = tmp_path / "reply"
-    path.write_bytes(pickle.dumps(CallResult(1, solution)))
-    script = (f"import pickle, sys; reply = pickle.loads(open({str(path)!r}, 'rb').read()); "
-              "print(len(reply.value.drive_angles), 'numba' in sys.modules)")
+async def test_replies_and_refusals_unpickle_in_a_process_that_imports_no_numpy(tmp_path: Path) -> None:
+    # What the HTTP process reads from the daemon, read by a process that has imported only the channel.
+    table = answers(_Controller(), _render)  # type: ignore[arg-type]
+    inverse = await table["inverse_kinematics"](pose={**HOME, "pitch": 3.0})
+    replies = [
+        worker_setup(WorkerConfig("127.0.0.1", 0, None, "r", Geometry.default(), "info", "json")),
+        CallResult(1, inverse),
+        CallResult(2, await table["forward_kinematics"](drive_angles=inverse["drive_angles"], seed={**HOME})),
+        CallResult(3, await table["submit_goal"](pose=HOME, duration=1.0, relative=False)),
+        *(CallError(4, pack_exception(refusal(exc))) for exc, _, _ in REFUSALS),  # type: ignore[arg-type]
+        CallError(5, pack_exception(InvalidLimits("k", np.float64(1.0), "bad"))),
+    ]
+    path = tmp_path / "replies"
+    path.write_bytes(pickle.dumps(replies))
+    script = ("import pickle, sys; import service.api.worker; "
+              f"replies = pickle.loads(open({str(path)!r}, 'rb').read()); "
+              "print(len(replies), sorted(m for m in sys.modules if m.split('.')[0] in "
+              "('numpy', 'scipy', 'numba', 'kinematics') or m in ('service.model', 'service.views')))")
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=120)
-    assert out.stdout.split() == ["6", "False"]
+    assert out.stdout.strip() == f"{len(replies)} []"

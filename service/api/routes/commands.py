@@ -6,8 +6,7 @@ from typing import Any
 
 from fastapi import APIRouter, Depends, status
 
-from service import views
-from service.api.deps import ControllerDep, require_token
+from service.api.deps import ApiDep, require_token
 from service.api.schemas import (
     CommandError,
     GoalAcceptedOut,
@@ -31,8 +30,8 @@ _REFUSED: dict[int | str, dict[str, Any]] = {
 router = APIRouter(tags=["commands"], dependencies=[Depends(require_token)], responses=_REFUSED)
 
 
-async def _mode(controller: ControllerDep) -> dict[str, Any]:
-    return {"mode": (await controller.read_snapshot()).mode}
+async def _mode(api: ApiDep) -> dict[str, Any]:
+    return {"mode": (await api.read_state())["mode"]}
 
 
 @router.post(
@@ -48,16 +47,14 @@ async def _mode(controller: ControllerDep) -> dict[str, Any]:
         }
     },
 )
-async def post_goal(body: GoalRequest, controller: ControllerDep) -> dict[str, Any]:
-    pose = views.pose_from_dict(body.pose.model_dump())
-    accepted = await controller.submit_goal(pose, duration=body.duration, relative=body.relative)
-    return {"id": accepted.id, "duration": accepted.duration}
+async def post_goal(body: GoalRequest, api: ApiDep) -> dict[str, Any]:
+    return await api.submit_goal(body.pose.model_dump(), duration=body.duration, relative=body.relative)
 
 
 @router.post("/v1/enable", response_model=ModeOut, summary="Power the drives and hold the current pose")
-async def post_enable(controller: ControllerDep) -> dict[str, Any]:
-    await controller.enable()
-    return await _mode(controller)
+async def post_enable(api: ApiDep) -> dict[str, Any]:
+    await api.enable()
+    return await _mode(api)
 
 
 @router.post(
@@ -65,20 +62,20 @@ async def post_enable(controller: ControllerDep) -> dict[str, Any]:
     response_model=ModeOut,
     summary="Drives off; measured poses keep flowing (the robot becomes a 6-DOF input device)",
 )
-async def post_disable(controller: ControllerDep) -> dict[str, Any]:
-    await controller.disable()
-    return await _mode(controller)
+async def post_disable(api: ApiDep) -> dict[str, Any]:
+    await api.disable()
+    return await _mode(api)
 
 
 @router.post(
     "/v1/stop", response_model=ModeOut, summary="Controlled stop at the acceleration limits, then hold"
 )
-async def post_stop(controller: ControllerDep) -> dict[str, Any]:
-    await controller.stop()
-    return await _mode(controller)
+async def post_stop(api: ApiDep) -> dict[str, Any]:
+    await api.stop()
+    return await _mode(api)
 
 
 @router.post("/v1/reset", response_model=ModeOut, summary="Clear a latched fault; the drives stay off")
-async def post_reset(controller: ControllerDep) -> dict[str, Any]:
-    await controller.reset()
-    return await _mode(controller)
+async def post_reset(api: ApiDep) -> dict[str, Any]:
+    await api.reset()
+    return await _mode(api)

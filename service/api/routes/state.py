@@ -6,8 +6,8 @@ from typing import Any
 
 from fastapi import APIRouter, HTTPException, status
 
-from service import views
-from service.api.deps import ControllerDep
+from service.api.contract import State
+from service.api.deps import ApiDep
 from service.api.schemas import (
     CommandError,
     GeometryOut,
@@ -17,9 +17,8 @@ from service.api.schemas import (
     ReadyOut,
     StateOut,
 )
-from service.model import Mode, StateSnapshot
 
-__all__ = ["router"]
+__all__ = ["not_ready_because", "router"]
 
 router = APIRouter(tags=["state"])
 
@@ -27,8 +26,8 @@ router = APIRouter(tags=["state"])
 @router.get(
     "/v1/state", response_model=StateOut, summary="Everything the controller knows after its last tick"
 )
-async def get_state(controller: ControllerDep) -> dict[str, Any]:
-    return views.state_dict(await controller.read_snapshot(), full=True)
+async def get_state(api: ApiDep) -> State:
+    return await api.read_state()
 
 
 @router.get(
@@ -37,35 +36,33 @@ async def get_state(controller: ControllerDep) -> dict[str, Any]:
     summary="The latest measured pose (forward kinematics of the measured drive angles)",
     responses={503: {"model": CommandError, "description": "No measurement yet (e.g. link disconnected)"}},
 )
-async def get_pose(controller: ControllerDep) -> dict[str, Any]:
-    snap = await controller.read_snapshot()
-    reading = views.reading_dict(snap.measured)
-    if reading is None or snap.fk is None:
+async def get_pose(api: ApiDep) -> dict[str, Any]:
+    state = await api.read_state()
+    reading, fk = state["measured"], state["fk"]
+    if reading is None or fk is None:
         raise HTTPException(
             status_code=status.HTTP_503_SERVICE_UNAVAILABLE,
             detail={
                 "error": "no_measurement",
-                "message": f"no measured pose yet (mode {snap.mode.value}, "
-                f"link {'up' if snap.link.connected else 'down'})",
+                "message": f"no measured pose yet (mode {state['mode']}, "
+                f"link {'up' if state['link']['connected'] else 'down'})",
             },
         )
-    fk = views.state_dict(snap, full=True)["fk"]
     return {
         **reading,
         "iterations": fk["iterations"],
         "residual_mm": fk["residual_mm"],
-        "stamp": snap.stamp,
-        "sequence": snap.sequence,
-        "mode": snap.mode,
+        "stamp": state["stamp"],
+        "sequence": state["sequence"],
+        "mode": state["mode"],
     }
 
 
 @router.get(
     "/v1/geometry", response_model=GeometryOut, summary="The robot's geometry in mm/deg and its home pose"
 )
-async def get_geometry(controller: ControllerDep) -> dict[str, Any]:
-    geometry = controller.geometry
-    return {**geometry.to_mapping(), "home": views.pose_dict(geometry.home)}
+async def get_geometry(api: ApiDep) -> dict[str, Any]:
+    return dict(api.geometry)
 
 
 @router.get(
@@ -74,18 +71,22 @@ async def get_geometry(controller: ControllerDep) -> dict[str, Any]:
     summary="Liveness: 200 while the daemon runs and its control core answers, whatever the mode",
     responses={503: {"model": CommandError, "description": "The control core did not answer (core_unavailable)"}},
 )
-async def healthz(controller: ControllerDep) -> dict[str, Any]:
-    snap = await controller.read_snapshot()
-    return {"status": "ok", "mode": snap.mode, "connected": snap.link.connected}
+async def healthz(api: ApiDep) -> dict[str, Any]:
+    state = await api.read_state()
+    return {"status": "ok", "mode": state["mode"], "connected": state["link"]["connected"]}
 
 
-def not_ready_because(snap: StateSnapshot) -> str | None:
-    """Why the daemon cannot take commands now (link down, fault latched), or None when it can."""
+def not_ready_because(state: State) -> str | None:
+    """Why the daemon cannot take commands now (link down, fault latched), or None when it can.
+
+    Args:
+        state: as GET /v1/state returns it.
+    """
     reasons = []
-    if not snap.link.connected or snap.mode is Mode.DISCONNECTED:
+    if not state["link"]["connected"] or state["mode"] == "disconnected":
         reasons.append("the link to the MCU is down")
-    if snap.fault is not None:
-        reasons.append(f"fault latched: {snap.fault.code}: {snap.fault.message} (POST /v1/reset clears it)")
+    if (fault := state["fault"]) is not None:
+        reasons.append(f"fault latched: {fault['code']}: {fault['message']} (POST /v1/reset clears it)")
     return "; ".join(reasons) or None
 
 
@@ -101,12 +102,12 @@ def not_ready_because(snap: StateSnapshot) -> str | None:
         }
     },
 )
-async def readyz(controller: ControllerDep) -> dict[str, Any]:
-    snap = await controller.read_snapshot()
-    why = not_ready_because(snap)
+async def readyz(api: ApiDep) -> dict[str, Any]:
+    state = await api.read_state()
+    why = not_ready_because(state)
     if why is not None:
         raise HTTPException(
             status_code=status.HTTP_503_SERVICE_UNAVAILABLE,
-            detail={"error": "not_ready", "message": why, "mode": snap.mode.value},
+            detail={"error": "not_ready", "message": why, "mode": state["mode"]},
         )
-    return {"status": "ready", "mode": snap.mode, "connected": True}
+    return {"status": "ready", "mode": state["mode"], "connected": True}

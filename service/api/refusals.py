@@ -1,0 +1,83 @@
+"""The daemon's errors as the REST API answers them: one table from exception to `Refusal`, so that REST clients
+see one shape per cause, whichever process the routes run in.
+
+Controller refusals (wrong mode) are 409, a control core that does not answer is 503, a goal or pose the robot
+cannot do is 422. Anything else is no refusal: it stays what it is, a 500 (`service.api.errors`).
+
+Runs where the controller is (it imports the classes it maps, and with them numpy): in the daemon, answering its
+HTTP process, and in one-process mode. Every value in a refusal is made plain (`plain`): a numpy number in one
+would be unpickled in the HTTP process, loading numpy there.
+"""
+
+from __future__ import annotations
+
+import numbers
+from collections.abc import Mapping
+from typing import Any
+
+from kinematics import ForwardKinematicsDiverged, UnreachablePose
+from service.api.contract import Refusal
+from service.model import ControllerError, CoreUnavailable, FaultLatched, NotConnected, NotEnabled, Superseded
+from service.trajectory.errors import GoalTooFast, InvalidGoal, PathRefused
+
+__all__ = ["plain", "refusal"]
+
+# Most specific first: a subclass of NotEnabled must not be reported as its parent's code by accident.
+_CONTROLLER_CODES: tuple[tuple[type[ControllerError], str], ...] = (
+    (NotConnected, "not_connected"),
+    (NotEnabled, "not_enabled"),
+    (FaultLatched, "fault_latched"),
+    (Superseded, "superseded"),
+)
+
+
+def plain(value: Any) -> Any:
+    """``value`` as plain Python data: numbers (numpy's too) as int or float, mappings as dicts, sequences as
+    lists; anything else as its str, so that a refusal is never lost to one odd field.
+    """
+    if value is None or isinstance(value, bool | str):
+        return value
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, numbers.Real):
+        return float(value)
+    if isinstance(value, Mapping):
+        return {str(k): plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [plain(v) for v in value]
+    return str(value)
+
+
+def _detail(error: str, **fields: Any) -> dict[str, Any]:
+    detail: dict[str, Any] = plain({"error": error, **fields})
+    return detail
+
+
+def refusal(exc: BaseException) -> Refusal | None:
+    """The REST answer to ``exc``, or None if it is no refusal (a bug: the 500 it becomes names it).
+
+    Args:
+        exc: what the controller, the planner or the kinematics raised.
+
+    Returns:
+        A `Refusal` holding plain data only, its ``detail`` key for key the body the API has always sent.
+    """
+    if isinstance(exc, Refusal):
+        return exc
+    if isinstance(exc, CoreUnavailable):  # before ControllerError, its base
+        return Refusal(503, _detail("core_unavailable", message=str(exc)))
+    if isinstance(exc, ControllerError):
+        code = next((c for cls, c in _CONTROLLER_CODES if isinstance(exc, cls)), "controller_error")
+        return Refusal(409, _detail(code, message=str(exc) or type(exc).__name__))
+    if isinstance(exc, PathRefused):
+        return Refusal(422, _detail(**{**exc.detail(), "message": str(exc)}))
+    if isinstance(exc, GoalTooFast):
+        return Refusal(422, _detail("too_fast", limit=exc.limit, minimum_duration=exc.minimum, message=str(exc)))
+    if isinstance(exc, InvalidGoal):
+        return Refusal(422, _detail("invalid_goal", field=exc.field, message=str(exc)))
+    if isinstance(exc, UnreachablePose):
+        return Refusal(422, _detail("unreachable", arms=[int(a) for a in exc.arms], reasons=list(exc.reasons),
+                                    message=str(exc)))
+    if isinstance(exc, ForwardKinematicsDiverged):
+        return Refusal(422, _detail("fk_diverged", message=f"forward kinematics did not converge: {exc}"))
+    return None
