@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from service import controller
-from service.core import core
 from service.cli import main
+from service.core import core
 
 
 def _install_stall(flag: Path) -> None:
