@@ -5,6 +5,7 @@ REST responses, Zenoh payloads and the CLI all come through here, so their field
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING, Any
@@ -24,6 +25,7 @@ __all__ = [
     "pose_from_dict",
     "reading_dict",
     "state_dict",
+    "state_json",
 ]
 
 _M_TO_MM = 1000.0
@@ -154,6 +156,74 @@ def state_dict(s: StateSnapshot, *, full: bool = True) -> dict[str, Any]:
         fault=None if s.fault is None else {"code": s.fault.code, "message": s.fault.message},
     )
     return out
+
+
+_READING_JSON = '{"pose": {"x": %r, "y": %r, "z": %r, "roll": %r, "pitch": %r, "yaw": %r}, "drive_angles": [%s]}'
+_STATE_JSON = ('{"robot": %s, "stamp": %r, "mcu_time_us": %s, "sequence": %d, "mode": %s, "measured": %s, '
+               '"commanded": %s, "tracking_error": %s}')
+_float_text = float.__repr__  # what json.dumps writes for a finite float
+
+
+def _reading_json(reading: PoseReading) -> str | None:
+    """`json.dumps(reading_dict(reading))`, or None where JSON would not spell a value as Python does (NaN, ±inf)."""
+    pose = reading.pose
+    x, y, z = pose.position.tolist()
+    roll, pitch, yaw = pose.rpy.tolist()
+    values = (x * _M_TO_MM, y * _M_TO_MM, z * _M_TO_MM, math.degrees(roll), math.degrees(pitch), math.degrees(yaw))
+    drives = [math.degrees(a) for a in reading.drive_angles]
+    if not math.isfinite(sum(values) + sum(drives)):
+        return None
+    return _READING_JSON % (*values, ", ".join(map(_float_text, drives)))
+
+
+class _LastReading:
+    """One reading's place in the sample, with the text of the reading it held last: a reading that is the same
+    object as in the previous sample (the commanded one, while the drives hold) is not encoded again."""
+
+    __slots__ = ("_last",)
+
+    def __init__(self) -> None:
+        self._last: tuple[PoseReading | None, str | None] = (None, "null")
+
+    def text(self, reading: PoseReading | None) -> str | None:
+        last = self._last  # one tuple, read and replaced whole: safe if two threads encode at once
+        if last[0] is reading:
+            return last[1]
+        text = "null" if reading is None else _reading_json(reading)
+        self._last = (reading, text)
+        return text
+
+
+_MEASURED, _COMMANDED = _LastReading(), _LastReading()
+_JSON_STRINGS: dict[str, str] = {}  # robot names and modes, quoted as json.dumps quotes them
+
+
+def _json_string(value: str) -> str:
+    text = _JSON_STRINGS.get(value)
+    if text is None:
+        if len(_JSON_STRINGS) > 64:
+            _JSON_STRINGS.clear()
+        text = _JSON_STRINGS[value] = json.dumps(value)
+    return text
+
+
+def state_json(s: StateSnapshot) -> str:
+    """`json.dumps(state_dict(s, full=False))`, the same text, built without the dicts: the per-tick Zenoh sample.
+
+    The dicts and the JSON encoder's walk over them cost the control loop more than the rest of the sample. A value
+    whose type is not the one a snapshot holds, or that JSON spells otherwise than Python (NaN, ±inf), takes the
+    `json.dumps` path, so the text is the same whatever the snapshot holds.
+    """
+    stamp, mcu, sequence, error = s.stamp, s.mcu_time_us, s.sequence, s.tracking_error
+    measured, commanded = _MEASURED.text(s.measured), _COMMANDED.text(s.commanded)
+    robot, mode = s.robot, s.mode.value
+    error_deg = 0.0 if error is None else math.degrees(error)
+    if (measured is None or commanded is None or type(stamp) is not float or type(sequence) is not int
+            or (mcu is not None and type(mcu) is not int) or type(robot) is not str or type(mode) is not str
+            or not math.isfinite(stamp + error_deg)):
+        return json.dumps(state_dict(s, full=False))
+    return _STATE_JSON % (_json_string(robot), stamp, "null" if mcu is None else mcu, sequence, _json_string(mode),
+                          measured, commanded, "null" if error is None else _float_text(error_deg))
 
 
 def event_dict(robot: str, event: Event) -> dict[str, Any]:

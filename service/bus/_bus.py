@@ -18,7 +18,7 @@ import zenoh
 from service.bus._config import check_robot_name, events_key, state_key
 from service.bus._errors import BusConfigError, BusError
 from service.model import Event, StateSnapshot
-from service.views import event_dict, state_dict
+from service.views import event_dict, state_dict, state_json
 
 __all__ = ["BusStats", "StateBus", "StateSource", "attach"]
 
@@ -180,7 +180,7 @@ class StateBus:
                 # Serialising a sample nobody listens to costs tens of microseconds.
                 if not self._listened:
                     return
-                pub.put(json.dumps(state_dict(snapshot, full=False)))
+                pub.put(state_json(snapshot))
             except Exception as exc:  # a publishing fault must never reach the control loop
                 self._failed("state", exc)
             else:
