@@ -185,6 +185,13 @@ class HostSession:
             d.crc_errors, d.framing_errors, d.dropped_bytes, d.errors,
         )
 
+    @property
+    def mishaps(self) -> int:
+        """Stale STATEs + NAKs + the decoder's CRC and framing errors and dropped bytes: grows whenever one of those
+        counters does, so a caller polling every frame can tell that they changed without building :attr:`stats`."""
+        d = self._decoder.stats
+        return self._stale + self._naks + d.crc_errors + d.framing_errors + d.dropped_bytes
+
     # --- calls: what to send ---------------------------------------------------------------------------
 
     def hello(self) -> bytes:
