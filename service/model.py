@@ -10,9 +10,11 @@ from __future__ import annotations
 import enum
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from kinematics import Pose
+if TYPE_CHECKING:
+    # Only in annotations: the REST API's process imports this module (its Mode, its errors) and loads no numpy.
+    from kinematics import Pose
 
 __all__ = [
     "ControllerError",

@@ -8,10 +8,11 @@ a 422 that names the field, before any controller code sees it.
 
 from __future__ import annotations
 
-import enum
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, FiniteFloat
+
+from service.model import Mode
 
 __all__ = [
     "ARMS",
@@ -50,16 +51,6 @@ __all__ = [
 ARMS = 6
 
 
-class Mode(enum.StrEnum):
-    """The controller's mode. `moving` is `enabled` with a goal in progress."""
-
-    # `service.model.Mode`, copied: that module imports numpy, which the HTTP process does without. Same name,
-    # values and docstring, so that the OpenAPI schema is the same; tests/api/test_api.py holds them equal.
-    DISCONNECTED = "disconnected"
-    DISABLED = "disabled"
-    ENABLED = "enabled"
-    MOVING = "moving"
-    FAULT = "fault"
 
 DriveAngles = Annotated[
     list[FiniteFloat],

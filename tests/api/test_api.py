@@ -7,6 +7,8 @@ assertion is about how fast anything is.
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 from typing import Any
 
 import httpx
@@ -387,8 +389,11 @@ def test_unit_walk_flags_a_field_without_unit() -> None:
     assert [(m, f) for m, f, p in props if not UNIT.search(p.get("description", ""))] == [("M", "v")]
 
 
-def test_the_apis_modes_are_the_controllers() -> None:
-    # The schemas' Mode is a copy (service.model imports numpy, which the HTTP process does without): the mode a
-    # body carries, and the OpenAPI schema's "Mode", hold only while the two agree.
-    assert [(m.name, m.value) for m in schemas.Mode] == [(m.name, m.value) for m in Mode]
-    assert schemas.Mode.__doc__ == Mode.__doc__
+def test_the_apis_modes_are_the_controllers_and_cost_no_numpy() -> None:
+    # One Mode for the core and the API's bodies; service.model names Pose only for type checkers, so the REST
+    # API's process can import it (and the schemas) without loading numpy.
+    assert schemas.Mode is Mode
+    probe = ("import sys, service.model, service.api.schemas; "
+             "print(sorted(m for m in ('numpy', 'kinematics') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
