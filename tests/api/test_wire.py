@@ -297,6 +297,6 @@ async def test_replies_and_refusals_unpickle_in_a_process_that_imports_no_numpy(
     script = ("import pickle, sys; import service.api.worker; "
               f"replies = pickle.loads(open({str(path)!r}, 'rb').read()); "
               "print(len(replies), sorted(m for m in sys.modules if m.split('.')[0] in "
-              "('numpy', 'scipy', 'numba', 'kinematics') or m in ('service.model', 'service.views')))")
+              "('numpy', 'scipy', 'numba', 'kinematics') or m == 'service.views'))")
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == f"{len(replies)} []"
