@@ -190,13 +190,9 @@ def test_an_excuse_while_disabled_does_not_carry_into_enable() -> None:
         mcu.excuse_ns(-1)
 
 
-def test_a_device_thread_held_up_past_the_watchdog_does_not_blame_the_host(
-    sim: PtySimulator, host: Host, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    # A busy machine deschedules the device thread for twice the watchdog. The host answered every STATE it got;
-    # it got none meanwhile, and the SETPOINT it sent last is what the thread was reading.
-    host.start(rate_hz=200, watchdog_ms=100)
-    host.follow(TARGET, 10)
+def hold_up_once(sim: PtySimulator, monkeypatch: pytest.MonkeyPatch, seconds: float) -> dict[str, int]:
+    """Deschedule the device thread once, for `seconds`, right after it reads the host's next bytes (as a busy
+    machine would); the returned counter says whether that happened."""
     read = sim._on_readable
     held = {"count": 0}
 
@@ -204,10 +200,21 @@ def test_a_device_thread_held_up_past_the_watchdog_does_not_blame_the_host(
         data = read(fd)
         if data and held["count"] == 0:
             held["count"] += 1
-            time.sleep(0.2)
+            time.sleep(seconds)
         return data
 
     monkeypatch.setattr(sim, "_on_readable", descheduled_read)
+    return held
+
+
+def test_a_device_thread_held_up_past_the_watchdog_does_not_blame_the_host(
+    sim: PtySimulator, host: Host, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A busy machine deschedules the device thread for twice the watchdog. The host answered every STATE it got;
+    # it got none meanwhile, and the SETPOINT it sent last is what the thread was reading.
+    host.start(rate_hz=200, watchdog_ms=100)
+    host.follow(TARGET, 10)
+    held = hold_up_once(sim, monkeypatch, 0.2)
     states = host.follow(TARGET, 60)
     assert held["count"] == 1
     assert all(s.enabled and not s.watchdog_tripped for s in states), [s.fault for s in states]
@@ -224,17 +231,7 @@ def test_a_host_that_stops_answering_still_trips_a_late_device(
 ) -> None:
     host.start(rate_hz=200, watchdog_ms=100)
     host.follow(TARGET, 10)
-    read = sim._on_readable
-    held = {"count": 0}
-
-    def descheduled_read(fd: int) -> bytes:
-        data = read(fd)
-        if data and held["count"] == 0:
-            held["count"] += 1
-            time.sleep(0.2)
-        return data
-
-    monkeypatch.setattr(sim, "_on_readable", descheduled_read)
+    held = hold_up_once(sim, monkeypatch, 0.2)
     last = host.next_state()
     host.send(Setpoint(TARGET))  # type: ignore[arg-type]  # the last one: the host then really falls silent
     tripped = host.next_state(lambda s: s.watchdog_tripped, "STATE with the watchdog tripped")
