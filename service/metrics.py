@@ -13,8 +13,7 @@ as Prometheus convention wants, even though REST and the config speak millimetre
 from __future__ import annotations
 
 import threading
-from collections.abc import Awaitable, Callable
-from typing import TYPE_CHECKING
+from collections.abc import Callable
 
 from prometheus_client import (
     CONTENT_TYPE_LATEST,
@@ -27,10 +26,7 @@ from prometheus_client import (
 
 from service.model import Event, EventKind, Mode, StateSnapshot
 
-if TYPE_CHECKING:
-    from fastapi import FastAPI
-
-__all__ = ["LATENCY_BUCKETS", "Metrics", "add_metrics_route"]
+__all__ = ["LATENCY_BUCKETS", "Metrics"]
 
 # STATE received -> SETPOINT written: a healthy tick is ~100 µs and a 500 Hz loop has 2 ms, so resolve
 # 50 µs..10 ms finely and keep a few coarse buckets above to see how bad the outliers are.
@@ -237,7 +233,7 @@ class Metrics:
         return generate_latest(self.registry), CONTENT_TYPE_LATEST
 
     async def render_async(self) -> tuple[bytes, str]:
-        """`render()` with the signature `add_metrics_route` takes (rendering is well under a millisecond)."""
+        """`render()` as `service.api.serving.add_metrics_route` takes it (rendering is well under a millisecond)."""
         return self.render()
 
     def _set_mode(self, mode: Mode) -> None:
@@ -253,19 +249,3 @@ class Metrics:
         if target > self._reconnects_counted:
             self.link_reconnects.inc(target - self._reconnects_counted)
             self._reconnects_counted = target
-
-
-def add_metrics_route(app: FastAPI, render: Callable[[], Awaitable[tuple[bytes, str]]]) -> None:
-    """Add `GET /metrics` (Prometheus text format) to `app`; unauthenticated, like every GET.
-
-    `render` returns what `Metrics.render` does: awaited, because in the HTTP process the registry is in the
-    daemon (`service.api.remote.RemoteController.render_metrics`); in one process, `Metrics.render_async`.
-    """
-
-    from fastapi import Response  # here: the daemon keeps the registry but serves no HTTP itself
-
-    async def get_metrics() -> Response:
-        body, content_type = await render()
-        return Response(content=body, media_type=content_type)
-
-    app.add_api_route("/metrics", get_metrics, methods=["GET"], include_in_schema=False)

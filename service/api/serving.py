@@ -30,9 +30,8 @@ class QuietServer(uvicorn.Server):
 def add_metrics_route(app: FastAPI, render: MetricsRender) -> None:
     """Add `GET /metrics` (Prometheus text format) to `app`; unauthenticated, like every GET.
 
-    `service.metrics.add_metrics_route` does the same; this one is here because that module imports the
-    controller's model, and with it numpy, which the HTTP process does without. `render` returns what
-    `Metrics.render` does: awaited, because in the HTTP process the registry is in the daemon.
+    `render` returns what `service.metrics.Metrics.render` does: awaited, because in the HTTP process the
+    registry is in the daemon (a call over the channel); in one process, `Metrics.render_async`.
     """
 
     async def get_metrics() -> Response:

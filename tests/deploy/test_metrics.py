@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from prometheus_client import generate_latest
 from prometheus_client.parser import text_string_to_metric_families
 
-from service.metrics import Metrics, add_metrics_route
+from service.api.serving import add_metrics_route
+from service.metrics import Metrics
 from service.model import Event, EventKind, FKInfo, LinkStats, LoopStats, Mode, StateSnapshot
 
 
