@@ -166,6 +166,7 @@ class ControlCore(Commands):
             waiter.future.set_exception(FaultLatched("the MCU has a fault latched; POST /v1/reset")
                                         if nak.reason is NakReason.FAULT_LATCHED
                                         else ControllerError(f"the MCU refused ENABLE: {nak.reason.name}"))
+            self.new_generation(drives=True)  # the hold SETPOINTs already sent will be refused too: not news
             self.drives_off()
             self.go(Mode.DISABLED, f"the MCU refused ENABLE: {nak.reason.name}")
             return
