@@ -279,6 +279,51 @@ class Decoder(_DecoderBase):
     def _decode(self, chunk: bytes) -> Frame:
         return decode_frame(chunk)
 
+    def next_frame(self) -> Frame | None:
+        """As :meth:`_DecoderBase.next_frame`, with a fast path for the usual case: an intact frame at the head of
+        the buffer (a STATE per MCU tick). Anything else, or anything the fast path doubts, takes the general path,
+        which counts and drops it exactly as before."""
+        buf = self._buf
+        if not self._discarding:
+            end = buf.find(0)
+            if 0 < end <= MAX_ENCODED_FRAME:
+                frame = _decode_intact(buf, end)
+                if frame is not None:
+                    del buf[: end + 1]
+                    stats = self.stats
+                    stats.frames += 1
+                    stats.frame_bytes += end + 1
+                    return frame
+        return super().next_frame()
+
+
+def _decode_intact(buf: bytearray, end: int) -> Frame | None:
+    """The frame in ``buf[:end]`` (no 0x00 in it: ``end`` is the first delimiter) if it is intact and of a known
+    type with a valid payload, else None. Never raises: :func:`decode_frame` says why a frame is bad."""
+    # COBS without its 0xFF blocks (a frame of MAX_ENCODED_FRAME bytes has no run of 254 non-zero bytes): each code
+    # byte after the first stands where the decoded data has a 0x00.
+    raw = buf[:end]
+    i = raw[0]
+    while i < end:
+        code = raw[i]
+        if code == 0xFF:
+            return None
+        raw[i] = 0
+        i += code
+    if i != end or end - 1 < _MIN_RAW_FRAME:
+        return None
+    crc = crc_hqx(memoryview(raw)[1:-2], CRC_INIT)
+    if crc != raw[-2] | (raw[-1] << 8):
+        return None
+    type_byte, seq = _HEADER.unpack_from(raw, 1)
+    cls = MESSAGE_TYPES.get(type_byte)
+    if cls is None:
+        return None
+    try:
+        return Frame(seq, cls.unpack(bytes(raw[1 + HEADER_SIZE : -CRC_SIZE])))
+    except ProtocolError:
+        return None
+
 
 class Encoder:
     """Binary encoder: ``encode(message, seq)`` returns one complete frame, 0x00 delimiter included."""

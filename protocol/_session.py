@@ -305,15 +305,19 @@ class HostSession:
         Returns:
             The events, in the order their frames arrived.
         """
-        self._decoder.feed(data)
+        decoder = self._decoder
+        decoder.feed(data)
         events: list[SessionEvent] = []
-        for frame in self._decoder:
+        next_frame = decoder.next_frame
+        while (frame := next_frame()) is not None:
             self._frames_rx += 1
-            event = self._on_frame(frame)
+            message = frame.message
+            # A STATE per MCU tick: straight to its handler, past the dispatch on the rarer types.
+            event = self._on_state(frame.seq, message) if type(message) is State else self._on_frame(frame)
             if event is not None:
                 events.append(event)
         # The host never answers refusals (only the MCU NAKs): drop them, the decoder has counted them.
-        while self._decoder.next_refusal() is not None:
+        while decoder.next_refusal() is not None:
             pass
         return events
 
