@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import math
 import tomllib
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -88,6 +88,8 @@ class Calibration:
     offset: npt.NDArray[np.float64]
     gain: npt.NDArray[np.float64]
     adc_bits: int = 12
+    # The same values as plain floats, for `angles_from_reading` (set in __post_init__).
+    _channels: tuple[tuple[float, float], ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         offset = np.array(self.offset, dtype=np.float64)
@@ -110,6 +112,7 @@ class Calibration:
         gain.setflags(write=False)
         object.__setattr__(self, "offset", offset)
         object.__setattr__(self, "gain", gain)
+        object.__setattr__(self, "_channels", tuple(zip(offset.tolist(), gain.tolist(), strict=True)))
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Calibration):
@@ -203,6 +206,23 @@ class Calibration:
             raise ValueError(f"counts must have shape (..., {CHANNELS}), got {c.shape}")
         result: npt.NDArray[np.float64] = (c - self.offset) / self.gain
         return result
+
+    def angles_from_reading(self, counts: Sequence[int]) -> tuple[float, ...]:
+        """`angles_from_counts` for one reading, as a tuple of floats with the same values (the IEEE operations are
+        the same ones): numpy's three calls on six elements cost the control tick more than the arithmetic.
+
+        Args:
+            counts: six ADC readings, counts (a STATE's `adc`).
+
+        Returns:
+            The six drive angles, radians.
+
+        Raises:
+            ValueError: not one reading per channel.
+        """
+        if len(counts) != CHANNELS:
+            raise ValueError(f"counts must have {CHANNELS} readings, got {len(counts)}")
+        return tuple([(c - offset) / gain for c, (offset, gain) in zip(counts, self._channels, strict=True)])
 
     def counts_from_angles(self, angles: npt.ArrayLike) -> npt.NDArray[np.int64]:
         """Ideal (noise-free) readings for drive angles, rounded and clipped to the ADC range.

@@ -293,7 +293,7 @@ class ControlCore(Commands):
                      ", replacing a moving goal" if cmd.took_over else "")
 
     def _measure(self, state: State) -> None:
-        angles = self.calibration.angles_from_counts(state.adc)
+        angles = self.calibration.angles_from_reading(state.adc)
         try:
             fk = forward(self.geometry, angles, seed=self._measured_pose)
         except ForwardKinematicsDiverged:
@@ -304,7 +304,7 @@ class ControlCore(Commands):
                 self.measured = self.fk = None
                 return
         self._measured_pose = fk.pose
-        self.measured = PoseReading(fk.pose, tuple(angles.tolist()))
+        self.measured = PoseReading(fk.pose, angles)
         self.fk = FKInfo(fk.iterations, fk.residual)
 
     def refresh(self) -> None:
