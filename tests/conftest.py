@@ -10,11 +10,17 @@ from collections.abc import AsyncIterator, Collection, Iterator
 from typing import Any
 
 import pytest
+from hypothesis import settings
 from pytest_asyncio import is_async_test
 
 # pytester runs a test file in a pytest of its own: tests/test_leaks.py uses it to check that the fixtures here
 # fail a test that leaks.
 pytest_plugins = ("pytester",)
+
+# No hypothesis deadline anywhere: a per-example time limit is a timed assertion, and on these shared 2-core
+# machines an example that takes 263 ms instead of 200 says nothing about the code (seen in test_metrics).
+settings.register_profile("hexapod", deadline=None)
+settings.load_profile("hexapod")
 
 
 def pytest_collection_finish(session: pytest.Session) -> None:
