@@ -27,6 +27,7 @@ from protocol._messages import (
     MessageType,
     Nak,
     NakReason,
+    State,
 )
 
 __all__ = [
@@ -56,6 +57,8 @@ MAX_ENCODED_FRAME = MAX_RAW_FRAME + 1
 """Largest COBS-encoded frame, delimiter excluded (COBS adds one byte per started 254 bytes)."""
 
 _HEADER = struct.Struct("<BH")
+_STATE_FRAME = struct.Struct("<BHIH6HBB")  # header + STATE payload
+_STATE_ENCODED = 1 + HEADER_SIZE + State.SIZE + CRC_SIZE  # COBS adds one byte to a frame this short
 _CRC = struct.Struct("<H")
 _MIN_RAW_FRAME = HEADER_SIZE + CRC_SIZE
 
@@ -294,6 +297,8 @@ class Decoder(_DecoderBase):
                     stats.frames += 1
                     stats.frame_bytes += end + 1
                     return frame
+            elif end < 0 and len(buf) <= MAX_ENCODED_FRAME:
+                return None  # the rest of a frame is still on its way (the general path would say the same)
         return super().next_frame()
 
 
@@ -315,6 +320,10 @@ def _decode_intact(buf: bytearray, end: int) -> Frame | None:
     crc = crc_hqx(memoryview(raw)[1:-2], CRC_INIT)
     if crc != raw[-2] | (raw[-1] << 8):
         return None
+    if end == _STATE_ENCODED and raw[1] == MessageType.STATE:
+        # A STATE per MCU tick: header and payload in one unpack (the payload has no reserved values to refuse).
+        fields = _STATE_FRAME.unpack_from(raw, 1)
+        return Frame(fields[1], State._from_fields(fields[2:]))
     type_byte, seq = _HEADER.unpack_from(raw, 1)
     cls = MESSAGE_TYPES.get(type_byte)
     if cls is None:
