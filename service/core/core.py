@@ -204,8 +204,10 @@ class ControlCore(Commands):
         self._measure(state)
         self._check(state, t, applied, enabled)
         self.sequence += 1
-        self.refresh()
+        # The next SETPOINT before the snapshot and its listeners, whose work (the Zenoh sample above all) would leave
+        # the commander's and the codec's code cold for it; neither depends on the other.
         self.prepare_next()
+        self.refresh()
         self.basis = PlanBasis(self.modes.mode, None if self.goal is None else self.goal[1], self.commander.basis())
         self.recorder.computed(time.perf_counter() - started)
 

@@ -39,7 +39,19 @@ class _Parts:
         self.commanded_pose: Pose | None = None
 
 
-_parts: weakref.WeakKeyDictionary[ControlCore, _Parts] = weakref.WeakKeyDictionary()
+# The parts of the core built for last (a process has one; another core just starts over): a weak reference, so
+# that a closed core is not kept alive, and cheaper to look up every tick than a WeakKeyDictionary.
+_last: tuple[weakref.ref[ControlCore], _Parts] | None = None
+
+
+def _parts_of(core: ControlCore) -> _Parts:
+    global _last
+    last = _last
+    if last is not None and last[0]() is core:
+        return last[1]
+    parts = _Parts()
+    _last = (weakref.ref(core), parts)
+    return parts
 
 
 def _link_stats(core: ControlCore, parts: _Parts, mode: Mode, now: float) -> LinkStats:
@@ -87,9 +99,7 @@ def _commanded(core: ControlCore, parts: _Parts) -> PoseReading:
 
 def build_snapshot(core: ControlCore) -> StateSnapshot:
     """The core's state now, reusing the previous snapshot's parts that have not changed (see the module)."""
-    parts = _parts.get(core)
-    if parts is None:
-        parts = _parts[core] = _Parts()
+    parts = _parts_of(core)
     now = time.monotonic()
     mode = core.modes.mode
     enabled = core.modes.enabled
