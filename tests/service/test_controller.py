@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from kinematics import Geometry, Pose, inverse
-from protocol import Decoder, Setpoint
+from protocol import Prepared, Setpoint
 from service.calibration import Calibration
 from service.controller import Controller, ControllerSettings
 from service.core.planning import plan_goal
@@ -122,25 +122,26 @@ async def test_goal_arrives_within_tolerance(sim: PtySimulator, controller: Cont
 
 
 def record_setpoints(controller: Controller) -> list[tuple[float, np.ndarray]]:
-    """Every SETPOINT the core writes from now on, with the MCU time of the latest STATE when it was written."""
+    """Every SETPOINT the core sends from now on, as computed (before the wire's 0.01° rounding, which can make
+    the first step of a path from rest equal to the hold), with the MCU time of the latest STATE when it was."""
     core = controller.core
-    link = core.link
-    assert link is not None
+    session = core.session
+    assert session is not None
     written: list[tuple[float, np.ndarray]] = []
-    decoder = Decoder()
-    write = link.write
+    send, commit = session.send, session.commit
 
-    def recording_write(data: bytes) -> None:
-        decoder.feed(data)
-        written.extend((core.mcu_time, np.array(f.message.angles)) for f in decoder if isinstance(f.message, Setpoint))
-        write(data)
+    def recording_send(message: object, tag: object = None) -> bytes:
+        if isinstance(message, Setpoint):
+            written.append((core.mcu_time, np.array(message.angles)))
+        return send(message, tag)  # type: ignore[arg-type]
 
-    link.write = recording_write  # type: ignore[method-assign]
+    def recording_commit(prepared: Prepared) -> bytes:
+        if isinstance(prepared.message, Setpoint):
+            written.append((core.mcu_time, np.array(prepared.message.angles)))
+        return commit(prepared)
+
+    session.send, session.commit = recording_send, recording_commit  # type: ignore[method-assign]
     return written
-
-
-def on_the_wire(angles: np.ndarray) -> np.ndarray:
-    return np.array(Setpoint.unpack(Setpoint(tuple(angles.tolist())).pack()).angles)  # type: ignore[arg-type]
 
 
 async def test_a_goal_from_rest_leaves_without_waiting_for_the_next_state(controller: Controller) -> None:
@@ -150,7 +151,7 @@ async def test_a_goal_from_rest_leaves_without_waiting_for_the_next_state(contro
     accepted_at: list[float] = []
     controller.add_listener(on_event=lambda e: accepted_at.append(core.mcu_time)
                             if e.kind is EventKind.GOAL_ACCEPTED else None)
-    hold = on_the_wire(core.commander.angles)
+    hold = core.commander.angles.copy()
     await wait_until(lambda: len(written) >= 2, what="the hold answered")
     await controller.submit_goal(Pose.from_xyzrpy(0.006, 0.0, 0.150, 0.0, 0.0, math.radians(2)))
     trajectory, t0 = core.commander.trajectory, core.commander.t0
@@ -169,7 +170,7 @@ async def test_a_goal_from_rest_leaves_without_waiting_for_the_next_state(contro
     assert times == sorted(set(times))
     for t, angles in moving[:4]:
         expected = inverse(GEOMETRY, trajectory.sample(t - t0).pose).drive_angles
-        assert np.allclose(angles, on_the_wire(expected), atol=1e-9), (t - t0, angles, expected)
+        assert np.allclose(angles, expected, atol=1e-6), (t - t0, angles, expected)
 
 
 async def test_a_replacement_switches_a_little_after_the_oldest_recent_plan_arrived(controller: Controller) -> None:
