@@ -17,6 +17,7 @@ import asyncio
 import contextlib
 import logging
 import time
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -103,6 +104,7 @@ class ControlCore(Commands):
         self.goal: tuple[str, Pose] | None = None
         self.measured: PoseReading | None = None
         self.fk: FKInfo | None = None
+        self.measured_angles: Sequence[float] | None = None  # rad, calibrated, even when FK fails
         self.mcu_time = 0.0  # s, the session's unwrapped timeline
         self.mcu_time_us: int | None = None
         self.mcu_step = self.period
@@ -233,8 +235,7 @@ class ControlCore(Commands):
             elif state.fault in (FaultCode.WATCHDOG, FaultCode.NONE) and t - self._clearing_since < 1.0:
                 return  # the latch of our own absence, cleared at connect: STATEs in flight still show it
         if enabled and self.modes.enabled:
-            measured = None if self.measured is None else self.measured.drive_angles
-            fault = self.safety.check(t, applied=applied, measured=measured, mcu_enabled=state.enabled,
+            fault = self.safety.check(t, applied=applied, measured=self.measured_angles, mcu_enabled=state.enabled,
                                       confirmed=self._confirmed, watchdog_tripped=state.watchdog_tripped,
                                       fault=state.fault)
         else:
@@ -295,14 +296,16 @@ class ControlCore(Commands):
                      ", replacing a moving goal" if cmd.took_over else "")
 
     def _measure(self, state: State) -> None:
-        angles = self.calibration.angles_from_reading(state.adc)
+        # The drive angles are known whatever FK makes of them: the tracking check goes on without a pose.
+        self.measured_angles = angles = self.calibration.angles_from_reading(state.adc)
         try:
             fk = forward(self.geometry, angles, seed=self._measured_pose)
         except ForwardKinematicsDiverged:
             try:
                 fk = forward(self.geometry, angles, seed=self.geometry.home)
             except ForwardKinematicsDiverged as exc:
-                log.warning("forward kinematics failed for the measured drive angles: %s", exc)
+                if self.measured is not None:  # once per lapse, not every tick
+                    log.warning("forward kinematics failed for the measured drive angles: %s", exc)
                 self.measured = self.fk = None
                 return
         self._measured_pose = fk.pose
@@ -373,7 +376,7 @@ class ControlCore(Commands):
             self.link.close()
         self.link = None
         self.session = None
-        self.measured = None
+        self.measured = self.measured_angles = None
         self.commander.release()
         self.safety.stop()
         self._prepared = None

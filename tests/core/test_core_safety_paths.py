@@ -305,3 +305,23 @@ def test_a_goal_accepted_before_an_enable_the_mcu_refuses_is_finished() -> None:
         assert h.core.goal is None
     finally:
         h.close()
+
+
+def test_a_stalled_drive_faults_even_while_forward_kinematics_fails(
+        harness: CoreHarness, monkeypatch: pytest.MonkeyPatch) -> None:
+    # The pots still give the drive angles when FK finds no pose for them (a pot fault can do that): the tracking
+    # check must go on from the angles, not lapse with the pose.
+    import service.core.core as core_module
+    from kinematics import ForwardKinematicsDiverged
+
+    h = enabled(harness)
+
+    def no_pose(*args: object, **kwargs: object) -> object:
+        raise ForwardKinematicsDiverged("no pose near the seed (test)", 20, 1.0)
+
+    monkeypatch.setattr(core_module, "forward", no_pose)
+    h.mcu.stall(2)
+    h.submit(h.plan(near_home(dx=12, dz=6)))
+    h.pump_until(lambda: h.core.modes.mode is Mode.FAULT, 400, "the tracking fault")
+    assert h.faults() == ["tracking_error"]
+    assert h.core.measured is None  # FK gave nothing throughout
