@@ -8,8 +8,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator
 
 import pytest
 
@@ -19,19 +18,12 @@ from service.controller import Controller, ControllerSettings
 from service.model import Event, EventKind, Mode, Superseded
 from service.sim import PtySimulator
 from service.trajectory import MotionLimits
+from tests.service.test_controller import wait_until
 
 GEOMETRY = Geometry.default()
 SETTINGS = ControllerSettings(rate_hz=20, watchdog_ms=500, handshake_timeout=0.3, reconnect_min=0.05,
                               reconnect_max=0.2)
 GOAL = Pose.from_xyzrpy(0.006, 0.0, GEOMETRY.home.position[2] + 0.004, 0.0, math.radians(3), 0.0)
-
-
-async def wait_until(predicate: Callable[[], bool], timeout: float = 10.0, what: str = "condition") -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        await asyncio.sleep(0.005)
 
 
 @pytest.fixture
