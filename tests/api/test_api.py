@@ -204,8 +204,9 @@ async def test_invalid_goal_body_is_422_naming_the_field(daemon: Daemon, body: s
     await enable(daemon.client)
     r = await daemon.client.post("/v1/goal", content=body, headers={"Content-Type": "application/json"})
     assert r.status_code == 422, r.text
-    errors = r.json()["detail"]
-    assert any(e["loc"][-1] == field for e in errors), errors
+    detail = r.json()["detail"]
+    assert detail["error"] == "invalid_request" and field in detail["message"], detail
+    assert any(e["loc"][-1] == field for e in detail["errors"]), detail
     assert (await daemon.client.get("/v1/state")).json()["goal"] is None
 
 
@@ -285,14 +286,14 @@ async def test_kinematics_refusals(daemon: Daemon) -> None:
     assert detail["arms"] and all(f"arm {a}" in t for a, t in zip(detail["arms"], detail["reasons"], strict=True))
     r = await daemon.client.post("/v1/kinematics/forward", json={"drive_angles": [0.0] * 5})
     assert r.status_code == 422
-    assert r.json()["detail"][0]["loc"][-1] == "drive_angles"
+    assert r.json()["detail"]["errors"][0]["loc"][-1] == "drive_angles"
     r = await daemon.client.post(
         "/v1/kinematics/forward",
         content='{"drive_angles": [0, 0, NaN, 0, 0, 0]}',
         headers={"Content-Type": "application/json"},
     )
     assert r.status_code == 422
-    assert r.json()["detail"][0]["loc"][:2] == ["body", "drive_angles"]
+    assert r.json()["detail"]["errors"][0]["loc"][:2] == ["body", "drive_angles"]
     # Angles the rods cannot close for, seeded far away: forward must refuse rather than return a wrong pose.
     r = await daemon.client.post(
         "/v1/kinematics/forward",
