@@ -90,7 +90,6 @@ typedef struct {
     uint16_t watchdog_ms;
     uint32_t period_us;
     uint32_t next_tick_us;
-    bool tick_scheduled;
     /* drives */
     bool enabled;
     bool pulsing;           /* a SETPOINT has been applied since ENABLE */
