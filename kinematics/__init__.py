@@ -6,7 +6,14 @@ conversion that needs it (``_kernels``): a process that only builds, pickles and
 imports neither.
 """
 
-from ._errors import ForwardKinematicsDiverged, GeometryError, KinematicsError, PoseError, UnreachablePose
+from ._errors import (
+    ForwardKinematicsDiverged,
+    GeometryError,
+    KinematicsError,
+    PoseError,
+    UnreachablePose,
+    format_apart,
+)
 from ._forward import FKSolution, crank_tips, forward
 from ._geometry import ARMS, Geometry
 from ._inverse import IKSolution, inverse, inverse_batch
@@ -34,6 +41,7 @@ __all__ = [
     "condition_number",
     "condition_numbers",
     "crank_tips",
+    "format_apart",
     "forward",
     "inverse",
     "inverse_batch",

@@ -2,7 +2,49 @@
 
 from __future__ import annotations
 
-__all__ = ["ForwardKinematicsDiverged", "GeometryError", "KinematicsError", "PoseError", "UnreachablePose"]
+import math
+
+__all__ = [
+    "ForwardKinematicsDiverged",
+    "GeometryError",
+    "KinematicsError",
+    "PoseError",
+    "UnreachablePose",
+    "format_apart",
+]
+
+# Fixed-point up to this magnitude; beyond it, significant digits, so that 1e305 mm is not 306 characters long.
+_FIXED_BELOW = 1e6
+
+
+def format_apart(a: float, b: float, *, decimals: int = 1) -> tuple[str, str]:
+    """``a`` and ``b`` as text with just enough digits to tell them apart, for messages comparing two numbers.
+
+    A refusal reading "needs 140.0 mm, has 140.0 mm" contradicts itself; this gives "140.03" and "140.00".
+
+    Parameters
+    ----------
+    a, b : float
+        The two numbers the message compares.
+    decimals : int
+        The fewest decimals to show (fixed-point, for magnitudes below 1e6; significant digits above).
+
+    Returns
+    -------
+    tuple of str
+        Both formatted alike; they differ unless ``a == b`` (or they differ only past 12 decimals / 17 digits).
+    """
+    if max(abs(a), abs(b)) < _FIXED_BELOW or not (math.isfinite(a) and math.isfinite(b)):
+        for digits in range(decimals, 13):
+            text = f"{a:.{digits}f}", f"{b:.{digits}f}"
+            if text[0] != text[1]:
+                break
+        return text
+    for digits in range(4, 18):
+        text = f"{a:.{digits}g}", f"{b:.{digits}g}"
+        if text[0] != text[1]:
+            break
+    return text
 
 
 class KinematicsError(Exception):

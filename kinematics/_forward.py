@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._errors import ForwardKinematicsDiverged, KinematicsError, PoseError
+from ._errors import ForwardKinematicsDiverged, KinematicsError, PoseError, format_apart
 from ._kernels import FORWARD_CONVERGED, FORWARD_FAR, kernels
 from ._pose import Pose
 from ._types import FloatArray
@@ -129,9 +129,12 @@ def _failure(status: int, theta: FloatArray, iterations: int, residual: float, o
         return PoseError(f"drive_angles must be 6 finite angles, got {theta!r}")
     if status == FORWARD_FAR:
         distance, angle = float(out[15]), float(out[16])
+        # Apart, each from its bound: only one of them exceeds it, and the other may be just below.
+        far, far_bound = format_apart(1000.0 * distance, 1000.0 * max_distance)
+        turned, turned_bound = format_apart(math.degrees(angle), math.degrees(max_angle))
         return ForwardKinematicsDiverged(
-            f"forward kinematics converged {1000.0 * distance:.1f} mm and {math.degrees(angle):.1f}° from its seed "
-            f"(bounds {1000.0 * max_distance:.1f} mm, {math.degrees(max_angle):.1f}°): another assembly mode",
+            f"forward kinematics converged {far} mm and {turned}° from its seed "
+            f"(bounds {far_bound} mm, {turned_bound}°): another assembly mode",
             iterations, residual)
     return ForwardKinematicsDiverged(
         f"forward kinematics did not converge in {iterations} iterations "

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
-from ._errors import PoseError, UnreachablePose
+from ._errors import PoseError, UnreachablePose, format_apart
 from ._geometry import ARMS, Geometry
 from ._kernels import kernel_input, kernels
 from ._pose import Pose
@@ -67,16 +67,20 @@ def _unreachable(geometry: Geometry, a: FloatArray, b: FloatArray, c: FloatArray
     arms: list[int] = []
     reasons: list[str] = []
     for arm in range(ARMS):
-        rod_mm = 1000.0 * l2[arm]
+        rod_mm = 1000.0 * float(l2[arm])
+        # format_apart: with one decimal, 140.04 mm needed of a 140.0 mm rod would read "needs 140.0, has 140.0".
         if nearest[arm] > l2[arm]:
-            reason = f"rod too short (needs {1000.0 * nearest[arm]:.1f} mm from crank tip circle, has {rod_mm:.1f} mm)"
+            need, has = format_apart(1000.0 * float(nearest[arm]), rod_mm)
+            reason = f"rod too short (needs {need} mm from crank tip circle, has {has} mm)"
         elif farthest[arm] < l2[arm]:
-            reason = (f"rod too long (joint is at most {1000.0 * farthest[arm]:.1f} mm from crank tip circle, "
-                      f"rod is {rod_mm:.1f} mm)")
+            reach, has = format_apart(1000.0 * float(farthest[arm]), rod_mm)
+            reason = f"rod too long (joint is at most {reach} mm from crank tip circle, rod is {has} mm)"
         elif theta1[arm] > hi:
-            reason = f"drive limit ({math.degrees(theta1[arm]):.1f}° > {math.degrees(hi):.1f}°)"
+            angle, limit = format_apart(math.degrees(theta1[arm]), math.degrees(hi))
+            reason = f"drive limit ({angle}° > {limit}°)"
         elif theta1[arm] < lo:
-            reason = f"drive limit ({math.degrees(theta1[arm]):.1f}° < {math.degrees(lo):.1f}°)"
+            angle, limit = format_apart(math.degrees(theta1[arm]), math.degrees(lo))
+            reason = f"drive limit ({angle}° < {limit}°)"
         elif not math.isfinite(theta1[arm]):
             # |K/ρ| a rounding error beyond 1 at the very edge of the workspace.
             reason = "at the edge of its workspace (crank and rod aligned)"
