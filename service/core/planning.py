@@ -15,10 +15,10 @@ import time
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from kinematics import Geometry, Pose
+from kinematics import Geometry, Pose, PoseError
 from service.core.commander import CommandBasis
 from service.model import Mode
-from service.trajectory import Trajectory, TrajectoryError, Twist, compose_relative, plan
+from service.trajectory import InvalidGoal, Trajectory, TrajectoryError, Twist, compose_relative, plan
 
 __all__ = ["PlanBasis", "Planned", "SwitchLead", "plan_goal"]
 
@@ -53,7 +53,9 @@ def plan_goal(
     geometry: Geometry, basis: PlanBasis, pose: Pose, duration: float | None, relative: bool, lead: float
 ) -> Planned | None:
     """Plan `pose` (relative to the goal in force, or else to the commanded pose, if `relative`) from `basis`,
-    switching `lead` s past the basis tick when a trajectory is in force. None when the basis is not enabled."""
+    switching `lead` s past the basis tick when a trajectory is in force. None when the basis is not enabled.
+
+    A refusal (`TrajectoryError`; a `kinematics.PoseError` becomes `InvalidGoal`) is in `Planned.error`."""
     if basis.mode not in (Mode.ENABLED, Mode.MOVING):
         return None
     command = basis.command
@@ -73,6 +75,10 @@ def plan_goal(
         trajectory = plan(geometry, start_pose, target, command.limits, start_twist=start_twist, duration=duration)
     except TrajectoryError as exc:
         error = exc
+    except PoseError as exc:
+        # A pose the kinematics cannot hold (numbers past what its arithmetic keeps finite) is the goal's fault,
+        # refused as such (422), not a bug in the daemon (500).
+        error = InvalidGoal("goal", [float(v) for v in pose.xyzrpy()], str(exc))
     return Planned(command.version, command.time, target, switch_at, trajectory, error,
                    time.perf_counter() - started)
 

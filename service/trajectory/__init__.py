@@ -26,11 +26,12 @@ from __future__ import annotations
 
 from service.trajectory.errors import GoalTooFast, InvalidGoal, InvalidLimits, PathRefused, TrajectoryError
 from service.trajectory.goals import compose_relative, pose_from_xyzrpy
-from service.trajectory.limits import MotionLimits, Twist
+from service.trajectory.limits import LIMIT_RANGES, MotionLimits, Twist
 from service.trajectory.planner import plan, stop_trajectory
 from service.trajectory.sampling import Trajectory, TrajectorySample
 
 __all__ = [
+    "LIMIT_RANGES",
     "GoalTooFast",
     "InvalidGoal",
     "InvalidLimits",

@@ -9,6 +9,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, Literal
 
+from kinematics import format_apart
+
 __all__ = ["GoalTooFast", "InvalidGoal", "InvalidLimits", "PathRefused", "RefusalCause", "TrajectoryError"]
 
 RefusalCause = Literal["unreachable", "drive_limit", "singular"]
@@ -43,8 +45,13 @@ class GoalTooFast(TrajectoryError):
     """
 
     def __init__(self, limit: str, requested: float, minimum: float | None) -> None:
-        fastest = "" if minimum is None else f" (fastest feasible {minimum:.3f} s)"
-        super().__init__(f"duration {requested:.3f} s is too short{fastest}: {limit} binds")
+        if minimum is None:
+            asked, fastest = format_apart(requested, requested, decimals=3)[0], ""
+        else:
+            # Apart: a request 0.3 s short of 0.3004 s must not read "0.300 s is too short (fastest 0.300 s)".
+            asked, least = format_apart(requested, minimum, decimals=3)
+            fastest = f" (fastest feasible {least} s)"
+        super().__init__(f"duration {asked} s is too short{fastest}: {limit} binds")
         self.limit = limit
         self.requested = requested
         self.minimum = minimum
@@ -62,7 +69,9 @@ class PathRefused(TrajectoryError):
     """
 
     def __init__(self, error: RefusalCause, arms: Sequence[int], reasons: Sequence[str], at: float) -> None:
-        super().__init__(f"path refused ({error}) at {at:.3f} of the path: {'; '.join(reasons)}")
+        # Three decimals, unless that would read 0.000 for a sample just past the start.
+        where = f"{at:.3f}" if at == 0.0 or abs(at) >= 5e-4 else f"{at:.1e}"
+        super().__init__(f"path refused ({error}) at {where} of the path: {'; '.join(reasons)}")
         self.error: RefusalCause = error
         self.arms = tuple(int(a) for a in arms)
         self.reasons = tuple(reasons)

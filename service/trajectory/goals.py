@@ -13,7 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from kinematics import Pose
+from kinematics import Pose, PoseError
 from service.trajectory.errors import InvalidGoal
 
 __all__ = ["compose_relative", "pose_from_xyzrpy"]
@@ -65,8 +65,20 @@ def compose_relative(current_goal: Pose, delta_xyzrpy: ArrayLike) -> Pose:
     Raises
     ------
     InvalidGoal
-        ``delta_xyzrpy`` is not 6 finite numbers (the field is named, e.g. ``"delta.pitch"``).
+        ``delta_xyzrpy`` is not 6 finite numbers, or its position added to the goal's overflows (the field is
+        named, e.g. ``"delta.pitch"``, ``"delta.x"``).
     """
     delta = pose_from_xyzrpy(delta_xyzrpy, name="delta")
     r_delta = delta.rotation
-    return Pose.from_rotation_matrix(current_goal.position + delta.position, r_delta @ current_goal.rotation)
+    # Two finite positions can add up to infinity (1e308 + 1e308): that is the delta's fault, named as such.
+    with np.errstate(over="ignore"):
+        position = current_goal.position + delta.position
+    for name, value in zip(_POSE_FIELDS[:3], position.tolist(), strict=True):
+        if not math.isfinite(value):
+            raise InvalidGoal(f"delta.{name}", float(delta.position[_POSE_FIELDS.index(name)]),
+                              "too large: the goal's position overflows")
+    try:
+        return Pose.from_rotation_matrix(position, r_delta @ current_goal.rotation)
+    except PoseError as exc:  # rounding past what a rotation allows; the delta is what made it
+        raise InvalidGoal("delta", list(delta_xyzrpy) if isinstance(delta_xyzrpy, Sequence) else delta_xyzrpy,
+                          str(exc)) from exc

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from service.trajectory.errors import InvalidLimits
 
-__all__ = ["MotionLimits", "Twist"]
+__all__ = ["LIMIT_RANGES", "MotionLimits", "Twist"]
 
 FloatArray = NDArray[np.float64]
 
@@ -29,6 +29,17 @@ _LIMIT_KEYS: dict[str, tuple[str, float]] = {
     "angular_accel_deg_s2": ("angular_accel", math.pi / 180.0),
     "drive_speed_deg_s": ("drive_speed", math.pi / 180.0),
     "max_condition": ("max_condition", 1.0),
+}
+# The range each limit may take, in config units. Far beyond any robot of this kind either way, and what keeps the
+# planner's arithmetic finite: a limit of 1e308 makes the path parameter's caps infinite (a trapezoid with no
+# acceleration phase), one of 1e-300 a duration past what a float counts in seconds.
+LIMIT_RANGES: dict[str, tuple[float, float]] = {
+    "linear_speed_mm_s": (1e-3, 1e5),
+    "linear_accel_mm_s2": (1e-3, 1e7),
+    "angular_speed_deg_s": (1e-3, 1e5),
+    "angular_accel_deg_s2": (1e-3, 1e7),
+    "drive_speed_deg_s": (1e-3, 1e5),
+    "max_condition": (1.0, 1e12),
 }
 _FIELD_KEYS = {fname: key for key, (fname, _) in _LIMIT_KEYS.items()}
 
@@ -45,6 +56,8 @@ class MotionLimits:
     angular_accel : rad/s²
     drive_speed : rad/s, any drive angle's rate
     max_condition : bound on `kinematics.condition_number` along the path; poses beyond it count as singular
+
+    Each within its `LIMIT_RANGES` (given there in config units): `InvalidLimits` otherwise, naming the key.
     """
 
     linear_speed: float = 0.100
@@ -63,6 +76,7 @@ class MotionLimits:
                 raise InvalidLimits(key, value, "must be a number")
             if not math.isfinite(value) or value <= 0.0:
                 raise InvalidLimits(key, value, "must be positive and finite")
+            _check_range(key, value / _LIMIT_KEYS[key][1])
 
     @classmethod
     def from_config(cls, mapping: Mapping[str, Any]) -> MotionLimits:
@@ -71,7 +85,7 @@ class MotionLimits:
         Raises
         ------
         InvalidLimits
-            naming the key, for an unknown key or a value that is not a positive finite number.
+            naming the key, for an unknown key or a value that is not a number within its `LIMIT_RANGES`.
         """
         values: dict[str, float] = {}
         for key, raw in mapping.items():
@@ -79,8 +93,7 @@ class MotionLimits:
                 raise InvalidLimits(key, raw, f"unknown key (known: {', '.join(_LIMIT_KEYS)})")
             if not isinstance(raw, int | float) or isinstance(raw, bool):
                 raise InvalidLimits(key, raw, "must be a number")
-            if not math.isfinite(raw) or raw <= 0.0:
-                raise InvalidLimits(key, raw, "must be positive and finite")
+            _check_range(key, raw)
             fname, factor = _LIMIT_KEYS[key]
             values[fname] = float(raw) * factor
         return cls(**values)
@@ -88,6 +101,16 @@ class MotionLimits:
     def to_config(self) -> dict[str, float]:
         """The inverse of `from_config`: config units (mm/s, deg/s, …)."""
         return {key: getattr(self, fname) / factor for key, (fname, factor) in _LIMIT_KEYS.items()}
+
+
+def _check_range(key: str, value: float) -> None:
+    """Refuse ``value`` (config units) outside the key's range, naming both."""
+    low, high = LIMIT_RANGES[key]
+    if math.isnan(value) or value <= 0.0:
+        raise InvalidLimits(key, value, "must be positive and finite")
+    # The relative slack lets a limit given at a bound in SI, through the unit factor's rounding, still pass.
+    if not low * (1.0 - 1e-12) <= value <= high * (1.0 + 1e-12):
+        raise InvalidLimits(key, value, f"must be within [{low:g}, {high:g}] (in the configuration's units)")
 
 
 @dataclass(frozen=True, slots=True)

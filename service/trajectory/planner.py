@@ -22,7 +22,7 @@ from kinematics import (
     inverse,
     inverse_displaced_conditioned,
 )
-from service.trajectory.errors import GoalTooFast, InvalidGoal, PathRefused, RefusalCause
+from service.trajectory.errors import GoalTooFast, InvalidGoal, PathRefused, RefusalCause, TrajectoryError
 from service.trajectory.goals import _check_pose, _finite
 from service.trajectory.limits import MotionLimits, Twist
 from service.trajectory.profile import _Profile, _trapezoid
@@ -239,7 +239,8 @@ def plan(
     Raises
     ------
     InvalidGoal
-        A NaN or infinite component, naming it (``"goal.z"``), or a non-positive duration or check_step.
+        A NaN or infinite component, naming it (``"goal.z"``), a non-positive duration or check_step, or a goal
+        so far away (near a float's range) that no path to it can be timed.
     GoalTooFast
         ``duration`` is shorter than the fastest feasible; ``.limit`` names the binding limit's config key.
     PathRefused
@@ -263,9 +264,15 @@ def plan(
     drive_rate_cap = math.inf
     for _ in range(_DRIVE_STRETCH_ATTEMPTS):
         caps = _caps(shape, limits, drive_rate_cap)
-        if duration is not None:
-            _check_duration(shape, caps, duration)
-        profile = _profile(shape, caps, duration)
+        try:
+            if duration is not None:
+                _check_duration(shape, caps, duration)
+            profile = _profile(shape, caps, duration)
+        except ValueError as exc:
+            if isinstance(exc, TrajectoryError):
+                raise
+            # Only a path whose length is near a float's range has no time scaling: its caps underflow.
+            raise InvalidGoal("goal", _triple(goal.position), "too far from the start to time a path to it") from exc
         trajectory = shape.trajectory(profile)
         peak, gain = _check_path(geometry, trajectory, limits, check_step)
         if peak <= limits.drive_speed * (1.0 + 1e-6):
@@ -295,7 +302,9 @@ def _shape(start: Pose, goal: Pose, limits: MotionLimits, v0: FloatArray, w0: Fl
 
 
 def _sample_times(duration: float, step: float) -> FloatArray:
-    count = min(max(math.ceil(duration / step), 1), _MAX_CHECK_SAMPLES)
+    # Capped before math.ceil: a path of 1e306 s (a goal 1e305 m away) over 5 ms is an infinite count.
+    steps = duration / step
+    count = max(math.ceil(steps), 1) if steps < _MAX_CHECK_SAMPLES else _MAX_CHECK_SAMPLES
     times: FloatArray = np.linspace(0.0, duration, count + 1)
     return times
 
@@ -364,7 +373,8 @@ def stop_trajectory(start: Pose, twist: Twist, limits: MotionLimits) -> Trajecto
     Raises
     ------
     InvalidGoal
-        A NaN or infinite component in ``start`` or ``twist``.
+        A NaN or infinite component in ``start`` or ``twist``, or a twist so large that the stopping distance
+        overflows, naming it (``"twist.linear"``).
     """
     from scipy.spatial.transform import Rotation  # lazily, as in _rotvec_between
     _check_pose(start, "start")
@@ -376,10 +386,17 @@ def stop_trajectory(start: Pose, twist: Twist, limits: MotionLimits) -> Trajecto
     if duration == 0.0:
         return _Shape(start, start, zero, zero, zero, 0.0, zero, 0.0).trajectory(
             _Profile(((0.0, 0.0, 0.0, 0.0),), 0.0))
-    dp = v0 * (0.5 * duration)
-    c = w0 * (0.5 * duration)
+    # A finite twist can still be one no stop can be planned from: 1e308 m/s overflows the stopping distance.
+    with np.errstate(over="ignore", invalid="ignore"):
+        dp = v0 * (0.5 * duration)
+        c = w0 * (0.5 * duration)
+        end = start.position + dp
+    for name, values in (("twist.linear", end), ("twist.angular", c)):
+        if not (math.isfinite(duration) and np.isfinite(values).all()):
+            raise InvalidGoal(name, _triple(v0 if name == "twist.linear" else w0),
+                              "too fast to plan a stop from (the stopping distance overflows)")
     rotation = Rotation.from_rotvec(c).as_matrix() @ start.rotation
-    goal = Pose.from_rotation_matrix(start.position + dp, rotation)
+    goal = Pose.from_rotation_matrix(end, rotation)
     # s(t) = 2t/T − t²/T²: ṡ(0)·dp = v0, ṡ(T) = 0, s(T) = 1.
     profile = _Profile(((0.0, 0.0, 2.0 / duration, -2.0 / (duration * duration)),), duration)
     return _Shape(start, goal, dp, c, zero, 0.0, zero, 0.0).trajectory(profile)

@@ -61,13 +61,21 @@ def _trapezoid(rate_cap: float, accel_up: float, accel_down: float, duration: fl
 
     The fastest profile when ``duration`` is None; otherwise the one lasting ``duration`` that keeps the
     accelerations at their caps and cruises slower. The caller checks ``duration`` is feasible.
+
+    Raises:
+        ValueError: the caps and duration give no positive finite cruise rate (the caller's limits prevent it).
     """
     h = 0.5 / accel_up + 0.5 / accel_down  # distance covered per (cruise rate)² while speeding up and down
     if duration is None:
-        rate = min(rate_cap, 1.0 / math.sqrt(h))
+        # h is 0 only for accelerations past a float's range (a path too short to need any): cruise at the cap.
+        rate = min(rate_cap, 1.0 / math.sqrt(h)) if h > 0.0 else rate_cap
     else:
-        # Smaller root of h·v² − T·v + 1 = 0, in the form that does not cancel.
-        rate = 2.0 / (duration + math.sqrt(max(duration * duration - 4.0 * h, 0.0)))
+        # Smaller root of h·v² − T·v + 1 = 0, in the form that does not cancel, and with T factored out so that
+        # no T² overflows: 2 / (T·(1 + √(1 − 4h/T²))). T = 1e300 would otherwise give a rate of 0.
+        rate = (2.0 / duration) / (1.0 + math.sqrt(max(1.0 - 4.0 * h / duration / duration, 0.0)))
+    if not (rate > 0.0 and math.isfinite(rate)):
+        raise ValueError(f"no trapezoid for rate cap {rate_cap!r}, accelerations {accel_up!r}, {accel_down!r} "
+                         f"and duration {duration!r}")
     t1 = rate / accel_up
     s1 = 0.5 * rate * t1
     cruise = max((1.0 - rate * rate * h) / rate, 0.0)
