@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed-stamp
 ARGS   ?=
 
-.PHONY: run test lint bench clean
+.PHONY: run test lint bench clean firmware
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -19,7 +19,13 @@ run: $(STAMP)
 	$(VENV)/bin/hexapod serve $(ARGS)
 
 test: $(STAMP)
+	@# tests/firmware builds the firmware and runs its cmocka unit tests (make -C firmware test) among the rest;
+	@# they skip, naming the Debian package, where gcc or libcmocka-dev is missing.
 	$(PY) -m pytest $(ARGS)
+
+# The host build, the STM32F103 and QEMU images (see firmware/Makefile).
+firmware:
+	$(MAKE) -C firmware all
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check kinematics protocol service tests bench
@@ -33,4 +39,4 @@ bench: $(STAMP)
 	@for b in bench/*.py; do echo "== $$b"; $(PY) -P $$b || exit 1; done
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis build *.egg-info
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache .hypothesis build *.egg-info firmware/build
