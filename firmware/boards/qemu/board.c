@@ -1,0 +1,72 @@
+/*
+ * The STM32 build for QEMU's stm32vldiscovery machine. QEMU 7.2 models this STM32F100's USARTs (at the F1
+ * addresses), SysTick and the NVIC, but not RCC, GPIO, the timers, the ADC, DMA or the IWDG. So this board
+ * runs the real startup code, USART1 driver, interrupts and SysTick clock of the stm32f103 board, and puts the
+ * host board's simulated servos and potentiometers (boards/host/plant.c) where the timers and the ADC would
+ * be. There is no hardware watchdog to kick.
+ */
+#include "clock.h"
+#include "hexapod/board.h"
+#include "plant.h"
+#include "platform.h"
+#include "stm32f1/cortex_m3.h"
+#include "systick.h"
+#include "usart.h"
+
+/* The CPU clock QEMU's machine runs SysTick from (hw/arm/stm32vldiscovery.c: SYSCLK_FRQ). The RCC writes of
+ * clock_init change nothing in QEMU, so this, not clock_init's answer, sets the SysTick reload. */
+#ifndef QEMU_SYSCLK_HZ
+#define QEMU_SYSCLK_HZ 24000000u
+#endif
+/* 1 kHz: QEMU's SysTick falls behind a little on every wrap it emulates (1-2 % at 1 kHz), so fewer wraps
+ * keep the clock truer; the core's ticks come at most 1 ms late, and it measures them on this same clock. */
+#define SYSTICK_HZ 1000u
+/* How often the simulated ADC converts, as the real board's DMA half-buffers arrive. */
+#define ADC_PERIOD_US 500u
+
+#ifndef HEXAPOD_BAUD
+#define HEXAPOD_BAUD 115200u
+#endif
+
+static const hx_board_info INFO = {.adc_bits = 12, .name = "qemu"};
+static plant robot;
+static uint32_t last_step_us;
+
+void platform_init(void) {
+    clock_tree clocks = clock_init(); /* built with CLOCK_NO_READY_WAIT: QEMU's RCC reads 0 */
+    systick_init(QEMU_SYSCLK_HZ, SYSTICK_HZ);
+    usart_init(clocks.pclk2_hz, HEXAPOD_BAUD); /* QEMU ignores the baud rate; the driver is the real one */
+    plant_params params;
+    plant_default_params(&params);
+    plant_init(&robot, &params, 1u);
+    last_step_us = systick_time_us();
+    cpu_irq_enable();
+}
+
+const hx_board_info *platform_info(void) { return &INFO; }
+
+bool platform_adc_take(uint16_t counts[HX_CHANNELS]) {
+    uint32_t now = systick_time_us();
+    uint32_t dt = now - last_step_us;
+    if (dt < ADC_PERIOD_US) return false;
+    last_step_us = now;
+    plant_step(&robot, (float)dt * 1e-6f);
+    plant_adc(&robot, counts);
+    return true;
+}
+
+void platform_after_pass(const hx_core *core) { (void)core; }
+
+void board_pwm_set(const uint32_t pulse_ns[HX_CHANNELS]) {
+    /* Bring the servos up to now under the old widths first, as real ones would have moved meanwhile. */
+    uint32_t now = systick_time_us();
+    plant_step(&robot, (float)(now - last_step_us) * 1e-6f);
+    last_step_us = now;
+    plant_pwm(&robot, pulse_ns);
+}
+
+void board_pwm_rate(uint16_t hz) { (void)hz; /* the simulated servos follow any frame rate */ }
+
+void board_drive_power(bool on) { plant_power(&robot, on); }
+
+void board_watchdog_kick(void) { /* QEMU models no IWDG */ }

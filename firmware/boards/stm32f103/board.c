@@ -1,0 +1,59 @@
+/*
+ * The STM32F103 board: clock tree, pins, servo PWM, ADC with DMA, servo power switch, status LED and the
+ * independent watchdog, behind hexapod/board.h and platform.h.
+ */
+#include "adc.h"
+#include "clock.h"
+#include "gpio.h"
+#include "hexapod/board.h"
+#include "iwdg.h"
+#include "pins.h"
+#include "platform.h"
+#include "pwm.h"
+#include "stm32f1/cortex_m3.h"
+#include "systick.h"
+#include "usart.h"
+
+/* 10 kHz: the core's tick deadlines are met within 100 us, for ~0.3 % of the CPU. */
+#define SYSTICK_HZ 10000u
+/* Nominal; 67-133 ms with the LSI's spread. Far above a main-loop pass (tens of us) and a tick period. */
+#define IWDG_TIMEOUT_MS 100u
+
+static const hx_board_info INFO = {.adc_bits = 12, .name = "stm32f103"};
+
+void platform_init(void) {
+    clock_tree clocks = clock_init();
+    gpio_init();
+    /* Drive power off and LED off before anything else drives these pins. */
+    gpio_write(DRIVE_POWER_PIN, false);
+    gpio_configure(DRIVE_POWER_PIN, GPIO_CR_OUTPUT_PP);
+    gpio_write(LED_PIN, true);
+    gpio_configure(LED_PIN, GPIO_CR_OUTPUT_PP);
+    gpio_configure(USART1_TX_PIN, GPIO_CR_AF_PP);
+    gpio_configure(USART1_RX_PIN, GPIO_CR_INPUT_FLOAT);
+
+    pwm_init(clocks.tim_apb1_hz);
+    adc_init();
+    systick_init(clocks.sysclk_hz, SYSTICK_HZ);
+    usart_init(clocks.pclk2_hz, HEXAPOD_BAUD);
+    iwdg_start(IWDG_TIMEOUT_MS);
+    cpu_irq_enable();
+}
+
+const hx_board_info *platform_info(void) { return &INFO; }
+
+bool platform_adc_take(uint16_t counts[HX_CHANNELS]) { return adc_take(counts); }
+
+void platform_after_pass(const hx_core *core) {
+    /* LED: steady while the drives are on, blinking at 1 Hz otherwise (alive, drives off). */
+    bool on = hx_core_enabled(core) || ((board_time_us() / 500000u) & 1u);
+    gpio_write(LED_PIN, !on);
+}
+
+void board_pwm_set(const uint32_t pulse_ns[HX_CHANNELS]) { pwm_set(pulse_ns); }
+
+void board_pwm_rate(uint16_t hz) { pwm_rate(hz); }
+
+void board_drive_power(bool on) { gpio_write(DRIVE_POWER_PIN, on); }
+
+void board_watchdog_kick(void) { iwdg_kick(); }

@@ -1,0 +1,40 @@
+/* Cortex-M3 system registers (ARMv7-M Architecture Reference Manual, B3.2 and B3.3). They belong to the
+ * processor, not to ST, so ST's SVD does not describe them and tests/firmware/test_svd.py does not check this
+ * file; the values here are the architecture's and the same on every Cortex-M3. */
+#ifndef STM32F1_CORTEX_M3_H
+#define STM32F1_CORTEX_M3_H
+
+#include "mmio.h"
+
+#define SYSTICK_CSR MMIO32(0xE000E010u)
+#define SYSTICK_RVR MMIO32(0xE000E014u)
+#define SYSTICK_CVR MMIO32(0xE000E018u)
+
+#define SYSTICK_CSR_ENABLE    (1u << 0)
+#define SYSTICK_CSR_TICKINT   (1u << 1)
+#define SYSTICK_CSR_CLKSOURCE (1u << 2) /* 1: the processor clock, 0: the external reference (HCLK / 8) */
+#define SYSTICK_CSR_COUNTFLAG (1u << 16)
+#define SYSTICK_RVR_MAX       0x00FFFFFFu
+
+#define SCB_ICSR  MMIO32(0xE000ED04u)
+#define SCB_VTOR  MMIO32(0xE000ED08u)
+#define SCB_AIRCR MMIO32(0xE000ED0Cu)
+#define SCB_SHPR3 MMIO32(0xE000ED20u)
+
+#define SCB_ICSR_PENDSTSET     (1u << 26)
+#define SCB_AIRCR_VECTKEY      (0x05FAu << 16)
+#define SCB_AIRCR_SYSRESETREQ  (1u << 2)
+
+static inline void cpu_irq_disable(void) { __asm__ volatile("cpsid i" ::: "memory"); }
+static inline void cpu_irq_enable(void) { __asm__ volatile("cpsie i" ::: "memory"); }
+static inline void cpu_wait_for_interrupt(void) { __asm__ volatile("wfi" ::: "memory"); }
+
+/* Saves PRIMASK and masks interrupts; give the result to cpu_irq_restore. Nests, unlike cpsid/cpsie pairs. */
+static inline uint32_t cpu_irq_save(void) {
+    uint32_t primask;
+    __asm__ volatile("mrs %0, primask\n\tcpsid i" : "=r"(primask)::"memory");
+    return primask;
+}
+static inline void cpu_irq_restore(uint32_t primask) { __asm__ volatile("msr primask, %0" ::"r"(primask) : "memory"); }
+
+#endif

@@ -1,0 +1,34 @@
+/*
+ * What the STM32 main loop (mcu.c, shared by the stm32f103 and qemu boards) needs from the board it runs on.
+ * Each board's board.c implements these and the parts of hexapod/board.h that differ between them (PWM,
+ * drive power, hardware watchdog); mcu.c implements board_uart_write and board_time_us for both.
+ */
+#ifndef STM32F1_PLATFORM_H
+#define STM32F1_PLATFORM_H
+
+#include <stdbool.h>
+#include <stdint.h>
+
+#include "hexapod/core.h"
+
+/* Clocks, pins and drivers, SysTick and USART1 included; interrupts are enabled when it returns. */
+void platform_init(void);
+
+/* What the core reports about this board (HELLO_REPLY's adc_bits, INFO's name). */
+const hx_board_info *platform_info(void);
+
+/*
+ * A new set of six ADC counts, if one is ready.
+ *
+ * Args:
+ *     counts: receives the counts
+ *
+ * Returns:
+ *     true if counts was filled
+ */
+bool platform_adc_take(uint16_t counts[HX_CHANNELS]);
+
+/* Called once per main-loop pass after the core ran (status LED, simulation steps). */
+void platform_after_pass(const hx_core *core);
+
+#endif
