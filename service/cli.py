@@ -7,6 +7,7 @@ import sys
 from typing import Any
 
 from service import bus, client
+from service.calibrate import cli as calibrate_cli
 from service.config import ConfigError, DaemonConfig, load_config, parse_host_port
 from service.sim import cli as sim_cli
 
@@ -109,6 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim_cli.add_proxy_parser(sub)
     sub.choices["proxy"].set_defaults(func=sim_cli.run_proxy)
     _add_check_config(sub)
+    calibrate_cli.add_parser(sub)
     client.add_parsers(sub)
     for name in ("state", "move", "enable", "disable", "stop", "reset"):
         sub.choices[name].set_defaults(func=client.run)
