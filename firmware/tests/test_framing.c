@@ -110,7 +110,7 @@ static void corrupted_frames_rejected_and_counted(void **state) {
     (void)state;
     static hx_core c;
     rec_reset(0);
-    hx_core_init(&c, &(hx_board_info){.adc_bits = 12, .name = "test"});
+    hx_core_init(&c, &(hx_board_info){.adc_bits = 12});
     uint32_t errors_before = 0;
     for (int k = 0; k < 2000; k++) {
         uint8_t wire[HX_MAX_WIRE_FRAME];
@@ -144,7 +144,7 @@ static void oversize_and_idle_counted(void **state) {
     (void)state;
     static hx_core c;
     rec_reset(0);
-    hx_core_init(&c, &(hx_board_info){.adc_bits = 12, .name = "test"});
+    hx_core_init(&c, &(hx_board_info){.adc_bits = 12});
     uint8_t junk[200];
     memset(junk, 0x55, sizeof junk);
     hx_core_rx(&c, junk, sizeof junk);

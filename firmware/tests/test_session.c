@@ -21,7 +21,7 @@ static int setup(void **state) {
     (void)state;
     rec_reset(1000);
     seq = 0;
-    hx_core_init(&c, &(hx_board_info){.adc_bits = 12, .name = "test"});
+    hx_core_init(&c, &(hx_board_info){.adc_bits = 12});
     return 0;
 }
 
@@ -62,7 +62,7 @@ static void assert_silent(void) { assert_int_equal(wire_take(out, 64), 0); }
 
 static void running(uint16_t rate, uint16_t wd) {
     send_hello(1, 1);
-    assert_int_equal(wire_take(out, 64), 2); /* HELLO_REPLY and INFO */
+    assert_int_equal(wire_take(out, 64), 1); /* HELLO_REPLY */
     send_config(rate, wd);
     assert_silent();
 }
@@ -75,23 +75,15 @@ static uint8_t tick_status(void) {
     return out[0].payload[18];
 }
 
-static void hello_reply_and_info(void **state) {
+static void hello_reply(void **state) {
     (void)state;
-    send_hello(1, 1);
-    assert_int_equal(wire_take(out, 64), 2);
+    send_hello(1, 0); /* a host of an older minor is answered the same */
+    assert_int_equal(wire_take(out, 64), 1);
     assert_int_equal(out[0].type, 0x19);
     assert_int_equal(out[0].len, 7);
     const uint8_t want[7] = {1, 1, HX_FW_MAJOR, HX_FW_MINOR, HX_FW_PATCH, 12, 6};
     assert_memory_equal(out[0].payload, want, 7);
-    assert_int_equal(out[1].type, 0x1C);
-    assert_int_equal(out[1].len, 32);
-    assert_string_equal((const char *)out[1].payload, "0.1.0");
-    assert_string_equal((const char *)out[1].payload + 16, "test");
     assert_int_equal(hx_core_session(&c), HX_SYNCED);
-    /* a 1.0 host does not know INFO and gets none */
-    send_hello(1, 0);
-    assert_int_equal(wire_take(out, 64), 1);
-    assert_int_equal(out[0].type, 0x19);
 }
 
 static void other_major_gets_reply_and_stays_unsynced(void **state) {
@@ -108,8 +100,8 @@ static void other_major_gets_reply_and_stays_unsynced(void **state) {
 static void every_nak_code(void **state) {
     (void)state;
     /* 1 UNKNOWN_TYPE: a reserved code, and an MCU -> host type */
-    send_empty(0x18);
-    assert_int_equal(nak_reason(0x18), HX_NAK_UNKNOWN_TYPE);
+    send_empty(0x17);
+    assert_int_equal(nak_reason(0x17), HX_NAK_UNKNOWN_TYPE);
     uint8_t nak[4] = {0};
     wire_send(&c, 0x1B, seq++, nak, 4);
     assert_int_equal(nak_reason(0x1B), HX_NAK_UNKNOWN_TYPE);
@@ -154,17 +146,12 @@ static void every_nak_code(void **state) {
     assert_int_equal(nak_reason(0x15), HX_NAK_OUT_OF_RANGE);
     send_setpoint(9500, -9500);
     assert_silent();
-    /* 9 DRIVES_ENABLED */
-    uint8_t servo[26] = {0};
-    hx_put_u16(servo, 50);
-    wire_send(&c, 0x17, seq++, servo, 26);
-    assert_int_equal(nak_reason(0x17), HX_NAK_DRIVES_ENABLED);
     /* 6 FAULT_LATCHED */
     hx_core_fault(&c, HX_FAULT_OVERCURRENT);
     assert_false(hx_core_enabled(&c));
     send_empty(0x13);
     assert_int_equal(nak_reason(0x13), HX_NAK_FAULT_LATCHED);
-    assert_int_equal(hx_core_counters(&c)->naks, 19);
+    assert_int_equal(hx_core_counters(&c)->naks, 18);
 }
 
 static void nak_precedence(void **state) {
@@ -330,39 +317,26 @@ static void adc_averaged_per_tick(void **state) {
     assert_int_equal(hx_core_counters(&c)->adc_stale_ticks, 1);
 }
 
-static void servo_config_sets_mapping_and_rate(void **state) {
+static void board_servo_mapping(void **state) {
     (void)state;
-    send_hello(1, 1);
-    wire_take(out, 64);
-    assert_int_equal(rec.pwm_hz, 50);
-    uint8_t p[26];
-    hx_put_u16(p, 333);
+    hx_board_info info = {.adc_bits = 12, .pwm_hz = 333};
     for (int i = 0; i < 6; i++) {
-        hx_put_u16(p + 2 + 2 * i, (uint16_t)(1500 + 10 * i));
-        hx_put_u16(p + 14 + 2 * i, (uint16_t)(int16_t)(i % 2 ? -1111 : 1111));
+        info.center_us[i] = (uint16_t)(1500 + 10 * i);
+        info.gain[i] = (int16_t)(i % 2 ? -1111 : 1111);
     }
-    wire_send(&c, 0x17, seq++, p, 26);
-    assert_silent();
+    info.center_us[5] = 3000; /* out of range: the default instead */
+    hx_core_init(&c, &info);
     assert_int_equal(rec.pwm_hz, 333);
     assert_int_equal(hx_core_pwm_hz(&c), 333);
-    send_config(100, 100);
+    running(100, 100);
     send_empty(0x13);
     send_setpoint(9000, 9000);
     tick_status();
     assert_int_equal(rec.pulse_ns[0], 1500000 + 999900);
     assert_int_equal(rec.pulse_ns[1], 1510000 - 999900);
-    /* out of range values are refused and the mapping stays */
-    send_empty(0x14);
-    hx_put_u16(p, 49);
-    wire_send(&c, 0x17, seq++, p, 26);
-    assert_int_equal(nak_reason(0x17), HX_NAK_OUT_OF_RANGE);
-    hx_put_u16(p, 50);
-    hx_put_u16(p + 14, 0);
-    wire_send(&c, 0x17, seq++, p, 26);
-    assert_int_equal(nak_reason(0x17), HX_NAK_OUT_OF_RANGE);
-    assert_int_equal(rec.pwm_hz, 333);
-    /* HELLO forgets it with the rest of the configuration */
-    send_hello(1, 1);
+    assert_int_equal(rec.pulse_ns[5], 1500000 - 999900);
+    /* nothing set: 50 Hz, 1500 us, 10 us per degree */
+    hx_core_init(&c, &(hx_board_info){.adc_bits = 12, .pwm_hz = 1000});
     assert_int_equal(rec.pwm_hz, 50);
 }
 
@@ -381,7 +355,7 @@ static void pulse_width_mapping(void **state) {
 
 int main(void) {
     const struct CMUnitTest tests[] = {
-        cmocka_unit_test_setup(hello_reply_and_info, setup),
+        cmocka_unit_test_setup(hello_reply, setup),
         cmocka_unit_test_setup(other_major_gets_reply_and_stays_unsynced, setup),
         cmocka_unit_test_setup(every_nak_code, setup),
         cmocka_unit_test_setup(nak_precedence, setup),
@@ -392,7 +366,7 @@ int main(void) {
         cmocka_unit_test_setup(disable_goes_limp, setup),
         cmocka_unit_test_setup(poll_ticks_at_the_configured_rate, setup),
         cmocka_unit_test_setup(adc_averaged_per_tick, setup),
-        cmocka_unit_test_setup(servo_config_sets_mapping_and_rate, setup),
+        cmocka_unit_test_setup(board_servo_mapping, setup),
         cmocka_unit_test_setup(pulse_width_mapping, setup),
     };
     return cmocka_run_group_tests(tests, NULL, NULL);

@@ -288,7 +288,8 @@ int main(int argc, char **argv) {
 
     t0_ns = mono_ns();
     plant_init(&robot, &params, seed);
-    hx_core_init(&core, &(hx_board_info){.adc_bits = params.adc_bits, .name = "host"});
+    /* The simulated servos' own mapping is the core's default one, so no trim is needed. */
+    hx_core_init(&core, &(hx_board_info){.adc_bits = params.adc_bits});
     if (listen_spec) {
         open_listener(listen_spec);
     } else {

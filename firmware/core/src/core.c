@@ -18,7 +18,6 @@
 #define CENTER_MIN_US 500u
 #define CENTER_MAX_US 2500u
 #define GAIN_MAX 2000 /* 20 us per degree */
-#define INFO_FIRMWARE_LEN 16
 
 /* --- sending ------------------------------------------------------------------------------------------- */
 
@@ -44,21 +43,6 @@ static void send_hello_reply(hx_core *c) {
         HX_CHANNELS,
     };
     send(c, HX_HELLO_REPLY, p, sizeof p);
-}
-
-#define STR_(x) #x
-#define STR(x) STR_(x)
-
-static void send_info(hx_core *c) {
-    /* Two NUL-padded ASCII fields: the firmware version string, the board's name. */
-    static const char firmware[] = STR(HX_FW_MAJOR) "." STR(HX_FW_MINOR) "." STR(HX_FW_PATCH);
-    uint8_t p[HX_INFO_SIZE] = {0};
-    memcpy(p, firmware, sizeof firmware - 1);
-    const char *name = c->board.name ? c->board.name : "";
-    for (size_t i = 0; i < HX_INFO_SIZE - INFO_FIRMWARE_LEN - 1 && name[i] != '\0'; i++) {
-        p[INFO_FIRMWARE_LEN + i] = (uint8_t)name[i];
-    }
-    send(c, HX_INFO, p, sizeof p);
 }
 
 /* --- drives ------------------------------------------------------------------------------------------- */
@@ -89,16 +73,17 @@ static void latch(hx_core *c, uint8_t fault) {
     c->fault = fault;
 }
 
-static void servo_defaults(hx_core *c) {
-    uint16_t old = c->pwm_hz;
-    c->pwm_hz = HX_PWM_HZ_DEFAULT;
+/* The board's servo mapping, with the defaults for what it leaves 0 or sets out of range. */
+static void servo_mapping(hx_core *c) {
+    const hx_board_info *b = &c->board;
+    c->pwm_hz = (b->pwm_hz >= PWM_MIN_HZ && b->pwm_hz <= PWM_MAX_HZ) ? b->pwm_hz : HX_PWM_HZ_DEFAULT;
     for (int i = 0; i < HX_CHANNELS; i++) {
-        c->center_us[i] = HX_SERVO_CENTER_US_DEFAULT;
-        c->gain[i] = HX_SERVO_GAIN_DEFAULT;
+        bool center_ok = b->center_us[i] >= CENTER_MIN_US && b->center_us[i] <= CENTER_MAX_US;
+        bool gain_ok = b->gain[i] != 0 && b->gain[i] <= GAIN_MAX && b->gain[i] >= -GAIN_MAX;
+        c->center_us[i] = center_ok ? b->center_us[i] : HX_SERVO_CENTER_US_DEFAULT;
+        c->gain[i] = gain_ok ? b->gain[i] : HX_SERVO_GAIN_DEFAULT;
     }
-    if (old != c->pwm_hz) {
-        board_pwm_rate(c->pwm_hz);
-    }
+    board_pwm_rate(c->pwm_hz);
 }
 
 /* What HELLO does: drives off, configuration and pending SETPOINT forgotten, STATE stops; the fault stays. */
@@ -109,21 +94,16 @@ static void drop_session(hx_core *c) {
     c->watchdog_ms = 0;
     c->period_us = 0;
     c->last_setpoint_seq = 0;
-    servo_defaults(c);
 }
 
 /* --- commands ----------------------------------------------------------------------------------------- */
 
 static void on_hello(hx_core *c, const hx_frame *f) {
-    uint8_t major = f->payload[0], minor = f->payload[1];
+    uint8_t major = f->payload[0];
     drop_session(c);
     /* Another major gets our versions too (the layout is frozen), so its host can say which side to update. */
     c->session = (major == HX_PROTOCOL_MAJOR) ? HX_SYNCED : HX_UNSYNCED;
     send_hello_reply(c);
-    /* INFO is 1.1: a host of minor 0 does not know it, so it is not sent one. */
-    if (major == HX_PROTOCOL_MAJOR && minor >= 1) {
-        send_info(c);
-    }
 }
 
 static void on_config(hx_core *c, const hx_frame *f) {
@@ -182,35 +162,6 @@ static void on_setpoint(hx_core *c, const hx_frame *f) {
     c->counters.setpoints++;
 }
 
-static void on_servo_config(hx_core *c, const hx_frame *f) {
-    if (c->enabled) {
-        /* A new mapping under power would make every servo jump. */
-        send_nak(c, f->type, f->seq, HX_NAK_DRIVES_ENABLED);
-        return;
-    }
-    const uint8_t *p = f->payload;
-    uint16_t pwm = hx_get_u16(p);
-    uint16_t center[HX_CHANNELS];
-    int16_t gain[HX_CHANNELS];
-    bool ok = pwm >= PWM_MIN_HZ && pwm <= PWM_MAX_HZ;
-    for (int i = 0; i < HX_CHANNELS; i++) {
-        center[i] = hx_get_u16(&p[2 + 2 * i]);
-        gain[i] = (int16_t)hx_get_u16(&p[2 + 2 * HX_CHANNELS + 2 * i]);
-        ok = ok && center[i] >= CENTER_MIN_US && center[i] <= CENTER_MAX_US && gain[i] != 0
-             && gain[i] <= GAIN_MAX && gain[i] >= -GAIN_MAX;
-    }
-    if (!ok) {
-        send_nak(c, f->type, f->seq, HX_NAK_OUT_OF_RANGE);
-        return;
-    }
-    memcpy(c->center_us, center, sizeof center);
-    memcpy(c->gain, gain, sizeof gain);
-    if (pwm != c->pwm_hz) {
-        c->pwm_hz = pwm;
-        board_pwm_rate(pwm);
-    }
-}
-
 /* One intact frame (CRC good): NAK precedence is frame-level reasons, then HELLO_REQUIRED, then the command's. */
 static void dispatch(hx_core *c, const hx_frame *f) {
     uint8_t major = f->type >> 4, code = f->type & 0x0F;
@@ -250,7 +201,6 @@ static void dispatch(hx_core *c, const hx_frame *f) {
         c->fault = HX_FAULT_NONE;
         c->watchdog_tripped = false;
         break;
-    case HX_SERVO_CONFIG: on_servo_config(c, f); break;
     default: send_nak(c, f->type, f->seq, HX_NAK_UNKNOWN_TYPE); break; /* unreachable: every host code is above */
     }
 }
@@ -382,7 +332,7 @@ void hx_core_init(hx_core *c, const hx_board_info *board) {
     memset(c, 0, sizeof *c);
     c->board = *board;
     board_drive_power(false);
-    servo_defaults(c); /* pwm_hz was 0: tells the board the rate */
+    servo_mapping(c);
 }
 
 void hx_core_fault(hx_core *c, uint8_t fault) {

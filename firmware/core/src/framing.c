@@ -95,11 +95,9 @@ int hx_payload_size(uint8_t code) {
     case HX_DISABLE:
     case HX_CLEAR_FAULT: return HX_EMPTY_SIZE;
     case HX_SETPOINT: return HX_SETPOINT_SIZE;
-    case HX_SERVO_CONFIG: return HX_SERVO_CONFIG_SIZE;
     case HX_HELLO_REPLY: return HX_HELLO_REPLY_SIZE;
     case HX_STATE: return HX_STATE_SIZE;
     case HX_NAK: return HX_NAK_SIZE;
-    case HX_INFO: return HX_INFO_SIZE;
     default: return -1;
     }
 }

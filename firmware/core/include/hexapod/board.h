@@ -30,8 +30,8 @@ extern "C" {
 void board_pwm_set(const uint32_t pulse_ns[HX_CHANNELS]);
 
 /*
- * Set the PWM frame rate, Hz (50 for analog servos, up to 333 for digital ones). Called by hx_core_init and
- * whenever a SERVO_CONFIG changes it, always while the drives are off.
+ * Set the PWM frame rate, Hz (50 for analog servos, up to 333 for digital ones). Called once, by hx_core_init,
+ * with the rate of the board's servo mapping (hx_board_info.pwm_hz), before any pulse.
  */
 void board_pwm_rate(uint16_t hz);
 

@@ -6,7 +6,7 @@
  * A board's main loop:
  *
  *     static hx_core core;
- *     hx_core_init(&core, &(hx_board_info){ .adc_bits = 12, .name = "stm32f103" });
+ *     hx_core_init(&core, &(hx_board_info){ .adc_bits = 12 });
  *     for (;;) {
  *         hx_core_rx(&core, bytes, n);            // whatever the UART received since the last pass
  *         hx_core_adc_sample(&core, counts);      // each completed scan of the six ADC channels, if any
@@ -37,7 +37,7 @@
 extern "C" {
 #endif
 
-/* The firmware's own version, reported in HELLO_REPLY and INFO. */
+/* The firmware's own version, reported in HELLO_REPLY. */
 #define HX_FW_MAJOR 0
 #define HX_FW_MINOR 1
 #define HX_FW_PATCH 0
@@ -45,15 +45,21 @@ extern "C" {
 /* Hard stops of the reference robot, 0.01 degree: a SETPOINT beyond them is NAKed OUT_OF_RANGE. */
 #define HX_ANGLE_LIMIT_CDEG 9500
 
-/* Servo defaults until a SERVO_CONFIG: 50 Hz frames, 1500 us at 0 degrees, 10.00 us per degree. */
+/* Servo defaults where hx_board_info leaves a field 0: 50 Hz frames, 1500 us at 0 degrees, 10.00 us per degree. */
 #define HX_PWM_HZ_DEFAULT 50
 #define HX_SERVO_CENTER_US_DEFAULT 1500
 #define HX_SERVO_GAIN_DEFAULT 1000 /* 0.01 us per degree */
 
-/* What the board tells the core about itself. */
+/*
+ * What the board tells the core about itself, and the robot's servo mapping: pulse = center + gain * angle,
+ * per channel (trim and gain; gain's sign is the servo's direction). The mapping is the robot's data, kept
+ * with the board (the wire protocol has no message for it yet); a field left 0 takes the default above.
+ */
 typedef struct {
-    uint8_t adc_bits;  /* ADC resolution, reported in HELLO_REPLY (the STM32F103: 12) */
-    const char *name;  /* board name for INFO, e.g. "stm32f103"; at most 15 characters are sent */
+    uint8_t adc_bits;                 /* ADC resolution, reported in HELLO_REPLY (the STM32F103: 12) */
+    uint16_t pwm_hz;                  /* servo frame rate, 50 (analog) .. 333 (digital servos) */
+    uint16_t center_us[HX_CHANNELS];  /* pulse at 0 degrees, us (trim) */
+    int16_t gain[HX_CHANNELS];        /* 0.01 us per degree */
 } hx_board_info;
 
 /* Counters since hx_core_init (what the Python decoder calls stats, plus what the MCU did). */
@@ -112,10 +118,11 @@ typedef struct {
     hx_counters counters;
 } hx_core;
 
-/* Power-on: UNSYNCED, no configuration, no fault, drives off, default servo mapping. Calls board_pwm_rate. */
+/* Power-on: UNSYNCED, no configuration, no fault, drives off; the servo mapping of board (defaults for fields
+ * left 0, out-of-range values too). Calls board_pwm_rate. */
 void hx_core_init(hx_core *c, const hx_board_info *board);
 
-/* Feed bytes received from the host, any amount, cut anywhere. Replies (HELLO_REPLY, INFO, NAK) are written
+/* Feed bytes received from the host, any amount, cut anywhere. Replies (HELLO_REPLY, NAK) are written
  * with board_uart_write before it returns. */
 void hx_core_rx(hx_core *c, const uint8_t *data, size_t n);
 

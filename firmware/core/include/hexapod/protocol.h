@@ -33,11 +33,9 @@ enum {
     HX_DISABLE = 0x4,
     HX_SETPOINT = 0x5,
     HX_CLEAR_FAULT = 0x6,
-    HX_SERVO_CONFIG = 0x7, /* 1.1 */
     HX_HELLO_REPLY = 0x9,
     HX_STATE = 0xA,
     HX_NAK = 0xB,
-    HX_INFO = 0xC, /* 1.1 */
 };
 
 /* Payload sizes, bytes. */
@@ -46,11 +44,9 @@ enum {
     HX_CONFIG_SIZE = 4,
     HX_EMPTY_SIZE = 0,
     HX_SETPOINT_SIZE = 12,
-    HX_SERVO_CONFIG_SIZE = 26,
     HX_HELLO_REPLY_SIZE = 7,
     HX_STATE_SIZE = 20,
     HX_NAK_SIZE = 4,
-    HX_INFO_SIZE = 32,
 };
 
 /* NAK reasons. */
@@ -63,7 +59,6 @@ enum {
     HX_NAK_FAULT_LATCHED = 6,
     HX_NAK_NOT_ENABLED = 7,
     HX_NAK_OUT_OF_RANGE = 8,
-    HX_NAK_DRIVES_ENABLED = 9, /* 1.1: SERVO_CONFIG while enabled */
 };
 
 /* Fault codes. */
