@@ -28,7 +28,8 @@
 #define HEXAPOD_BAUD 115200u
 #endif
 
-static const hx_board_info INFO = {.adc_bits = 12, .name = "qemu"};
+/* The simulated servos are the default ones (1500 us at 0 degrees, 10 us per degree): no trim. */
+static const hx_board_info INFO = {.adc_bits = 12, .pwm_hz = 50};
 static plant robot;
 static uint32_t last_step_us;
 

@@ -19,7 +19,19 @@
 /* Nominal; 67-133 ms with the LSI's spread. Far above a main-loop pass (tens of us) and a tick period. */
 #define IWDG_TIMEOUT_MS 100u
 
-static const hx_board_info INFO = {.adc_bits = 12, .name = "stm32f103"};
+#ifndef HEXAPOD_PWM_HZ
+#define HEXAPOD_PWM_HZ 50
+#endif
+
+/* The servo mapping: frame rate (make -C firmware stm32f103 PWM_HZ=333 for digital servos), and per servo
+ * the pulse at 0 degrees (us) and the gain (0.01 us per degree, negative for a servo mounted the other way).
+ * 0 takes the core's default (1500 us, 10.00 us per degree); trim a servo here when its horn sits off. */
+static const hx_board_info INFO = {
+    .adc_bits = 12,
+    .pwm_hz = HEXAPOD_PWM_HZ,
+    .center_us = {0, 0, 0, 0, 0, 0},
+    .gain = {0, 0, 0, 0, 0, 0},
+};
 
 void platform_init(void) {
     clock_tree clocks = clock_init();
