@@ -37,7 +37,7 @@ __all__ = [
     "State",
 ]
 
-PROTOCOL_VERSION: tuple[int, int] = (1, 0)
+PROTOCOL_VERSION: tuple[int, int] = (1, 1)
 """(major, minor). Peers with different majors refuse to run; minors only add, never change."""
 
 ANGLE_RESOLUTION_DEG = 0.01
@@ -111,6 +111,7 @@ _REASONS: tuple[NakReason, ...] = tuple(NakReason(v) for v in range(256))
 
 _STATUS_ENABLED = 0x01
 _STATUS_WATCHDOG = 0x02
+_STATUS_ADC_STALE = 0x04  # 1.1
 
 
 def _check_size(name: str, payload: bytes, size: int) -> None:
@@ -341,7 +342,9 @@ class State:
     ``mcu_time_us`` is the MCU's free-running microsecond clock at the sampling instant (u32 on the
     wire: it wraps every 2**32 µs ≈ 71.6 min, the host unwraps); ``last_setpoint_seq`` the frame
     sequence number of the newest SETPOINT applied (u16); ``adc`` the six raw readings (counts);
-    ``enabled`` and ``watchdog_tripped`` the status bits; ``fault`` the latched fault.
+    ``enabled`` and ``watchdog_tripped`` the status bits; ``fault`` the latched fault; ``adc_stale`` (1.1) the
+    status bit saying no ADC conversion completed since the previous tick, so ``adc`` repeats the last readings
+    (an MCU of minor 0 never sets it).
     """
 
     TYPE: ClassVar[int] = MessageType.STATE
@@ -354,10 +357,14 @@ class State:
     enabled: bool
     watchdog_tripped: bool
     fault: FaultCode
+    adc_stale: bool = False
 
     def pack(self) -> bytes:
         """Payload bytes (wrapping counters are taken modulo their width). Raises EncodeError."""
-        status = (_STATUS_ENABLED if self.enabled else 0) | (_STATUS_WATCHDOG if self.watchdog_tripped else 0)
+        status = (
+            (_STATUS_ENABLED if self.enabled else 0) | (_STATUS_WATCHDOG if self.watchdog_tripped else 0)
+            | (_STATUS_ADC_STALE if self.adc_stale else 0)
+        )
         adc = tuple(self.adc)
         if len(adc) != 6:
             raise EncodeError("State", "adc", f"needs 6 readings, got {len(adc)}")
@@ -385,6 +392,7 @@ class State:
         return cls(
             f[0], f[1], (f[2], f[3], f[4], f[5], f[6], f[7]),
             bool(status & _STATUS_ENABLED), bool(status & _STATUS_WATCHDOG), _FAULTS[f[9]],
+            bool(status & _STATUS_ADC_STALE),
         )
 
 

@@ -33,7 +33,6 @@ import numpy as np
 import numpy.typing as npt
 
 from protocol import (
-    PROTOCOL_VERSION,
     ClearFault,
     Config,
     Disable,
@@ -52,9 +51,13 @@ from service.calibration import Calibration
 from service.sim.potentiometer import Potentiometers
 from service.sim.servo import ServoBank, ServoParams
 
-__all__ = ["FIRMWARE_VERSION", "MCUCounters", "SimulatedMCU"]
+__all__ = ["DEVICE_PROTOCOL_VERSION", "FIRMWARE_VERSION", "MCUCounters", "SimulatedMCU"]
 
 FIRMWARE_VERSION = (0, 1, 0)
+# The protocol version the simulated MCU reports. 1.1 only added STATE's adc_stale bit, which a device whose ADC
+# converts exactly once per tick never sets: it implements 1.0 and says so (docs/protocol.md section 5; the C
+# firmware in firmware/, which averages several conversions per tick, reports 1.1).
+DEVICE_PROTOCOL_VERSION = (1, 0)
 CHANNELS = 6
 RATE_RANGE_HZ = (1, 1000)
 WATCHDOG_RANGE_MS = (10, 10000)
@@ -267,8 +270,8 @@ class SimulatedMCU:
         if isinstance(message, Hello):
             self._drop_session()
             # Another major gets our version too (the layout is frozen), so its host can say why it refuses.
-            self._handshaken = message.major == PROTOCOL_VERSION[0]
-            major, minor = PROTOCOL_VERSION
+            self._handshaken = message.major == DEVICE_PROTOCOL_VERSION[0]
+            major, minor = DEVICE_PROTOCOL_VERSION
             return [HelloReply(major, minor, FIRMWARE_VERSION, self.calibration.adc_bits, CHANNELS)]
         if not isinstance(message, Config | Enable | Disable | Setpoint | ClearFault):
             # An MCU→host message sent to the MCU: a type this end does not accept.

@@ -71,7 +71,7 @@ def payload_naive(name: str, fields: dict[str, object]) -> bytes:
     if name == "HelloReply":
         return struct.pack("<7B", f["major"], f["minor"], *f["firmware"], f["adc_bits"], f["channels"])  # type: ignore[misc]
     if name == "State":
-        status = (1 if f["enabled"] else 0) | (2 if f["watchdog_tripped"] else 0)
+        status = (1 if f["enabled"] else 0) | (2 if f["watchdog_tripped"] else 0) | (4 if f.get("adc_stale") else 0)
         return struct.pack("<IH6HBB", f["mcu_time_us"], f["last_setpoint_seq"], *f["adc"], status, int(f["fault"]))  # type: ignore[misc, call-overload]
     if name == "Nak":
         return struct.pack("<BHB", f["refused_type"], f["refused_seq"], int(f["reason"]))  # type: ignore[call-overload]

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from protocol import (
     CODECS,
+    PROTOCOL_VERSION,
     ChannelMismatch,
     ConfigRefused,
     Decoder,
@@ -41,7 +42,7 @@ from protocol import (
     cobs_encode,
     codec,
 )
-from service.sim import FIRMWARE_VERSION
+from service.sim.device import DEVICE_PROTOCOL_VERSION, FIRMWARE_VERSION
 from tests.protocol.pair import Pair
 
 WRAP = 1 << 32
@@ -79,10 +80,10 @@ def test_handshake_then_state_flows_on_the_mcu_clock(name: str) -> None:
     s = p.session
     assert s.state is SessionState.IDLE and s.reply is None and s.time_us is None and s.last_seq is None
     hello = s.hello()
-    assert [f.message for f in decode(name, hello)] == [Hello(1, 0)]
+    assert [f.message for f in decode(name, hello)] == [Hello(*PROTOCOL_VERSION)]
     assert s.state is SessionState.AWAITING_REPLY and s.last_seq == 0
     (synced,) = p.exchange(hello)
-    assert synced == Synced(HelloReply(1, 0, FIRMWARE_VERSION, 12, 6))
+    assert synced == Synced(HelloReply(*DEVICE_PROTOCOL_VERSION, FIRMWARE_VERSION, 12, 6))
     assert s.state is SessionState.SYNCED and s.reply == synced.reply
     config = s.configure(250, 40)
     assert decode(name, config)[0].seq == 1 and s.last_seq == 1 and s.rate_hz == 250
@@ -99,11 +100,11 @@ def test_handshake_then_state_flows_on_the_mcu_clock(name: str) -> None:
 
 
 def test_a_reply_of_another_major_fails_the_handshake_naming_both_versions() -> None:
-    p = Pair(version=(2, 0))  # the simulator speaks 1.0: it answers with its version and stays unsynced
+    p = Pair(version=(2, 0))  # the simulator speaks 1.x: it answers with its version and stays unsynced
     (failed,) = p.exchange(p.session.hello())
     assert isinstance(failed, HandshakeFailed) and isinstance(failed.error, VersionMismatch)
-    assert (failed.error.local, failed.error.remote) == ((2, 0), (1, 0))
-    assert "2.0" in str(failed.error) and "1.0" in str(failed.error)
+    assert (failed.error.local, failed.error.remote) == ((2, 0), DEVICE_PROTOCOL_VERSION)
+    assert "2.0" in str(failed.error) and "{}.{}".format(*DEVICE_PROTOCOL_VERSION) in str(failed.error)
     assert p.session.state is SessionState.FAILED and p.session.reply is None
     with pytest.raises(LocalProtocolError):
         p.session.configure(100, 100)
@@ -125,7 +126,7 @@ def test_an_mcu_nak_version_mismatch_to_hello_fails_the_handshake_naming_our_ver
     mcu_encoder = codec("binary")[1]
     (failed,) = s.receive(mcu_encoder.encode(Nak(0x11, 0, NakReason.VERSION_MISMATCH), 0))
     assert hello and isinstance(failed, HandshakeFailed) and isinstance(failed.error, VersionMismatch)
-    assert failed.error.remote is None and "1.0" in str(failed.error)
+    assert failed.error.remote is None and "{}.{}".format(*PROTOCOL_VERSION) in str(failed.error)
     assert s.state is SessionState.FAILED
 
 
