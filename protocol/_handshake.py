@@ -17,8 +17,15 @@ def check_hello_reply(reply: HelloReply, local: tuple[int, int] = PROTOCOL_VERSI
     """Accept the MCU's HELLO reply or refuse to run.
 
     Raises:
-        VersionMismatch: the MCU's protocol major differs from ours; the message names both versions.
+        VersionMismatch: the MCU's protocol major differs from ours; the message names both versions and
+            which side to update (the older one).
     """
     remote = (reply.major, reply.minor)
     if not versions_compatible(local, remote):
-        raise VersionMismatch(local, remote)
+        error = VersionMismatch(local, remote)
+        if remote[0] < local[0]:
+            advice = f"update the MCU's firmware to one of protocol {local[0]}.x (firmware/, docs/firmware.md)"
+        else:
+            advice = f"update hexapod on the host to a release that speaks protocol {remote[0]}.x"
+        error.args = (f"{error}: {advice}",)
+        raise error
