@@ -2,20 +2,28 @@
 
 Every numeric field's description ends with its unit in brackets (``[mm]``, ``[deg]``, ``[s]``, ``[µs]``,
 ``[Hz]``, ``[count]``, ``[fraction]``, ``[index]``, ``[sign]``) so the OpenAPI page at /docs says what a number
-means; a test walks the schema for it. Inputs use finite floats only: NaN or infinity in a pose is refused with
-a 422 that names the field, before any controller code sees it.
+means; a test walks the schema for it.
+
+Inputs are strict: a JSON number where a number goes (not "10", not true), a JSON boolean where a boolean goes
+(not 1, not "yes"), finite, and within a physical bound (`POSITION_MM`, `ANGLE_DEG`, `DURATION_S`): anything else
+is a 422 naming the field and the bound, before any controller code sees it. Outputs round poses and durations
+to 1e-6 of their unit (`Rounded`), so that a planned 1.5 s reads 1.5, not 1.5000000000000004.
 """
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, FiniteFloat
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer
 
 from service.model import Mode
 
 __all__ = [
+    "ANGLE_DEG",
     "ARMS",
+    "DURATION_S",
+    "POSITION_MM",
+    "Angle",
     "CommandError",
     "DriveAngles",
     "ErrorBody",
@@ -34,6 +42,8 @@ __all__ = [
     "HealthOut",
     "InverseRequest",
     "InverseResponse",
+    "LimitError",
+    "LimitErrorBody",
     "LinkOut",
     "LoopOut",
     "Mode",
@@ -43,58 +53,84 @@ __all__ = [
     "PoseIn",
     "PoseOut",
     "PoseReadingOut",
+    "Position",
     "ReadingOut",
     "ReadyOut",
+    "Rounded",
     "StateOut",
+    "ValidationErrorBody",
+    "ValidationErrorItem",
+    "ValidationErrorOut",
 ]
 
 ARMS = 6
 
+# Physical bounds on every number a request carries: far beyond any robot this daemon drives (a bench robot's
+# workspace is ~100 mm and ±40°), and well inside what the planner's arithmetic keeps finite.
+POSITION_MM = 10_000.0
+"""A position component is within ±this [mm]."""
+ANGLE_DEG = 360.0
+"""An angle (roll, pitch, yaw, a drive angle) is within ±this [deg]."""
+DURATION_S = 3600.0
+"""A requested duration is in (0, this] [s]."""
+_ROUND_DIGITS = 6  # outputs to 1e-6 of their unit: mm, deg, s
 
+Rounded = Annotated[float, PlainSerializer(lambda v: round(v, _ROUND_DIGITS), return_type=float)]
+"""A float in a response, rounded to 1e-6 of its unit: rounding noise of the planner's arithmetic left out."""
+
+Position = Annotated[float, Field(ge=-POSITION_MM, le=POSITION_MM, allow_inf_nan=False)]
+"""A position component in a request [mm]: a finite JSON number within ±`POSITION_MM`."""
+Angle = Annotated[float, Field(ge=-ANGLE_DEG, le=ANGLE_DEG, allow_inf_nan=False)]
+"""An angle in a request [deg]: a finite JSON number within ±`ANGLE_DEG`."""
 
 DriveAngles = Annotated[
-    list[FiniteFloat],
+    list[Angle],
     Field(
         min_length=ARMS,
         max_length=ARMS,
-        description="The six drive (crank) angles θi1, arm 0 first; 0 = crank level, positive lifts it [deg]",
+        description="The six drive (crank) angles θi1, arm 0 first; 0 = crank level, positive lifts it; "
+        "each within ±360 [deg]",
     ),
 ]
 
 
 class _Strict(BaseModel):
-    # A misspelt key ("duraton") must be an error, not a silently ignored option.
-    model_config = ConfigDict(extra="forbid")
+    # A misspelt key ("duraton") must be an error, not a silently ignored option; strict: "10" and true are no
+    # numbers, 1 and "yes" no booleans (pydantic's lax mode would take all four).
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class PoseIn(_Strict):
-    """Platform pose in the base frame; orientation R = Rz(yaw)·Ry(pitch)·Rx(roll) about fixed base axes."""
+    """Platform pose in the base frame; orientation R = Rz(yaw)·Ry(pitch)·Rx(roll) about fixed base axes.
 
-    x: FiniteFloat = Field(description="Platform centre x in the base frame [mm]")
-    y: FiniteFloat = Field(description="Platform centre y in the base frame [mm]")
-    z: FiniteFloat = Field(description="Platform centre z above the base plate [mm]")
-    roll: FiniteFloat = Field(description="Rotation about the fixed base X axis, applied first [deg]")
-    pitch: FiniteFloat = Field(description="Rotation about the fixed base Y axis, applied second [deg]")
-    yaw: FiniteFloat = Field(description="Rotation about the fixed base Z axis, applied last [deg]")
+    Positions within ±10 000 mm, angles within ±360°.
+    """
+
+    x: Position = Field(description="Platform centre x in the base frame [mm]")
+    y: Position = Field(description="Platform centre y in the base frame [mm]")
+    z: Position = Field(description="Platform centre z above the base plate [mm]")
+    roll: Angle = Field(description="Rotation about the fixed base X axis, applied first [deg]")
+    pitch: Angle = Field(description="Rotation about the fixed base Y axis, applied second [deg]")
+    yaw: Angle = Field(description="Rotation about the fixed base Z axis, applied last [deg]")
 
 
 class PoseOut(BaseModel):
     """Platform pose in the base frame; orientation R = Rz(yaw)·Ry(pitch)·Rx(roll) about fixed base axes."""
 
-    x: float = Field(description="Platform centre x in the base frame [mm]")
-    y: float = Field(description="Platform centre y in the base frame [mm]")
-    z: float = Field(description="Platform centre z above the base plate [mm]")
-    roll: float = Field(description="Rotation about the fixed base X axis, applied first [deg]")
-    pitch: float = Field(description="Rotation about the fixed base Y axis, applied second [deg]")
-    yaw: float = Field(description="Rotation about the fixed base Z axis, applied last [deg]")
+    x: Rounded = Field(description="Platform centre x in the base frame [mm]")
+    y: Rounded = Field(description="Platform centre y in the base frame [mm]")
+    z: Rounded = Field(description="Platform centre z above the base plate [mm]")
+    roll: Rounded = Field(description="Rotation about the fixed base X axis, applied first [deg]")
+    pitch: Rounded = Field(description="Rotation about the fixed base Y axis, applied second [deg]")
+    yaw: Rounded = Field(description="Rotation about the fixed base Z axis, applied last [deg]")
 
 
 class GoalRequest(_Strict):
     pose: PoseIn = Field(description="Goal pose; with relative=true, the offset to add to the current goal")
-    duration: FiniteFloat | None = Field(
+    duration: Annotated[float, Field(gt=0.0, le=DURATION_S, allow_inf_nan=False)] | None = Field(
         default=None,
-        gt=0,
-        description="Stretch the motion to take this long; omitted = as fast as the limits allow [s]",
+        description="Stretch the motion to take this long, in (0, 3600]; omitted or null = as fast as the "
+        "limits allow [s]",
     )
     relative: bool = Field(
         default=False,
@@ -104,7 +140,7 @@ class GoalRequest(_Strict):
 
 class GoalAcceptedOut(BaseModel):
     id: str = Field(description="Goal id, also reported in the state's `goal` and in goal events")
-    duration: float = Field(description="Planned duration of the motion [s]")
+    duration: Rounded = Field(description="Planned duration of the motion [s]")
 
 
 class ModeOut(BaseModel):
@@ -112,14 +148,59 @@ class ModeOut(BaseModel):
 
 
 class ErrorBody(BaseModel):
+    """The one error shape's ``detail``: a code, a message and, for some causes, more fields (docs/api.md)."""
+
+    # Causes add their own fields (invalid_goal its `field`, unreachable its `arms`): the schema lets them through.
+    model_config = ConfigDict(extra="allow")
+
     error: str = Field(
-        description="Machine-readable cause, e.g. not_enabled, fault_latched, not_connected, superseded"
+        description="Machine-readable cause, e.g. not_enabled, fault_latched, not_connected, superseded, "
+        "not_found, method_not_allowed, unauthorized, forbidden, core_unavailable"
     )
     message: str = Field(description="Human-readable explanation")
 
 
 class CommandError(BaseModel):
+    """Every refusal: ``{"detail": {"error": <code>, "message": ..., ...}}``."""
+
     detail: ErrorBody
+
+
+class ValidationErrorItem(BaseModel):
+    loc: list[str | int] = Field(
+        description="Where in the request, e.g. body, pose, x: field names, and positions in arrays [index]"
+    )
+    msg: str = Field(description="What is wrong, with the bound when one is passed")
+    type: str = Field(description="Machine-readable kind of error (pydantic's), e.g. less_than_equal, float_type")
+    ctx: dict[str, Any] | None = Field(default=None, description="The bound or pattern the value failed")
+
+
+class ValidationErrorBody(BaseModel):
+    error: Literal["invalid_request"]
+    message: str = Field(description="Every offending field and why, e.g. 'pose.x: Input should be less than or "
+                         "equal to 10000'")
+    errors: list[ValidationErrorItem] = Field(description="One entry per offending field")
+
+
+class ValidationErrorOut(BaseModel):
+    """A body that does not fit the endpoint's schema (mistyped, out of bounds, missing or unknown field)."""
+
+    detail: ValidationErrorBody
+
+
+class LimitErrorBody(BaseModel):
+    error: Literal["too_large", "too_deep", "too_many_items"] = Field(
+        description="Body larger than the limit (413), JSON nested deeper than allowed or an array or object "
+        "with more items than allowed (422)"
+    )
+    message: str = Field(description="Which limit, and its value")
+    limit: int = Field(description="The limit the request passed [count]")
+
+
+class LimitError(BaseModel):
+    """A request refused by the size limits before its body is parsed."""
+
+    detail: LimitErrorBody
 
 
 class GoalRefusedBody(BaseModel):
@@ -189,7 +270,7 @@ class LoopOut(BaseModel):
 class GoalOut(BaseModel):
     id: str = Field(description="Goal id as returned by POST /v1/goal")
     pose: PoseOut
-    duration: float = Field(description="Planned duration [s]")
+    duration: Rounded = Field(description="Planned duration [s]")
     progress: float = Field(description="Elapsed share of the duration, 0..1 [fraction]")
 
 
@@ -221,6 +302,11 @@ class StateOut(BaseModel):
     goal: GoalOut | None = Field(description="The goal in progress, or null")
     fk: FKOut | None = Field(description="How the latest forward kinematics converged, or null")
     fault: FaultOut | None = Field(description="The latched fault, or null")
+    warnings: list[str] = Field(
+        default_factory=list,
+        description="What the daemon warns about at every start, such as serving beyond loopback without a "
+        "token (http.allow_unauthenticated) or a token given on the command line; empty when all is well",
+    )
 
 
 class PoseReadingOut(BaseModel):

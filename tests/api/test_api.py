@@ -171,13 +171,15 @@ async def test_goal_too_fast_names_the_limit(daemon: Daemon) -> None:
     assert detail["minimum_duration"] is None or detail["minimum_duration"] > 0.001
 
 
-async def test_a_goal_with_a_duration_of_years_is_accepted_without_exhausting_the_daemon(daemon: Daemon) -> None:
-    # 10⁹ s: sampling every check step would be 2·10¹¹ IK samples (terabytes); the check takes a bounded number.
+async def test_a_goal_of_the_longest_duration_is_accepted_without_exhausting_the_daemon(daemon: Daemon) -> None:
+    # 3600 s: sampling every check step would be 720 000 IK samples; the check takes a bounded number.
     await enable(daemon.client)
     start = await home(daemon.client)
     r = await daemon.client.post("/v1/goal", json={"pose": {**start, "x": start["x"] + 5.0}, "duration": 1e9})
+    assert r.status_code == 422 and "3600" in r.json()["detail"]["message"], r.text
+    r = await daemon.client.post("/v1/goal", json={"pose": {**start, "x": start["x"] + 5.0}, "duration": 3600})
     assert r.status_code == 202, r.text
-    assert r.json()["duration"] == pytest.approx(1e9)
+    assert r.json()["duration"] == 3600.0
     assert (await daemon.client.get("/v1/state")).json()["mode"] == "moving"
     # And the robot can be given another goal at once: the long one is replaced like any other.
     r = await daemon.client.post("/v1/goal", json={"pose": {**start, "x": start["x"] + 2.0}})

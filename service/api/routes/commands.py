@@ -7,27 +7,25 @@ from typing import Any
 from fastapi import APIRouter, Depends, status
 
 from service.api.deps import ApiDep, require_token
+from service.api.routes._responses import answers
 from service.api.schemas import (
     CommandError,
     GoalAcceptedOut,
     GoalRefused,
     GoalRequest,
     GoalTooFastError,
+    LimitError,
     ModeOut,
+    ValidationErrorOut,
 )
 
 __all__ = ["router"]
 
-_REFUSED: dict[int | str, dict[str, Any]] = {
-    401: {"model": CommandError, "description": "A token is configured and the request does not carry it"},
-    409: {
-        "model": CommandError,
-        "description": "Not allowed in the current mode (not_enabled, fault_latched, not_connected), or "
-        "overtaken by a later command before the MCU confirmed it (superseded)",
-    },
-}
-
-router = APIRouter(tags=["commands"], dependencies=[Depends(require_token)], responses=_REFUSED)
+router = APIRouter(
+    tags=["commands"],
+    dependencies=[Depends(require_token)],
+    responses=answers(400, 409, 413, 415, 422, 503),
+)
 
 
 async def _mode(api: ApiDep) -> dict[str, Any]:
@@ -41,9 +39,11 @@ async def _mode(api: ApiDep) -> dict[str, Any]:
     summary="Move to a pose; the whole path is checked before anything moves",
     responses={
         422: {
-            "model": GoalRefused | GoalTooFastError,
-            "description": "Path refused (unreachable, drive_limit, singular), too fast for the limits, "
-            "or an invalid body (NaN, infinity, missing or mistyped field — named in `loc`)",
+            "model": GoalRefused | GoalTooFastError | ValidationErrorOut | LimitError | CommandError,
+            "description": "Path refused (unreachable, drive_limit, singular), too fast for the limits "
+            "(too_fast), a goal the planner cannot take (invalid_goal, naming its `field`), or a body that does "
+            "not fit the schema (invalid_request: mistyped, out of bounds, missing or unknown fields, each "
+            "named in `errors`) or nests too deep or holds too many items (too_deep, too_many_items)",
         }
     },
 )

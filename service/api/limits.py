@@ -1,0 +1,225 @@
+"""Limits a request meets before any of its JSON is parsed, and the bound on concurrent solves.
+
+A 10 MB JSON array froze the whole HTTP process for seconds while the JSON decoder and pydantic walked it; a JSON
+nested 30 000 deep ends in a RecursionError inside the decoder. So `BodyLimits`, an ASGI middleware in front of
+every route, refuses a body larger than ``max_body_bytes`` (413, on its Content-Length before keeping any of it,
+or as soon as the streamed body passes the limit; what follows is read and dropped, within bounds, so that the
+client sees the answer), and a JSON body nested deeper than `MAX_DEPTH` or with an
+array or object of more than `MAX_ITEMS` items (422): a scan of the raw bytes, linear in their length, that no
+parser has seen yet. Whatever passes is small enough that parsing and validating it takes well under a millisecond.
+
+`SolveSlots` bounds how many kinematics solves the app has in flight at once: each is work in the daemon, and a
+flood of them must not queue ahead of other clients' requests there.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import re
+from collections.abc import AsyncIterator
+
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from service.api.errors import error_response, http_error
+
+__all__ = [
+    "DEFAULT_MAX_BODY_BYTES",
+    "MAX_DEPTH",
+    "MAX_ITEMS",
+    "BodyLimits",
+    "SolveSlots",
+    "json_structure",
+]
+
+DEFAULT_MAX_BODY_BYTES = 64 * 1024
+"""The default body limit (`http.max_body_bytes`): every valid body is under 1 KiB."""
+MAX_DEPTH = 16
+"""The deepest a JSON body may nest (arrays and objects); every valid body nests 2 deep."""
+MAX_ITEMS = 64
+"""The most items in one JSON array or object; every valid body has at most 6 in any."""
+
+# A refused body is still read, and dropped, up to this much and this long: a client that writes its whole request
+# before it reads the answer (most do) would otherwise see the connection reset instead of the 413. Past either
+# bound the server closes the connection on the rest.
+_DRAIN_MAX_BYTES = 32 * 1024 * 1024
+_DRAIN_S = 2.0
+# Methods whose body a route parses as JSON; a GET's body is only counted against the size limit.
+_PARSED = frozenset({"POST", "PUT", "PATCH"})
+# A JSON string, escapes included: its brackets and commas are text, not structure. Unambiguous, so linear.
+_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_STRUCTURE = b"[]{},"
+_NOT_STRUCTURE = bytes(b for b in range(256) if b not in _STRUCTURE)
+
+
+def json_structure(body: bytes) -> tuple[int, int]:
+    """How deep ``body`` nests and the most items any one of its arrays or objects holds, without parsing it.
+
+    Malformed JSON gets an answer too (the parser refuses it later): unbalanced brackets count as far as they go.
+
+    Args:
+        body: the raw request body.
+
+    Returns:
+        (depth, items): 0 and 0 for a scalar; ``[1, [2, 3]]`` is (2, 2).
+    """
+    structure = _STRING.sub(b'""', body).translate(None, _NOT_STRUCTURE)
+    depth = deepest = most = 0
+    counts: list[int] = []
+    for byte in structure:
+        if byte in b"[{":
+            depth += 1
+            deepest = max(deepest, depth)
+            counts.append(1)
+        elif byte in b"]}":
+            if counts:
+                most = max(most, counts.pop())
+            depth = max(depth - 1, 0)
+        elif counts:  # a comma: one more item in the innermost open container
+            counts[-1] += 1
+    return deepest, max([most, *counts])
+
+
+class BodyLimits:
+    """ASGI middleware: the body size, nesting and item limits, checked before the app sees the request.
+
+    Args:
+        app: the app behind it.
+        max_body_bytes: the largest body accepted; larger ones are answered 413 ``too_large``.
+        max_depth: the deepest nesting of a JSON body to a parsing method (POST, PUT, PATCH); deeper is 422
+            ``too_deep``.
+        max_items: the most items in one array or object of such a body; more is 422 ``too_many_items``.
+    """
+
+    def __init__(
+        self, app: ASGIApp, *, max_body_bytes: int = DEFAULT_MAX_BODY_BYTES, max_depth: int = MAX_DEPTH,
+        max_items: int = MAX_ITEMS,
+    ) -> None:
+        if max_body_bytes < 1:
+            raise ValueError(f"max_body_bytes must be at least 1, got {max_body_bytes}")
+        self.app = app
+        self.max_body_bytes = max_body_bytes
+        self.max_depth = max_depth
+        self.max_items = max_items
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = _content_length(scope)
+        if declared is not None and declared > self.max_body_bytes:
+            # Refused on what the client says it will send: none of it is kept.
+            await self._too_large(scope, receive, send, drain=declared <= _DRAIN_MAX_BYTES)
+            return
+        chunks: list[bytes] = []
+        size = 0
+        while True:
+            message = await receive()
+            if message["type"] != "http.request":  # the client went away: nothing to answer
+                return
+            chunk = message.get("body", b"")
+            size += len(chunk)
+            if size > self.max_body_bytes:
+                await self._too_large(scope, receive, send, drain=message.get("more_body", False))
+                return
+            chunks.append(chunk)
+            if not message.get("more_body", False):
+                break
+        body = b"".join(chunks)
+        if body and scope.get("method") in _PARSED:
+            depth, items = json_structure(body)
+            if depth > self.max_depth:
+                await error_response(
+                    422, "too_deep", f"the JSON body nests {depth} deep; at most {self.max_depth} allowed",
+                    limit=self.max_depth,
+                )(scope, receive, send)
+                return
+            if items > self.max_items:
+                await error_response(
+                    422, "too_many_items",
+                    f"an array or object of the JSON body has {items} items; at most {self.max_items} allowed",
+                    limit=self.max_items,
+                )(scope, receive, send)
+                return
+        await self.app(scope, _replay(body, receive), send)
+
+    async def _too_large(self, scope: Scope, receive: Receive, send: Send, *, drain: bool) -> None:
+        if drain:
+            await _drain(receive)
+        # Connection: close: whatever of the body is left unread is not taken for the next request.
+        await error_response(
+            413, "too_large", f"the request body is larger than {self.max_body_bytes} bytes",
+            headers={"Connection": "close"}, limit=self.max_body_bytes,
+        )(scope, receive, send)
+
+
+async def _drain(receive: Receive) -> None:
+    """Read and drop the rest of the request body, within `_DRAIN_MAX_BYTES` and `_DRAIN_S`."""
+    drained = 0
+    try:
+        async with asyncio.timeout(_DRAIN_S):
+            while drained <= _DRAIN_MAX_BYTES:
+                message = await receive()
+                if message["type"] != "http.request" or not message.get("more_body", False):
+                    return
+                drained += len(message.get("body", b""))
+    except TimeoutError:
+        return
+
+
+def _content_length(scope: Scope) -> int | None:
+    for name, value in scope.get("headers", ()):
+        if name == b"content-length":
+            try:
+                return int(value)
+            except ValueError:
+                return None  # the server refuses a malformed one itself
+    return None
+
+
+def _replay(body: bytes, receive: Receive) -> Receive:
+    """A receive that gives the app the body read already, then whatever the client sends next (a disconnect)."""
+    sent = False
+
+    async def replay() -> Message:
+        nonlocal sent
+        if not sent:
+            sent = True
+            return {"type": "http.request", "body": body, "more_body": False}
+        return await receive()
+
+    return replay
+
+
+class SolveSlots:
+    """At most ``slots`` solves at once; a request that finds none free within ``wait_s`` is answered 503.
+
+    Args:
+        slots: how many solves may be in flight together.
+        wait_s: how long a request waits for one before it is refused ``busy``.
+    """
+
+    def __init__(self, slots: int = 4, wait_s: float = 1.0) -> None:
+        self.slots = slots
+        self.wait_s = wait_s
+        self._semaphore = asyncio.Semaphore(slots)
+
+    @contextlib.asynccontextmanager
+    async def held(self) -> AsyncIterator[None]:
+        """Hold a slot for the block.
+
+        Raises:
+            HTTPException: 503 ``busy`` (with Retry-After) when no slot came free in time.
+        """
+        try:
+            async with asyncio.timeout(self.wait_s):
+                await self._semaphore.acquire()
+        except TimeoutError:
+            raise http_error(
+                503, "busy", f"{self.slots} kinematics solves are in flight already; try again shortly",
+                headers={"Retry-After": "1"},
+            ) from None
+        try:
+            yield
+        finally:
+            self._semaphore.release()
