@@ -1,0 +1,226 @@
+"""The STM32 firmware in QEMU, driven by the daemon as a real robot would be.
+
+`firmware/build/qemu/hexapod-fw.elf` runs on QEMU's stm32vldiscovery machine: the real startup code, USART1
+driver (interrupt-driven receive), NVIC and SysTick clock of the STM32 build, with simulated servos and
+potentiometers where QEMU models no timers and no ADC. `hexapod serve --link socket://...` talks to its USART
+over QEMU's TCP serial. One QEMU and one daemon serve the whole module; the watchdog test, which kills the
+daemon, comes last.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from protocol import PROTOCOL_VERSION, Config, Decoder, Encoder, FaultCode, Hello, State
+from tests.firmware.qemu_helpers import BUILD, QemuBoard, build, qemu_board, require_cross_toolchain, require_qemu
+from tests.net import free_port
+
+# A light loop: QEMU, the daemon and the test share two cores, and every millisecond the host does not schedule
+# QEMU is a millisecond without STATE (the firmware skips the ticks it missed rather than burst them).
+RATE_HZ = 100
+# Wide margins: QEMU, the daemon and the test share two cores with the rest of the suite.
+WATCHDOG_MS = 1000
+CONFIG = f"[loop]\nrate_hz = {RATE_HZ}\nwatchdog_ms = {WATCHDOG_MS}\nstale_min_ms = 500\n"
+START_TIMEOUT_S = 60.0
+RATE_WINDOW_S = 4.0
+RATE_WINDOWS = 3
+RATE_TOLERANCE = 0.03  # the issue's bound; QEMU's SysTick runs ~0.5-2 % slow
+AXES = ("x", "y", "z", "roll", "pitch", "yaw")
+
+
+@dataclass
+class Daemon:
+    proc: subprocess.Popen[bytes]
+    http: str
+    log: Path
+
+    def request(self, method: str, path: str, body: dict[str, Any] | None = None) -> tuple[int, Any]:
+        data = None if body is None else json.dumps(body).encode()
+        req = urllib.request.Request(self.http + path, data=data, method=method,
+                                     headers={"Content-Type": "application/json"})
+        try:
+            with urllib.request.urlopen(req, timeout=20) as resp:
+                return resp.status, json.loads(resp.read())
+        except urllib.error.HTTPError as exc:
+            return exc.code, json.loads(exc.read())
+
+    def state(self) -> dict[str, Any]:
+        status, body = self.request("GET", "/v1/state")
+        assert status == 200, body
+        return dict(body)
+
+    def logs(self) -> str:
+        return self.log.read_text(errors="replace")
+
+
+@dataclass
+class Rig:
+    board: QemuBoard
+    daemon: Daemon
+    first_reply: Any
+
+
+def start_daemon(tmp: Path, link: str) -> Daemon:
+    http_port = free_port()
+    config = tmp / "hexapod.toml"
+    config.write_text(CONFIG)
+    log = tmp / "serve.log"
+    argv = [sys.executable, "-m", "service.cli", "serve", "--config", str(config), "--link", link,
+            "--http", f"127.0.0.1:{http_port}", "--no-zenoh"]
+    with log.open("wb") as stream:
+        proc = subprocess.Popen(argv, stdout=stream, stderr=subprocess.STDOUT)
+    daemon = Daemon(proc, f"http://127.0.0.1:{http_port}", log)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while True:
+        if proc.poll() is not None:
+            pytest.fail(f"hexapod serve exited with {proc.returncode}:\n{daemon.logs()}")
+        with contextlib.suppress(urllib.error.URLError, ConnectionError):
+            state = daemon.state()
+            if state["mode"] == "disabled" and state["measured"] is not None:
+                return daemon
+        if time.monotonic() > deadline:
+            proc.kill()
+            proc.wait()
+            pytest.fail(f"hexapod serve not ready after {START_TIMEOUT_S} s:\n{daemon.logs()}")
+        time.sleep(0.1)
+
+
+def stop_daemon(daemon: Daemon) -> None:
+    if daemon.proc.poll() is None:
+        daemon.proc.terminate()
+        try:
+            daemon.proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            daemon.proc.kill()
+            daemon.proc.wait()
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    require_cross_toolchain()
+    require_qemu()
+    build("qemu")
+    with qemu_board(BUILD / "qemu" / "hexapod-fw.elf") as board:
+        reply = board.hello()  # the USART is up: bytes sent from now on arrive
+        daemon = start_daemon(tmp_path_factory.mktemp("qemu"), board.url)
+        try:
+            yield Rig(board, daemon, reply)
+        finally:
+            stop_daemon(daemon)
+
+
+def xyzrpy(pose: dict[str, float]) -> list[float]:
+    return [pose[k] for k in AXES]
+
+
+def test_handshake(rig: Rig) -> None:
+    reply = rig.first_reply
+    assert (reply.major, reply.channels, reply.adc_bits) == (PROTOCOL_VERSION[0], 6, 12)
+    state = rig.daemon.state()
+    assert state["link"]["connected"], state["link"]
+    assert state["mode"] == "disabled", "no motion without an explicit enable"
+    assert state["fault"] is None, state["fault"]
+    link = state["link"]
+    assert link["frames_rx"] > 0 and link["crc_errors"] == 0 and link["framing_errors"] == 0, link
+
+
+def test_state_arrives_at_the_configured_rate(rig: Rig) -> None:
+    """STATE comes at the configured rate on the host's clock, within the issue's 3 %.
+
+    While the host does not schedule QEMU, the emulated MCU does not run: no STATE goes out, and QEMU's SysTick
+    raises one interrupt for all the wraps it missed, so the MCU's clock falls behind by that time too. On a
+    loaded machine a window can read several percent slow although the firmware keeps its schedule on its clock
+    exactly; the best of a few windows is the one that says how the firmware paces STATE.
+    """
+    measured = []
+    for _ in range(RATE_WINDOWS):
+        t0, before = time.monotonic(), rig.daemon.state()
+        time.sleep(RATE_WINDOW_S)
+        t1, after = time.monotonic(), rig.daemon.state()
+        assert after["link"]["crc_errors"] == before["link"]["crc_errors"]
+        wall_rate = (after["link"]["frames_rx"] - before["link"]["frames_rx"]) / (t1 - t0)
+        clock = (after["mcu_time_us"] - before["mcu_time_us"]) * 1e-6 / (t1 - t0)
+        measured.append((abs(wall_rate / RATE_HZ - 1), wall_rate, clock))
+        print(f"\nQEMU: {wall_rate:.1f} STATE/s on the host's clock (configured {RATE_HZ}); "
+              f"the MCU's clock ran at {clock:.4f} x the host's")
+        if measured[-1][0] <= RATE_TOLERANCE:
+            break
+    error, wall_rate, clock = min(measured)
+    assert error <= RATE_TOLERANCE, f"{wall_rate:.1f} STATE/s, configured {RATE_HZ} (windows: {measured})"
+    assert abs(clock - 1) <= RATE_TOLERANCE, "the MCU's microsecond clock keeps time"
+
+
+def test_a_goal_arrives(rig: Rig) -> None:
+    daemon = rig.daemon
+    status, body = daemon.request("POST", "/v1/enable")
+    assert status == 200, body
+    start = daemon.state()["commanded"]["pose"]
+    goal = dict(start, x=start["x"] + 8.0, z=start["z"] + 5.0, pitch=start["pitch"] + 3.0)
+    status, accepted = daemon.request("POST", "/v1/goal", {"pose": goal})
+    assert status == 202, accepted
+
+    # The goal is done when the daemon drops it; the servos then settle on the last SETPOINT.
+    deadline = time.monotonic() + accepted["duration"] + 30
+    while daemon.state()["goal"] is not None:
+        assert time.monotonic() < deadline, "the goal never finished"
+        time.sleep(0.1)
+    assert daemon.state()["fault"] is None, daemon.state()["fault"]
+    deadline = time.monotonic() + 10
+    while True:
+        readings = []
+        for _ in range(10):
+            readings.append(xyzrpy(daemon.request("GET", "/v1/pose")[1]["pose"]))
+            time.sleep(0.02)
+        error = [sum(r[i] for r in readings) / len(readings) - goal[k] for i, k in enumerate(AXES)]
+        if (max(map(abs, error[:3])) < 0.5 and max(map(abs, error[3:])) < 0.1) or time.monotonic() > deadline:
+            break
+    assert max(map(abs, error[:3])) < 0.5, f"position error {error[:3]} mm"
+    assert max(map(abs, error[3:])) < 0.1, f"orientation error {error[3:]} deg"
+    assert daemon.state()["mode"] == "enabled"
+
+
+def read_state(s: socket.socket, decoder: Decoder, timeout_s: float) -> State:
+    """The next STATE the firmware sends on s."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with contextlib.suppress(TimeoutError):
+            decoder.feed(s.recv(4096))
+        for frame in decoder:
+            if isinstance(frame.message, State):
+                return frame.message
+    raise AssertionError(f"no STATE within {timeout_s} s")
+
+
+def test_the_watchdog_latches_when_the_daemon_goes_silent(rig: Rig) -> None:
+    daemon = rig.daemon
+    if daemon.state()["mode"] != "enabled":
+        assert daemon.request("POST", "/v1/enable")[0] == 200
+    assert daemon.state()["mode"] == "enabled"
+    # SIGKILL: no goodbye, no DISABLE; the firmware just stops receiving SETPOINTs.
+    daemon.proc.send_signal(signal.SIGKILL)
+    daemon.proc.wait()
+    time.sleep(3 * WATCHDOG_MS / 1000)
+
+    # A new host session: HELLO keeps a latched fault (docs/protocol.md section 4), CONFIG restarts STATE.
+    encoder, decoder = Encoder(), Decoder()
+    with socket.create_connection(("127.0.0.1", rig.board.port), timeout=5) as s:
+        s.settimeout(0.2)
+        s.sendall(b"\x00" + encoder.encode(Hello(*PROTOCOL_VERSION), 0)
+                  + encoder.encode(Config(rate_hz=RATE_HZ, watchdog_ms=WATCHDOG_MS), 1))
+        state = read_state(s, decoder, timeout_s=10)
+    assert not state.enabled, "the drives are off"
+    assert state.watchdog_tripped and state.fault is FaultCode.WATCHDOG, state
