@@ -22,6 +22,7 @@ from service.trajectory.errors import GoalTooFast, InvalidGoal, PathRefused
 
 __all__ = ["plain", "refusal"]
 
+_DURATION_DIGITS = 6
 # Most specific first: a subclass of NotEnabled must not be reported as its parent's code by accident.
 _CONTROLLER_CODES: tuple[tuple[type[ControllerError], str], ...] = (
     (NotConnected, "not_connected"),
@@ -72,7 +73,9 @@ def refusal(exc: BaseException) -> Refusal | None:
     if isinstance(exc, PathRefused):
         return Refusal(422, _detail(**{**exc.detail(), "message": str(exc)}))
     if isinstance(exc, GoalTooFast):
-        return Refusal(422, _detail("too_fast", limit=exc.limit, minimum_duration=exc.minimum, message=str(exc)))
+        # Rounded as every duration the API gives (1e-6 s): the planner's 0.30000000000000004 s is 0.3 s.
+        minimum = None if exc.minimum is None else round(exc.minimum, _DURATION_DIGITS)
+        return Refusal(422, _detail("too_fast", limit=exc.limit, minimum_duration=minimum, message=str(exc)))
     if isinstance(exc, InvalidGoal):
         return Refusal(422, _detail("invalid_goal", field=exc.field, message=str(exc)))
     if isinstance(exc, UnreachablePose):
