@@ -9,6 +9,7 @@ into RAM and flash.
 from __future__ import annotations
 
 import struct
+import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -70,11 +71,20 @@ def built() -> str:
     return build("stm32f103")
 
 
+def arm_size(elf: Path) -> tuple[int, int, int]:
+    """text, data, bss as arm-none-eabi-size reports them (what the build prints after each link)."""
+    out = subprocess.run(["arm-none-eabi-size", str(elf)], capture_output=True, text=True, check=True).stdout
+    text, data, bss = (int(v) for v in out.splitlines()[1].split()[:3])
+    return text, data, bss
+
+
 def test_the_image_fits_the_c8(built: str) -> None:
-    u = usage(BUILD / "stm32f103" / "hexapod-fw.elf")
+    elf = BUILD / "stm32f103" / "hexapod-fw.elf"
+    u = usage(elf)
     print(f"\nstm32f103: flash {u.flash} B of {FLASH_BYTES} ({100 * u.flash / FLASH_BYTES:.1f} %), "
           f"RAM {u.ram} B of {RAM_BYTES} ({100 * u.ram / RAM_BYTES:.1f} %) with a {u.stack} B stack")
-    assert "text" in built and "hexapod-fw.elf" in built, "the build prints the size (arm-none-eabi-size)"
+    text, data, bss = arm_size(elf)
+    assert (text + data, data + bss) == (u.flash, u.ram), "the sections add up to what arm-none-eabi-size says"
     assert u.flash <= FLASH_BYTES, u.sections
     assert u.ram <= RAM_BYTES, u.sections
     assert u.stack >= STACK_MIN, "the linker script reserves a stack"
