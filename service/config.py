@@ -68,6 +68,13 @@ class LoopSection(_Section):
     servo_time_constant_ms: float = Field(
         20.0, gt=0, le=1000, description="the servos' first-order position response, ms: the tracking error is "
         "measured against the lag it implies (20 ms: the simulated servo)")
+    state_rate_hz: float = Field(
+        100.0, ge=0, le=1000, description="rate of the measured state, Hz: forward kinematics, the snapshot that "
+        "/v1/state reads and the Zenoh state sample are made on every n-th tick, at most this often, and at every "
+        "mode change; 0 = every tick. The safety checks run every tick whatever this is")
+    event_loop: Literal["uvloop", "asyncio"] = Field(
+        "uvloop", description="event loop of the control core's thread: uvloop (libuv, in C; the default: its turn "
+        "costs a fraction of asyncio's) or asyncio's own (docs/performance.md)")
     stale_periods: float = Field(3, gt=0, description="no STATE for this many periods: fault (stale MCU)")
     stale_min_ms: float = Field(50.0, gt=0, description="but never less than this, ms (host scheduling noise)")
     realtime_priority: int = Field(

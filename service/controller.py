@@ -145,7 +145,8 @@ class Controller:
             self._task = loop.create_task(self._supervisor.run(), name=f"hexapod-{self.robot}-link")
 
         if own_thread:
-            self._runner.start_thread(main, fifo_priority=fifo_priority, cpu=cpu)
+            self._runner.start_thread(main, fifo_priority=fifo_priority, cpu=cpu,
+                                      event_loop=self.settings.event_loop)
         else:
             self._runner.start_here(main)
 

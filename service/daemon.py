@@ -150,6 +150,8 @@ def settings_from_config(cfg: DaemonConfig) -> ControllerSettings:
         tracking_error=math.radians(cfg.loop.tracking_error_deg),
         tracking_error_time=cfg.loop.tracking_error_time_s,
         servo_time_constant=cfg.loop.servo_time_constant_ms / 1000.0,
+        state_rate_hz=cfg.loop.state_rate_hz,
+        event_loop=cfg.loop.event_loop,
         stale_periods=cfg.loop.stale_periods,
         stale_min=cfg.loop.stale_min_ms / 1000.0,
         handshake_timeout=cfg.link.handshake_timeout_s,

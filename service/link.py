@@ -3,13 +3,14 @@
 What the bytes mean is `protocol.HostSession`'s business (sans-IO): the link knows nothing of frames.
 
 URLs, as python-can chooses a backend from a string:
-  - ``socket://HOST:PORT`` — TCP, through pyserial's URL handler (e.g. to ``hexapod sim --listen``);
+  - ``socket://HOST:PORT`` — TCP, on the event loop's own TCP transport (e.g. to ``hexapod sim --listen``);
   - a device path such as ``/dev/ttyACM0`` (or a pty path) — a real serial port at the configured baud rate;
   - ``sim://`` is resolved by the daemon to the pty of its in-process simulator before it gets here.
 
-pyserial-asyncio-fast rather than pyserial-asyncio: it is maintained, writes straight to the fd when its buffer is
-empty (no extra loop iteration between SETPOINT and the wire), and runs ``socket://`` on asyncio's own TCP transport
-instead of polling a socket-backed Serial object.
+pyserial-asyncio-fast rather than pyserial-asyncio for devices: it is maintained and writes straight to the fd when
+its buffer is empty (no extra loop iteration between SETPOINT and the wire). ``socket://`` is opened here with
+`loop.create_connection`, not through it: its way of dressing the TCP transport up as a serial one (setting
+attributes on it) fails on uvloop's transport, and the link needs nothing of pyserial for TCP.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import fcntl
 import logging
 import termios
 import time
+import urllib.parse
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -41,6 +43,14 @@ class LinkCounters:
     bytes_tx: int = 0
     bytes_rx: int = 0
     writes: int = 0
+
+
+def _tcp_address(url: str) -> tuple[str, int]:
+    """HOST and PORT of ``socket://HOST:PORT``; ValueError naming what is missing."""
+    parsed = urllib.parse.urlsplit(url)
+    if not parsed.hostname or parsed.port is None:  # .port raises ValueError itself for a bad number
+        raise ValueError("expected socket://HOST:PORT")
+    return parsed.hostname, parsed.port
 
 
 class _Protocol(asyncio.Protocol):
@@ -82,18 +92,20 @@ class Link:
     async def open(self) -> None:
         """Open the URL. Raises `LinkError` naming the URL and the cause."""
         loop = asyncio.get_running_loop()
-        kwargs: dict[str, Any] = {}
-        if not self.url.startswith("socket://"):
-            kwargs["baudrate"] = self.baud
+        transport: asyncio.BaseTransport
         try:
-            transport, _ = await serial_asyncio_fast.create_serial_connection(
-                loop, lambda: _Protocol(self), self.url, **kwargs
-            )
+            if self.url.startswith("socket://"):
+                host, port = _tcp_address(self.url)
+                transport, _ = await loop.create_connection(lambda: _Protocol(self), host, port)
+            else:
+                transport, _ = await serial_asyncio_fast.create_serial_connection(
+                    loop, lambda: _Protocol(self), self.url, baudrate=self.baud
+                )
         except (serial.SerialException, OSError, ValueError) as exc:
             raise LinkError(f"cannot open {self.url}: {exc}") from exc
         self._transport = transport
         self._gone = loop.create_future()
-        # socket:// runs on asyncio's TCP transport, a device on serial_asyncio_fast's: either has one fd.
+        # socket:// runs on the loop's TCP transport, a device on serial_asyncio_fast's: either has one fd.
         holder: Any = transport.get_extra_info("socket") or getattr(transport, "serial", None)
         try:
             self._fd = int(holder.fileno()) if holder is not None else -1

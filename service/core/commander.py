@@ -106,6 +106,7 @@ class Commander:
         self._trajectory: Trajectory | None = None
         self._t0 = 0.0
         self._scheduled: tuple[Trajectory, float] | None = None
+        self._held: Command | None = None  # the last holding command computed: see `compute`
 
     # ------------------------------------------------------------------ what it holds
 
@@ -231,7 +232,14 @@ class Commander:
             (trajectory, t0), took_over = scheduled, True
         pose, twist, joints, done = self._pose, self._twist, self._joints, False
         target = self._angles
-        if trajectory is not None:
+        if trajectory is None:
+            # Holding, every tick is the same SETPOINT until the version changes: work it out once (a memo, not
+            # state: what it holds is what the clamps below would give again, for the angles it went out with).
+            held = self._held
+            if held is not None and held.version == self.version and held.angles is target:
+                return Command(t, held.version, held.setpoint, target, joints, pose, twist, None, t0, False, False,
+                               False)
+        else:
             sample = trajectory.sample(t - t0)
             pose, twist = sample.pose, sample.twist
             done = sample.done and (took_over or scheduled is None)
@@ -249,9 +257,14 @@ class Commander:
         if clamped:
             pose, joints = self._pose_of(clamped_target)
             done = False  # not there yet: the path's end is sampled again until the clamped drives reach it
+        if trajectory is None and np.array_equal(clamped_target, target):
+            clamped_target = target  # the same angles: the same array, so that the next tick finds its memo
         setpoint = Setpoint(tuple(clamped_target.tolist()))
-        return Command(t, self.version, setpoint, clamped_target, joints, pose, twist, trajectory, t0, took_over,
-                       done, clamped)
+        command = Command(t, self.version, setpoint, clamped_target, joints, pose, twist, trajectory, t0, took_over,
+                          done, clamped)
+        if trajectory is None:
+            self._held = command
+        return command
 
     def _pose_of(self, angles: FloatArray) -> tuple[Pose, FloatArray]:
         """The pose and joints the clamped `angles` give: FK seeded at the last commanded pose, the FK of angles one

@@ -83,6 +83,7 @@ class Commands:
     def finish_goal(self, how: str) -> None: ...
     def prepare_next(self) -> None: ...
     def command_now(self) -> None: ...
+    def measurement(self) -> PoseReading | None: ...
 
     def new_generation(self, *, drives: bool) -> int:
         """A command's generation; `drives`: it changes the drive state, so older confirmations stop counting."""
@@ -118,7 +119,7 @@ class Commands:
             raise FaultLatched(self.fault_text())
         if self.modes.enabled:
             return
-        measured = self.measured
+        measured = self.measurement()
         if measured is None:
             raise NotConnected("no measurement from the MCU yet")
         refusal = enable_refusal(self.geometry, measured.drive_angles)

@@ -1,8 +1,11 @@
 """The control core: one tick per STATE, and the commands, all on the core's event loop.
 
 The MCU's timer paces everything: each STATE the session accepts is answered at once with the commander's SETPOINT
-for that STATE's MCU time (worked out ahead, between ticks, so that answering is a write), and then measured —
-calibration, forward kinematics, the safety monitor, the snapshot, the listeners. What the core decides about the
+for that STATE's MCU time (worked out ahead, between ticks, so that answering is a write), and then checked:
+calibration and the safety monitor, on the drive angles, every tick. The measured state — forward kinematics, the
+snapshot, its listeners (the Zenoh sample, metrics) — is made at `state_rate_hz` (every n-th tick) and whenever
+the mode changes: it is for people and programs watching, who do not need it at the loop's rate, and it was most of
+a tick's cost. Whatever reads the measured pose (`measurement()`) gets the forward kinematics of the latest angles. What the core decides about the
 wire it learns from `protocol.HostSession` events, never by poking at frames.
 
 Every command (enable, disable, stop, reset, goal) takes a new generation number. Enable, disable, reset, a fault
@@ -105,6 +108,8 @@ class ControlCore(Commands):
         self.measured: PoseReading | None = None
         self.fk: FKInfo | None = None
         self.measured_angles: Sequence[float] | None = None  # rad, calibrated, even when FK fails
+        self._pose_stale = False  # measured_angles are newer than measured (FK is solved when it is asked for)
+        self.state_every = settings.state_every
         self.mcu_time = 0.0  # s, the session's unwrapped timeline
         self.mcu_time_us: int | None = None
         self.mcu_step = self.period
@@ -209,7 +214,8 @@ class ControlCore(Commands):
         # The next SETPOINT before the snapshot and its listeners, whose work (the Zenoh sample above all) would leave
         # the commander's and the codec's code cold for it; neither depends on the other.
         self.prepare_next()
-        self.refresh()
+        if self.sequence % self.state_every == 0:
+            self.refresh()
         self.basis = PlanBasis(self.modes.mode, None if self.goal is None else self.goal[1], self.commander.basis())
         self.recorder.computed(time.perf_counter() - started)
 
@@ -297,7 +303,21 @@ class ControlCore(Commands):
 
     def _measure(self, state: State) -> None:
         # The drive angles are known whatever FK makes of them: the tracking check goes on without a pose.
-        self.measured_angles = angles = self.calibration.angles_from_reading(state.adc)
+        self.measured_angles = self.calibration.angles_from_reading(state.adc)
+        self._pose_stale = True
+
+    def measurement(self) -> PoseReading | None:
+        """The measured pose and drive angles: the forward kinematics of the latest calibrated angles, solved here
+        the first time they are asked for (None: no angles yet, or FK found no pose for them)."""
+        if self._pose_stale:
+            self._pose_stale = False
+            self._solve_pose()
+        return self.measured
+
+    def _solve_pose(self) -> None:
+        angles = self.measured_angles
+        if angles is None:
+            return
         try:
             fk = forward(self.geometry, angles, seed=self._measured_pose)
         except ForwardKinematicsDiverged:
@@ -313,6 +333,7 @@ class ControlCore(Commands):
         self.fk = FKInfo(fk.iterations, fk.residual)
 
     def refresh(self) -> None:
+        self.measurement()
         self.snapshot = snap = build_snapshot(self)
         self.listeners.publish(snap)
 
@@ -377,6 +398,7 @@ class ControlCore(Commands):
         self.link = None
         self.session = None
         self.measured = self.measured_angles = None
+        self._pose_stale = False
         self.commander.release()
         self.safety.stop()
         self._prepared = None

@@ -1,5 +1,12 @@
 """Where the control core runs: the caller's event loop, or a thread of its own with its own event loop, at
-SCHED_FIFO if allowed and pinned to a CPU if asked. Nothing here knows what the core does."""
+SCHED_FIFO if allowed and pinned to a CPU if asked. Nothing here knows what the core does.
+
+The core's own loop is uvloop's (libuv, written in C) unless asked otherwise: the core's loop turns once per STATE,
+and asyncio's selector loop, written in Python, cost more per turn than the tick's own work once that was trimmed
+(a process answering a 27-byte frame at 500 Hz over loopback TCP: 23-28 µs of CPU per frame with blocking reads,
+37-40 with uvloop, 83-111 with asyncio's default loop). The core uses no timer finer than a millisecond, libuv's
+resolution.
+"""
 
 from __future__ import annotations
 
@@ -12,7 +19,9 @@ import os
 import threading
 from collections.abc import Callable
 
-__all__ = ["CoreRunner", "pin_thread"]
+__all__ = ["EVENT_LOOPS", "CoreRunner", "new_event_loop", "pin_thread"]
+
+EVENT_LOOPS = ("uvloop", "asyncio")
 
 log = logging.getLogger("service.controller")
 
@@ -26,6 +35,21 @@ def pin_thread(cpu: int, what: str) -> bool:
                     sorted(os.sched_getaffinity(0)))
         return False
     return True
+
+
+def new_event_loop(kind: str) -> asyncio.AbstractEventLoop:
+    """A new event loop of `kind` (one of `EVENT_LOOPS`); uvloop where it cannot be imported: asyncio's, with a
+    warning."""
+    if kind == "uvloop":
+        try:
+            import uvloop
+        except ImportError as exc:
+            log.warning("uvloop is not available (%s): the control core runs on asyncio's own event loop", exc)
+        else:
+            return uvloop.new_event_loop()
+    elif kind != "asyncio":
+        raise ValueError(f"event loop must be one of {', '.join(EVENT_LOOPS)}, not {kind!r}")
+    return asyncio.new_event_loop()
 
 
 def _like_the_process(cpus: frozenset[int]) -> None:
@@ -49,9 +73,10 @@ class CoreRunner:
         main(self.loop)
 
     def start_thread(self, main: Callable[[asyncio.AbstractEventLoop], None], *, fifo_priority: int | None = None,
-                     cpu: int | None = None) -> None:
+                     cpu: int | None = None, event_loop: str = "uvloop") -> None:
         """A thread with its own loop. `fifo_priority`: SCHED_FIFO for that thread alone (without CAP_SYS_NICE: a
-        warning, and normal priority); `cpu`: pin that thread to one CPU (one this process may not use: a warning)."""
+        warning, and normal priority); `cpu`: pin that thread to one CPU (one this process may not use: a warning);
+        `event_loop`: which loop (see `new_event_loop`)."""
         started = threading.Event()
         every_cpu = frozenset(os.sched_getaffinity(0))
 
@@ -64,7 +89,7 @@ class CoreRunner:
                 except OSError as exc:
                     log.warning("control core stays at normal priority: SCHED_FIFO %d refused: %s",
                                 fifo_priority, exc)
-            loop = asyncio.new_event_loop()
+            loop = new_event_loop(event_loop)
             asyncio.set_event_loop(loop)
             if fifo_priority is not None or cpu is not None:
                 # Threads inherit their creator's policy and CPUs: without this, the executor that plans goals (and

@@ -67,6 +67,10 @@ def mcu_fault(watchdog_tripped: bool, fault: FaultCode) -> Fault | None:
     return None
 
 
+def _floats(angles: np.ndarray | Sequence[float]) -> list[float]:
+    return angles.tolist() if isinstance(angles, np.ndarray) else [float(a) for a in angles]
+
+
 class SafetyMonitor:
     """Per-tick checks while the drives are enabled. `start` at enable, then `check` at every STATE.
 
@@ -77,16 +81,17 @@ class SafetyMonitor:
     def __init__(self, settings: SafetySettings) -> None:
         self.settings = settings
         self._tau = max(settings.servo_time_constant, 1e-9)
-        self._expected: np.ndarray | None = None
-        self._following: np.ndarray | None = None
+        # Plain lists of six floats, not arrays: numpy's per-call overhead on six numbers was most of a check.
+        self._expected: list[float] | None = None
+        self._following: list[float] | None = None
         self._t = 0.0
         self._over_since: float | None = None
         self.error: float | None = None  # rad, the largest |expected - measured| at the last check
         self.worst_drive = -1
 
-    def start(self, angles: np.ndarray, t: float) -> None:
+    def start(self, angles: np.ndarray | Sequence[float], t: float) -> None:
         """The drives are powered holding `angles` (rad) at MCU time `t`: expected and followed are both there."""
-        self._expected = np.array(angles, dtype=float)
+        self._expected = _floats(angles)
         self._following = self._expected
         self._t = t
         self._over_since = None
@@ -101,7 +106,7 @@ class SafetyMonitor:
         self,
         t: float,
         *,
-        applied: np.ndarray,
+        applied: np.ndarray | Sequence[float],
         measured: Sequence[float] | None,
         mcu_enabled: bool,
         confirmed: bool,
@@ -129,12 +134,13 @@ class SafetyMonitor:
         dt = t - self._t
         self._t = t
         if dt > 0:
-            expected = following + (expected - following) * math.exp(-dt / self._tau)
+            k = math.exp(-dt / self._tau)
+            expected = [f + (e - f) * k for e, f in zip(expected, following, strict=True)]
         # The servos follow the SETPOINTs whether or not they can be measured: so does the model.
-        self._expected, self._following = expected, applied
+        self._expected, self._following = expected, _floats(applied)
         if measured is None:
             return None
-        errors = [abs(e - m) for e, m in zip(expected.tolist(), measured, strict=True)]
+        errors = [abs(e - m) for e, m in zip(expected, measured, strict=True)]
         self.error = error = max(errors)
         if error <= self.settings.tracking_error:
             self._over_since = None

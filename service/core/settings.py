@@ -13,7 +13,9 @@ class ControllerSettings:
     """The control core's settings (SI: seconds, radians).
 
     `servo_time_constant` is the drives' first-order position response: the tracking-error check allows for the
-    lag it implies (`service.core.safety`). `stale_periods` × the period, but at least `stale_min`, is the longest
+    lag it implies (`service.core.safety`). `state_rate_hz` is how often the measured state is made (forward
+    kinematics, the snapshot, its listeners): at most that rate, on every n-th tick; 0 or anything at or above
+    `rate_hz`, every tick. `stale_periods` × the period, but at least `stale_min`, is the longest
     gap in the STATE frames that is not the MCU going silent.
     """
 
@@ -23,6 +25,7 @@ class ControllerSettings:
     tracking_error: float = math.radians(10.0)
     tracking_error_time: float = 0.25
     servo_time_constant: float = 0.020
+    state_rate_hz: float = 100.0
     stale_periods: float = 3.0
     stale_min: float = 0.05
     handshake_timeout: float = 1.0
@@ -30,3 +33,11 @@ class ControllerSettings:
     reconnect_max: float = 5.0
     baud: int = 1_000_000
     codec: str = "binary"
+    event_loop: str = "uvloop"  # the core's own thread's loop: "uvloop" or "asyncio" (service.core.runner)
+
+    @property
+    def state_every(self) -> int:
+        """Ticks per measured state (1: every tick)."""
+        if self.state_rate_hz <= 0 or self.state_rate_hz >= self.rate_hz:
+            return 1
+        return math.ceil(self.rate_hz / self.state_rate_hz - 1e-9)

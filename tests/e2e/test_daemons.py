@@ -28,6 +28,7 @@ import zenoh
 from scipy.spatial.transform import Rotation
 
 from service.bus import open_session, zenoh_config
+from service.core.settings import ControllerSettings
 from tests.net import endpoint, free_port
 
 START_TIMEOUT_S = 60.0  # a 2-core CI box importing scipy, zenoh and fastapi twice at once is slow
@@ -205,7 +206,9 @@ def test_goal_follows_the_limits_on_zenoh_and_arrives(tmp_path: Path, daemons: l
     bad = [(a["sequence"], a["mcu_time_us"], a["mode"], b["sequence"], b["mcu_time_us"], b["mode"])
            for a, b in itertools.pairwise(moving) if b["mcu_time_us"] <= a["mcu_time_us"]]
     assert not bad, f"ticks out of MCU-clock order (sequence, µs, mode): {bad}"
-    assert len(moving) > accepted["duration"] * RATE_HZ * 0.8, "nearly every tick is published"
+    # The state is published every n-th tick (loop.state_rate_hz, default 100 Hz): nearly every one of those.
+    state_hz = RATE_HZ / ControllerSettings(rate_hz=RATE_HZ).state_every
+    assert len(moving) > accepted["duration"] * state_hz * 0.8, "nearly every state sample is published"
     linear = np.linalg.norm(np.diff(poses[:, :3], axis=0), axis=1) / dt
     rotations = Rotation.from_euler("xyz", poses[:, 3:], degrees=True)  # extrinsic xyz = Rz·Ry·Rx
     angular = np.degrees((rotations[1:] * rotations[:-1].inv()).magnitude()) / dt
