@@ -142,9 +142,10 @@ def test_state_arrives_at_the_configured_rate(rig: Rig) -> None:
     """STATE comes at the configured rate on the host's clock, within the issue's 3 %.
 
     While the host does not schedule QEMU, the emulated MCU does not run: no STATE goes out, and QEMU's SysTick
-    raises one interrupt for all the wraps it missed, so the MCU's clock falls behind by that time too. On a
-    loaded machine a window can read several percent slow although the firmware keeps its schedule on its clock
-    exactly; the best of a few windows is the one that says how the firmware paces STATE.
+    raises one interrupt for all the wraps it missed (the QEMU build keeps its SysTick period long to lose
+    little of its clock that way). On a loaded machine a window can still read a few percent slow although the
+    firmware keeps its schedule on its clock exactly; the best of a few windows is the one that says how the
+    firmware paces STATE.
     """
     measured = []
     for _ in range(RATE_WINDOWS):

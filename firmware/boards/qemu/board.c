@@ -18,9 +18,13 @@
 #ifndef QEMU_SYSCLK_HZ
 #define QEMU_SYSCLK_HZ 24000000u
 #endif
-/* 1 kHz: QEMU's SysTick falls behind a little on every wrap it emulates (1-2 % at 1 kHz), so fewer wraps
- * keep the clock truer; the core's ticks come at most 1 ms late, and it measures them on this same clock. */
+/* SysTick is the clock and the only wake-up. While the host does not schedule QEMU, its SysTick raises one
+ * interrupt for all the wraps it missed, so every wrap in a stall but one is time lost to the MCU clock (at a
+ * 1 kHz SysTick the clock ran 1-5 % slow on a loaded 2-core machine). So the period is as long as the ticks
+ * allow: half the tick period once configured (a tick is then at most half a period late, never skipped),
+ * 1 kHz until then, when nothing is scheduled. */
 #define SYSTICK_HZ 1000u
+#define SYSTICK_MIN_US 500u
 /* How often the simulated ADC converts, as the real board's DMA half-buffers arrive. */
 #define ADC_PERIOD_US 500u
 
@@ -56,7 +60,11 @@ bool platform_adc_take(uint16_t counts[HX_CHANNELS]) {
     return true;
 }
 
-void platform_after_pass(const hx_core *core) { (void)core; }
+void platform_after_pass(const hx_core *core) {
+    uint32_t tick_us = hx_core_period_us(core);
+    uint32_t half = tick_us / 2u;
+    systick_set_period_us(tick_us == 0 ? 1000000u / SYSTICK_HZ : (half < SYSTICK_MIN_US ? SYSTICK_MIN_US : half));
+}
 
 void board_pwm_set(const uint32_t pulse_ns[HX_CHANNELS]) {
     /* Bring the servos up to now under the old widths first, as real ones would have moved meanwhile. */

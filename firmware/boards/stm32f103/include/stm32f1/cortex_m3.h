@@ -22,6 +22,7 @@
 #define SCB_SHPR3 MMIO32(0xE000ED20u)
 
 #define SCB_ICSR_PENDSTSET     (1u << 26)
+#define SCB_ICSR_PENDSTCLR     (1u << 25)
 #define SCB_AIRCR_VECTKEY      (0x05FAu << 16)
 #define SCB_AIRCR_SYSRESETREQ  (1u << 2)
 
