@@ -8,7 +8,7 @@
 #                                        udevadm or useradd calls, no ownership changes. DESTDIR=DIR works too.
 #
 # Running it again is safe: the venv is reused, the project and unit are upgraded in place, and an existing
-# /etc/hexapod/hexapod.toml or udev rule is never overwritten. A new configuration gets its own REST token.
+# /etc/hexapod/hexapod.toml, REST token or udev rule is never overwritten. Missing tokens are made anew.
 # See docs/deploy.md.
 set -euo pipefail
 
@@ -104,17 +104,24 @@ do_install() {
     if [[ -e "$P$CONF" ]]; then
         say "keeping existing $P$CONF (the new default is in $SRC/deploy/hexapod.toml)"
     else
-        # A token of this machine's own instead of the shipped placeholder, so no two installs share one.
-        local token tmp
-        token="$("$PYTHON" -c 'import secrets; print(secrets.token_urlsafe(32))')"
-        tmp="$(mktemp)"
-        sed "s|^token = \"CHANGE-ME\"|token = \"$token\"|" "$SRC/deploy/hexapod.toml" > "$tmp"
-        # 0640 root:hexapod: the file holds the REST token, and only the service needs to read it.
-        install -m 0640 "$tmp" "$P$CONF"
-        rm -f "$tmp"
+        # 0640 root:hexapod: only the service needs to read it, and an operator may put a token in it.
+        install -m 0640 "$SRC/deploy/hexapod.toml" "$P$CONF"
         live chgrp "$SERVICE_USER" "$CONF"
-        say "wrote $P$CONF with a new REST token (http.token)"
+        say "wrote $P$CONF"
     fi
+    # The REST tokens the unit's LoadCredential= lines name, one per scope, of this machine's own so that no
+    # two installs share one; root-only, as systemd reads them before dropping to the service user. The
+    # unit does not start without them, so an upgrade from a configuration with an inline token adds them too.
+    local scope token_file
+    for scope in command observe; do
+        token_file="$P$CONFDIR/$scope.token"
+        if [[ -e "$token_file" ]]; then
+            continue
+        fi
+        (umask 077 && "$PYTHON" -c 'import secrets; print(secrets.token_urlsafe(32))' > "$token_file")
+        chmod 0600 "$token_file"
+        say "wrote $token_file: a new $scope token for the REST API"
+    done
 
     live systemctl daemon-reload
     live udevadm control --reload

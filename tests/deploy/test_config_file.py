@@ -14,7 +14,6 @@ from service.config import DaemonConfig, load_config
 
 DEPLOY = Path(__file__).resolve().parents[2] / "deploy"
 CONFIG = DEPLOY / "hexapod.toml"
-TOKEN_PLACEHOLDER = 'token = "CHANGE-ME"'
 
 
 def schema_keys(model: type[BaseModel], prefix: str = "") -> set[str]:
@@ -66,10 +65,17 @@ def test_it_is_a_production_configuration() -> None:
     assert cfg.zenoh.connect, "no Zenoh router to connect to"
     assert cfg.zenoh.multicast_scouting is False
     assert cfg.zenoh.mode == "peer"  # a client could not start while the router is down
-    # Serving beyond loopback needs a token; the shipped one is the placeholder install.sh replaces.
+    # Serving beyond loopback needs tokens: each scope's a systemd credential the unit loads from a file
+    # install.sh writes, and no secret in the file itself.
     assert cfg.http.host not in ("127.0.0.1", "::1", "localhost")
-    assert CONFIG.read_text().count(TOKEN_PLACEHOLDER) == 1
-    assert TOKEN_PLACEHOLDER.replace('"', '\\"') in (DEPLOY / "install.sh").read_text()
+    assert not cfg.http.allow_unauthenticated
+    unit = (DEPLOY / "hexapod.service").read_text()
+    script = (DEPLOY / "install.sh").read_text()
+    for name, scope in ((cfg.http.token_credential, "command"), (cfg.http.observe_token_credential, "observe")):
+        assert f"LoadCredential={name}:/etc/hexapod/{scope}.token\n" in unit
+    assert 'token_file="$P$CONFDIR/$scope.token"' in script and "for scope in command observe" in script
+    assert (cfg.http.token, cfg.http.observe_token) == ("", "")
+    assert "CHANGE-ME" not in CONFIG.read_text()
 
 
 def test_the_unit_reads_the_file_install_sh_writes() -> None:

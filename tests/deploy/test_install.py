@@ -17,6 +17,8 @@ from pathlib import Path
 
 import pytest
 
+from service.config import load_config, resolve_access
+
 REPO = Path(__file__).resolve().parents[2]
 SYSTEM_TOOLS = ("systemctl", "udevadm", "useradd", "userdel", "chgrp")
 
@@ -76,18 +78,26 @@ def test_install_reinstall_uninstall_purge(checkout: Path, tools: tuple[Path, Pa
     assert (root / "etc/udev/rules.d/99-hexapod.rules").read_text() == (
         checkout / "deploy/99-hexapod.rules").read_text()
     config = root / "etc/hexapod/hexapod.toml"
-    shipped = (checkout / "deploy/hexapod.toml").read_text()
-    installed = config.read_text()
-    # The shipped file with the token placeholder replaced by a fresh random token, and nothing else changed.
-    token = re.search(r'^token = "([A-Za-z0-9_-]{43})"$', installed, re.MULTILINE)
-    assert token, installed
-    assert installed.replace(token.group(1), "CHANGE-ME") == shipped
-    assert 'token = "CHANGE-ME"' in shipped
+    assert config.read_text() == (checkout / "deploy/hexapod.toml").read_text()
     assert config.stat().st_mode & 0o777 == 0o640
-    assert "new REST token" in first.stdout
+    # One fresh random token per scope, in the root-only files the unit's LoadCredential= lines name.
+    tokens = {scope: root / f"etc/hexapod/{scope}.token" for scope in ("command", "observe")}
+    values = {scope: path.read_text() for scope, path in tokens.items()}
+    for scope, path in tokens.items():
+        assert re.fullmatch(r"[A-Za-z0-9_-]{43}\n", values[scope]), values[scope]
+        assert path.stat().st_mode & 0o777 == 0o600
+        assert f"a new {scope} token" in first.stdout
+    assert values["command"] != values["observe"]
     check = subprocess.run([str(Path(sys.executable).with_name("hexapod")), "check-config", str(config)],
                            capture_output=True, text=True, timeout=60, check=False)
     assert check.returncode == 0, check.stderr
+    # As the unit runs it: the credentials are the token files, and serve's checks accept them.
+    env = {"CREDENTIALS_DIRECTORY": str(tmp_path / "credentials")}
+    (tmp_path / "credentials").mkdir()
+    for scope, name in (("command", "command-token"), ("observe", "observe-token")):
+        (tmp_path / "credentials" / name).write_text(values[scope])
+    access = resolve_access(load_config(config).http, environ=env)
+    assert (access.command_token, access.observe_token) == (values["command"].strip(), values["observe"].strip())
     assert not calls.exists(), calls.read_text()
 
     # The operator edits the config; an upgrade must keep it, reuse the venv and end with the same tree.
@@ -113,8 +123,10 @@ def test_install_reinstall_uninstall_purge(checkout: Path, tools: tuple[Path, Pa
     (root / "var/cache/hexapod/numba/forward_solve.nbi").write_bytes(b"machine code")
     gone = run(checkout, tools, "--uninstall", "--root", str(root))
     assert gone.returncode == 0, gone.stderr
-    assert tree(root) == {"etc", "etc/hexapod", "etc/hexapod/hexapod.toml", "var", "var/lib", "var/lib/hexapod"}
+    assert tree(root) == {"etc", "etc/hexapod", "etc/hexapod/hexapod.toml", "etc/hexapod/command.token",
+                          "etc/hexapod/observe.token", "var", "var/lib", "var/lib/hexapod"}
     assert config.read_text() == 'robot = "left-arm"\n'
+    assert {scope: path.read_text() for scope, path in tokens.items()} == values, "an upgrade keeps the tokens"
 
     again = run(checkout, tools, "--uninstall", "--root", str(root))  # uninstalling twice is fine too
     assert again.returncode == 0, again.stderr
