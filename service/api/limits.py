@@ -46,8 +46,10 @@ _DRAIN_MAX_BYTES = 32 * 1024 * 1024
 _DRAIN_S = 2.0
 # Methods whose body a route parses as JSON; a GET's body is only counted against the size limit.
 _PARSED = frozenset({"POST", "PUT", "PATCH"})
-# A JSON string, escapes included: its brackets and commas are text, not structure. Unambiguous, so linear.
-_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"', re.DOTALL)
+# A JSON string, escapes included: its brackets and commas are text, not structure. Possessive, and the closing
+# quote optional, so that a match never fails once it has started: an unterminated string ends the body, and no
+# quote inside it is tried again as the start of another (which made '"\\"\\"\\...' quadratic: 7 s for 60 KB).
+_STRING = re.compile(rb'"(?:[^"\\]++|\\.)*+"?', re.DOTALL)
 _STRUCTURE = b"[]{},"
 _NOT_STRUCTURE = bytes(b for b in range(256) if b not in _STRUCTURE)
 
