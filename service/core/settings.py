@@ -40,4 +40,5 @@ class ControllerSettings:
         """Ticks per measured state (1: every tick)."""
         if self.state_rate_hz <= 0 or self.state_rate_hz >= self.rate_hz:
             return 1
-        return math.ceil(self.rate_hz / self.state_rate_hz - 1e-9)
+        # At most once every 10^6 ticks (17 min at 1 kHz): a rate near zero must not overflow the tick count.
+        return math.ceil(min(self.rate_hz / self.state_rate_hz, 1e6) - 1e-9)

@@ -65,3 +65,60 @@ async def test_a_closed_link_refuses_to_write_and_reports_nothing_unread(
     assert not link.is_open and link.unread() == 0
     with pytest.raises(LinkError, match="not open"):
         link.write(b"x")
+
+
+@pytest.mark.parametrize("url", ["socket://127.0.0.1", "socket://:7000", "socket://127.0.0.1:notaport"])
+async def test_a_socket_url_without_host_and_port_is_refused_naming_it(url: str) -> None:
+    link = Link(url, baud=0, on_data=lambda data, t: None, on_lost=lambda exc: None)
+    with pytest.raises(LinkError, match=f"cannot open {url}"):
+        await link.open()
+    assert not link.is_open
+
+
+async def test_a_refused_connection_names_the_url() -> None:
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    listener.close()  # nothing listens there now
+    link = Link(f"socket://127.0.0.1:{port}", baud=0, on_data=lambda data, t: None, on_lost=lambda exc: None)
+    with pytest.raises(LinkError, match=f"socket://127.0.0.1:{port}"):
+        await link.open()
+
+
+def test_the_link_runs_on_uvloop_as_on_asyncio() -> None:
+    """The core's thread runs uvloop (service.core.runner): the same bytes both ways on either loop."""
+    from service.core.runner import new_event_loop
+
+    async def echo_once() -> tuple[bytes, int]:
+        listener = socket.create_server(("127.0.0.1", 0))
+        listener.setblocking(False)
+        port = listener.getsockname()[1]
+        received: list[bytes] = []
+        link = Link(f"socket://127.0.0.1:{port}", baud=0, on_data=lambda data, t: received.append(data),
+                    on_lost=lambda exc: None)
+        loop = asyncio.get_running_loop()
+        try:
+            await link.open()
+            peer, _ = await loop.sock_accept(listener)
+            with peer:
+                link.write(b"ping")
+                got = await loop.sock_recv(peer, 16)
+                await loop.sock_sendall(peer, b"pong")
+                for _ in range(200):
+                    if received:
+                        break
+                    await asyncio.sleep(0.005)
+                return got + b"".join(received), link.counters.writes
+        finally:
+            link.close()
+            await link.wait_closed()
+            listener.close()
+
+    for kind in ("uvloop", "asyncio"):
+        loop = new_event_loop(kind)
+        try:
+            assert type(loop).__module__.startswith(kind), type(loop)
+            assert loop.run_until_complete(echo_once()) == (b"pingpong", 1), kind
+        finally:
+            loop.close()
+    with pytest.raises(ValueError, match="uvloop, asyncio"):
+        new_event_loop("trio")
