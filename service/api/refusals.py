@@ -22,7 +22,7 @@ from service.trajectory.errors import GoalTooFast, InvalidGoal, PathRefused
 
 __all__ = ["plain", "refusal"]
 
-_DURATION_DIGITS = 6
+_DURATION_DIGITS = 6  # durations [s] and fractions of a path rounded to 1e-6
 # Most specific first: a subclass of NotEnabled must not be reported as its parent's code by accident.
 _CONTROLLER_CODES: tuple[tuple[type[ControllerError], str], ...] = (
     (NotConnected, "not_connected"),
@@ -71,7 +71,8 @@ def refusal(exc: BaseException) -> Refusal | None:
         code = next((c for cls, c in _CONTROLLER_CODES if isinstance(exc, cls)), "controller_error")
         return Refusal(409, _detail(code, message=str(exc) or type(exc).__name__))
     if isinstance(exc, PathRefused):
-        return Refusal(422, _detail(**{**exc.detail(), "message": str(exc)}))
+        # `at` to 1e-6 of the path, as the API rounds what it gives: 0.212414, not 0.21241367689912555.
+        return Refusal(422, _detail(**{**exc.detail(), "at": round(exc.at, _DURATION_DIGITS), "message": str(exc)}))
     if isinstance(exc, GoalTooFast):
         # Rounded as every duration the API gives (1e-6 s): the planner's 0.30000000000000004 s is 0.3 s.
         minimum = None if exc.minimum is None else round(exc.minimum, _DURATION_DIGITS)
