@@ -5,8 +5,8 @@ for that STATE's MCU time (worked out ahead, between ticks, so that answering is
 calibration and the safety monitor, on the drive angles, every tick. The measured state — forward kinematics, the
 snapshot, its listeners (the Zenoh sample, metrics) — is made at `state_rate_hz` (every n-th tick) and whenever
 the mode changes: it is for people and programs watching, who do not need it at the loop's rate, and it was most of
-a tick's cost. Whatever reads the measured pose (`measurement()`) gets the forward kinematics of the latest angles. What the core decides about the
-wire it learns from `protocol.HostSession` events, never by poking at frames.
+a tick's cost. Whatever reads the measured pose (`measurement()`) gets the forward kinematics of the latest angles.
+What the core decides about the wire it learns from `protocol.HostSession` events, never by poking at frames.
 
 Every command (enable, disable, stop, reset, goal) takes a new generation number. Enable, disable, reset, a fault
 and the link's coming and going also change the *drive* generation; a confirmation (the MCU shows our ENABLE took,

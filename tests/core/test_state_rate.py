@@ -78,7 +78,7 @@ def test_a_mode_change_is_published_at_once(slow: tuple[CoreHarness, list[StateS
 
 def test_the_measured_pose_between_snapshots_is_the_fk_of_the_latest_angles(
         slow: tuple[CoreHarness, list[StateSnapshot]]) -> None:
-    h, published = slow
+    h, _ = slow
     while h.core.sequence % EVERY != 2:
         h.pump()
     angles = h.core.measured_angles
