@@ -20,7 +20,6 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -107,7 +106,7 @@ class ControlCore(Commands):
         self.goal: tuple[str, Pose] | None = None
         self.measured: PoseReading | None = None
         self.fk: FKInfo | None = None
-        self.measured_angles: Sequence[float] | None = None  # rad, calibrated, even when FK fails
+        self.measured_angles: tuple[float, ...] | None = None  # rad, calibrated, even when FK fails
         self._pose_stale = False  # measured_angles are newer than measured (FK is solved when it is asked for)
         self.state_every = settings.state_every
         self.mcu_time = 0.0  # s, the session's unwrapped timeline
