@@ -50,6 +50,8 @@ void platform_init(void) {
 
 const hx_board_info *platform_info(void) { return &INFO; }
 
+void platform_panic(void) { plant_power(&robot, false); }
+
 bool platform_adc_take(uint16_t counts[HX_CHANNELS]) {
     uint32_t now = systick_time_us();
     uint32_t dt = now - last_step_us;

@@ -54,6 +54,16 @@ void platform_init(void) {
 
 const hx_board_info *platform_info(void) { return &INFO; }
 
+void platform_panic(void) {
+    gpio_write(DRIVE_POWER_PIN, false);
+    pwm_stop();
+    /* And take the pins from the timers: plain outputs, driven low, whatever the timers still do. */
+    for (unsigned i = 0; i < HX_CHANNELS; i++) {
+        gpio_write(PWM_PINS[i].pin, false);
+        gpio_configure(PWM_PINS[i].pin, GPIO_CR_OUTPUT_PP);
+    }
+}
+
 bool platform_adc_take(uint16_t counts[HX_CHANNELS]) { return adc_take(counts); }
 
 void platform_after_pass(const hx_core *core) {

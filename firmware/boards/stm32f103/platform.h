@@ -28,6 +28,10 @@ const hx_board_info *platform_info(void);
  */
 bool platform_adc_take(uint16_t counts[HX_CHANNELS]);
 
+/* Called from the fault handler (HardFault, a stray interrupt): stop the servo pulses and switch their power off
+ * with nothing but register writes, before the CPU parks and the watchdog resets it. */
+void platform_panic(void);
+
 /* Called once per main-loop pass after the core ran (status LED, simulation steps). */
 void platform_after_pass(const hx_core *core);
 

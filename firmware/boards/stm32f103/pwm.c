@@ -74,3 +74,10 @@ void pwm_set(const uint32_t pulse_ns[6]) {
         *ccr(PWM_PINS[i].timer, PWM_PINS[i].channel) = counts;
     }
 }
+
+void pwm_stop(void) {
+    for (unsigned t = 0; t < 2u; t++) {
+        /* Disabling the channel outputs drops the pins at once, mid-pulse or not; the counter may run on. */
+        TIM_CCER(TIMERS[t]) = 0;
+    }
+}

@@ -25,4 +25,7 @@ void pwm_rate(uint16_t hz);
 /* Set the six pulse widths, ns (0: no pulses on that channel); widths beyond the frame are cut to it. */
 void pwm_set(const uint32_t pulse_ns[6]);
 
+/* Stop every pulse at once (outputs low), whatever state the driver is in; safe from a fault handler. */
+void pwm_stop(void);
+
 #endif

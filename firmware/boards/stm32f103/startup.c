@@ -15,11 +15,14 @@
 extern uint32_t _sidata, _sdata, _edata, _sbss, _ebss, _estack;
 
 int main(void);
+void platform_panic(void);
 
 void reset_handler(void);
 void fault_handler(void);
 
 void fault_handler(void) {
+    /* Outputs to their safe state now, not only at the watchdog's reset up to ~0.13 s later. */
+    platform_panic();
     for (;;) {
         /* Nothing to save: the watchdog resets us (on QEMU, which has none, the firmware stops answering). */
     }
