@@ -10,6 +10,7 @@ daemon, comes last.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import signal
 import socket
@@ -25,7 +26,7 @@ from typing import Any
 
 import pytest
 
-from protocol import PROTOCOL_VERSION, Config, Decoder, Encoder, FaultCode, Hello, State
+from protocol import PROTOCOL_VERSION, Config, Decoder, Encoder, FaultCode, Hello, HelloReply, State
 from tests.firmware.qemu_helpers import BUILD, QemuBoard, build, qemu_board, require_cross_toolchain, require_qemu
 from tests.net import free_port
 
@@ -125,6 +126,38 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
 
 def xyzrpy(pose: dict[str, float]) -> list[float]:
     return [pose[k] for k in AXES]
+
+
+def test_a_burst_of_frames_is_received_whole() -> None:
+    """1000 HELLOs back to back (9 KB, faster than any baud rate would bring them) get 1000 replies: the
+    interrupt-driven receive ring and the main loop drain the USART without losing a byte.
+
+    Its own QEMU, because QEMU's serial takes one client and the module's daemon holds the other board's.
+    """
+    require_cross_toolchain()
+    require_qemu()
+    build("qemu")
+    count = 1000
+    with qemu_board(BUILD / "qemu" / "hexapod-fw.elf") as board:
+        board.hello()
+        encoder, decoder = Encoder(), Decoder()
+        burst = b"".join(encoder.encode(Hello(*PROTOCOL_VERSION), seq) for seq in range(count))
+        with socket.create_connection(("127.0.0.1", board.port), timeout=5) as s:
+            s.settimeout(0.2)
+            t0 = time.monotonic()
+            s.sendall(burst)
+            replies: list[int] = []
+            deadline = t0 + 60
+            while len(replies) < count and time.monotonic() < deadline:
+                with contextlib.suppress(TimeoutError):
+                    decoder.feed(s.recv(65536))
+                replies += [f.seq for f in decoder if isinstance(f.message, HelloReply)]
+            elapsed = time.monotonic() - t0
+    print(f"\nQEMU: {len(burst)} B in, {len(replies)} replies in {elapsed:.2f} s ({len(burst) / elapsed:.0f} B/s)")
+    assert len(replies) == count, f"{count - len(replies)} HELLOs went unanswered"
+    assert decoder.stats.crc_errors == 0 and decoder.stats.framing_errors == 0, decoder.stats
+    steps = {(b - a) & 0xFFFF for a, b in itertools.pairwise(replies)}
+    assert steps == {1}, "one reply each, in order, none lost between them"
 
 
 def test_handshake(rig: Rig) -> None:
