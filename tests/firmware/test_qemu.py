@@ -186,6 +186,9 @@ def test_state_arrives_at_the_configured_rate(rig: Rig) -> None:
         time.sleep(RATE_WINDOW_S)
         t1, after = time.monotonic(), rig.daemon.state()
         assert after["link"]["crc_errors"] == before["link"]["crc_errors"]
+        # A STATE whose mcu_time_us is not after the previous one is dropped as stale: the SysTick clock's
+        # read of counter and wrap count must never step back.
+        assert after["link"]["stale_frames"] == before["link"]["stale_frames"], "the MCU clock went back"
         wall_rate = (after["link"]["frames_rx"] - before["link"]["frames_rx"]) / (t1 - t0)
         clock = (after["mcu_time_us"] - before["mcu_time_us"]) * 1e-6 / (t1 - t0)
         measured.append((abs(wall_rate / RATE_HZ - 1), wall_rate, clock))

@@ -13,18 +13,11 @@
 #define SYSTICK_CSR_ENABLE    (1u << 0)
 #define SYSTICK_CSR_TICKINT   (1u << 1)
 #define SYSTICK_CSR_CLKSOURCE (1u << 2) /* 1: the processor clock, 0: the external reference (HCLK / 8) */
-#define SYSTICK_CSR_COUNTFLAG (1u << 16)
-#define SYSTICK_RVR_MAX       0x00FFFFFFu
 
 #define SCB_ICSR  MMIO32(0xE000ED04u)
-#define SCB_VTOR  MMIO32(0xE000ED08u)
-#define SCB_AIRCR MMIO32(0xE000ED0Cu)
-#define SCB_SHPR3 MMIO32(0xE000ED20u)
 
 #define SCB_ICSR_PENDSTSET     (1u << 26)
 #define SCB_ICSR_PENDSTCLR     (1u << 25)
-#define SCB_AIRCR_VECTKEY      (0x05FAu << 16)
-#define SCB_AIRCR_SYSRESETREQ  (1u << 2)
 
 static inline void cpu_irq_disable(void) { __asm__ volatile("cpsid i" ::: "memory"); }
 static inline void cpu_irq_enable(void) { __asm__ volatile("cpsie i" ::: "memory"); }
