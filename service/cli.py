@@ -8,7 +8,7 @@ from typing import Any
 
 from service import bus, client
 from service.calibrate import cli as calibrate_cli
-from service.config import ConfigError, DaemonConfig, load_config, parse_host_port
+from service.config import ConfigError, DaemonConfig, load_config, parse_host_port, resolve_access
 from service.sim import cli as sim_cli
 
 __all__ = ["build_parser", "main"]
@@ -26,7 +26,9 @@ def _add_serve(subparsers: Any) -> None:
     p.add_argument("--baud", type=int, help="serial baud rate for a device path")
     p.add_argument("--codec", choices=["binary", "text"], help="wire encoding")
     p.add_argument("--http", metavar="HOST:PORT", help="REST API bind address (default 127.0.0.1:8000)")
-    p.add_argument("--token", help="require 'Authorization: Bearer TOKEN' on POST requests")
+    p.add_argument("--token", help="the command token (every user of this machine sees it in ps: prefer "
+                   "--token-file or http.token_file, token_env, token_credential)")
+    p.add_argument("--token-file", metavar="FILE", help="file holding the command token")
     p.add_argument("--robot", metavar="NAME", help="robot name, namespaces the Zenoh keys (default 'default')")
     p.add_argument("--rate", type=int, metavar="HZ", help="control loop rate (default 500)")
     p.add_argument("--zenoh-mode", choices=["peer", "client", "router"], help="Zenoh session mode")
@@ -48,6 +50,7 @@ def config_from_args(args: argparse.Namespace) -> DaemonConfig:
         "link.baud": args.baud,
         "link.codec": args.codec,
         "http.token": args.token,
+        "http.token_file": args.token_file,
         "robot": args.robot,
         "loop.rate_hz": args.rate,
         "zenoh.mode": args.zenoh_mode,
@@ -59,6 +62,10 @@ def config_from_args(args: argparse.Namespace) -> DaemonConfig:
         "log.level": args.log_level,
         "log.format": args.log_format,
     }
+    if args.token is not None or args.token_file is not None:
+        # A flag replaces whatever source of the command token the file names (one source per token).
+        overrides |= {"http.token": args.token or "", "http.token_file": args.token_file or "",
+                      "http.token_env": "", "http.token_credential": ""}
     if args.http:
         host, port = parse_host_port(args.http, what="--http")
         overrides["http.host"], overrides["http.port"] = host, port
@@ -70,10 +77,13 @@ def _serve(args: argparse.Namespace) -> int:
 
     try:
         cfg = config_from_args(args)
+        # Before anything starts: a weak token, an unreadable token file or an exposed API without one is a
+        # configuration error (exit status 2, which the unit does not restart on).
+        access = resolve_access(cfg.http, token_on_command_line=args.token is not None)
     except ConfigError as exc:
         print(f"hexapod serve: {exc}", file=sys.stderr)
         return 2
-    return run_daemon(cfg, config_path=args.config)
+    return run_daemon(cfg, config_path=args.config, access=access)
 
 
 def _add_check_config(subparsers: Any) -> None:
@@ -90,15 +100,26 @@ def _check_config(args: argparse.Namespace) -> int:
     try:
         cfg = load_config(args.file)
         geometry, _, _ = load_parts(cfg)
+        access = resolve_access(cfg.http, outside_service=True)
     except ValueError as exc:  # ConfigError, GeometryError, calibration and limit errors are all ValueErrors
         print(f"{args.file}: {exc}", file=sys.stderr)
         return 1
     print(
         f"{args.file}: ok (robot {cfg.robot!r}, link {cfg.link.url}, http {cfg.http.host}:{cfg.http.port}, "
         f"{cfg.loop.rate_hz} Hz, geometry {cfg.geometry.file or 'built-in'}, "
-        f"home z {geometry.home.position[2] * 1000:.1f} mm)"
+        f"home z {geometry.home.position[2] * 1000:.1f} mm, {_tokens(cfg)})"
     )
+    for line in (*access.warnings, *access.notes):
+        print(f"{args.file}: note: {line}")
     return 0
+
+
+def _tokens(cfg: DaemonConfig) -> str:
+    """Which scopes have a token, as check-config reports them (a credential counts: read at start)."""
+    http = cfg.http
+    scopes = [name for name, prefix in (("command", "token"), ("observe", "observe_token"))
+              if any(getattr(http, f"{prefix}{suffix}") for suffix in ("", "_file", "_env", "_credential"))]
+    return f"tokens: {' and '.join(scopes)}" if scopes else "no token: open to whoever reaches it"
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -34,7 +34,7 @@ from service.api.supervisor import HttpProcess
 from service.api.wire import WorkerConfig
 from service.bus import StateBus, attach, open_session, zenoh_config
 from service.calibration import Calibration
-from service.config import DaemonConfig, load_config
+from service.config import DaemonConfig, HttpAccess, load_config, resolve_access
 from service.controller import Controller, ControllerSettings, pin_thread
 from service.logs import setup_logging
 from service.metrics import Metrics
@@ -182,6 +182,8 @@ class Daemon:
 
     config: DaemonConfig
     config_path: str | None = None
+    # Who the REST API answers (the tokens read from their sources); None: resolved from `config` at start.
+    access: HttpAccess | None = None
     notifier: Notifier = field(default_factory=Notifier.from_environment)
     sim: PtySimulator | None = None
     controller: Controller | None = None
@@ -256,6 +258,9 @@ class Daemon:
             self.bus = StateBus(self.zenoh_session, cfg.robot, decimation=cfg.zenoh.state_decimation).start()
             self._cleanups.append(attach(self.bus, controller))
 
+        access = self.access if self.access is not None else resolve_access(cfg.http)
+        for warning in access.warnings:  # at every start, and in GET /v1/state
+            log.warning("%s", warning)
         own_thread, switch_interval = core_layout()
         http_process = http_in_process()
         if switch_interval is not None:
@@ -274,14 +279,15 @@ class Daemon:
         try:
             if http_process:
                 self.http = HttpProcess(
-                    WorkerConfig(host=cfg.http.host, port=cfg.http.port, token=cfg.http.token or None,
+                    # The tokens go in `access` alone, not in the WorkerSetup too.
+                    WorkerConfig(host=cfg.http.host, port=cfg.http.port, token=None,
                                  robot=cfg.robot, geometry=controller.geometry, log_level=cfg.log.level,
                                  log_format=cfg.log.format, cpus=http_cpus),
-                    controller, metrics.render_async,
+                    controller, metrics.render_async, access=access,
                 )
                 await self.http.start()
             else:
-                server_task = await self._start_inline_http(controller, metrics)
+                server_task = await self._start_inline_http(controller, metrics, access)
             log.info("REST API on http://%s:%s  (robot %r, link %s)", cfg.http.host, self.http_port, cfg.robot,
                      cfg.link.url)
             # READY once HTTP listens and the link state is known: connected, or retrying after a first attempt.
@@ -310,12 +316,14 @@ class Daemon:
                 with contextlib.suppress(Exception):
                     await asyncio.wait_for(server_task, timeout=5.0)
 
-    async def _start_inline_http(self, controller: Controller, metrics: Metrics) -> asyncio.Task[None]:
+    async def _start_inline_http(
+        self, controller: Controller, metrics: Metrics, access: HttpAccess
+    ) -> asyncio.Task[None]:
         cfg = self.config.http
         from service.api.serving import build_server, start_serving
 
         self.server = server = build_server(controller, metrics.render_async, host=cfg.host, port=cfg.port,
-                                            token=cfg.token or None)
+                                            access=access)
         return await start_serving(server)
 
     async def _wait_link_known(self, controller: Controller, timeout: float = 3.0) -> None:
@@ -381,11 +389,19 @@ class Daemon:
                  f"; changes to {', '.join(ignored)} need a restart" if ignored else "")
 
 
-def run_daemon(cfg: DaemonConfig, config_path: str | None = None) -> int:
+def run_daemon(cfg: DaemonConfig, config_path: str | None = None, access: HttpAccess | None = None) -> int:
+    """Run `hexapod serve` until a signal stops it; the exit status.
+
+    Args:
+        cfg: the validated configuration.
+        config_path: the file it came from, re-read on SIGHUP (None: nothing to reload).
+        access: the REST API's tokens and rules as `service.config.resolve_access` made them from ``cfg.http``
+            (the CLI resolves them first, to refuse a bad token before anything starts); None: resolved here.
+    """
     setup_logging(cfg.log.level, cfg.log.format)
 
     async def main() -> None:
-        daemon = Daemon(cfg, config_path=config_path)
+        daemon = Daemon(cfg, config_path=config_path, access=access)
         daemon.install_signals(asyncio.get_running_loop())
         await daemon.run()
 

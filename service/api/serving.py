@@ -8,10 +8,12 @@ from collections.abc import Generator
 from typing import TYPE_CHECKING
 
 import uvicorn
-from fastapi import FastAPI, Response
+from fastapi import Depends, FastAPI, Response
 
 from service.api.app import create_app
 from service.api.contract import MetricsRender, RestAPI
+from service.api.deps import require_observe
+from service.config import HttpAccess
 
 if TYPE_CHECKING:
     from service.api.local import CoreAPI
@@ -28,7 +30,7 @@ class QuietServer(uvicorn.Server):
 
 
 def add_metrics_route(app: FastAPI, render: MetricsRender) -> None:
-    """Add `GET /metrics` (Prometheus text format) to `app`; unauthenticated, like every GET.
+    """Add `GET /metrics` (Prometheus text format) to `app`; with tokens configured, it needs the observe one.
 
     `render` returns what `service.metrics.Metrics.render` does: awaited, because in the HTTP process the
     registry is in the daemon (a call over the channel); in one process, `Metrics.render_async`.
@@ -38,15 +40,29 @@ def add_metrics_route(app: FastAPI, render: MetricsRender) -> None:
         body, content_type = await render()
         return Response(content=body, media_type=content_type)
 
-    app.add_api_route("/metrics", get_metrics, methods=["GET"], include_in_schema=False)
+    access: HttpAccess | None = getattr(app.state, "access", None)  # None: an app not made by create_app
+    guarded = access is not None and access.authenticated
+    app.add_api_route("/metrics", get_metrics, methods=["GET"], include_in_schema=False,
+                      dependencies=[Depends(require_observe)] if guarded else None)
 
 
 def build_server(
-    controller: RestAPI | CoreAPI, render_metrics: MetricsRender, *, host: str, port: int, token: str | None
+    controller: RestAPI | CoreAPI, render_metrics: MetricsRender, *, host: str, port: int, access: HttpAccess
 ) -> QuietServer:
     """The REST app around `controller`, with GET /metrics, in uvicorn as the daemon runs it (in the HTTP process,
-    around its `RemoteController`, or inline on its own loop, around the `Controller`: see `create_app`)."""
-    app = create_app(controller, token=token)
+    around its `RemoteController`, or inline on its own loop, around the `Controller`: see `create_app`).
+
+    Args:
+        controller: what the routes call (see `create_app`).
+        render_metrics: the Prometheus page, for GET /metrics.
+        host: the address to listen on.
+        port: the port (0: the OS's choice; `bound_port` tells which).
+        access: tokens, Host allow-list, CORS origins and body limit (`service.config.resolve_access`).
+
+    Returns:
+        The server, not started (`start_serving`).
+    """
+    app = create_app(controller, access=access)
     add_metrics_route(app, render_metrics)
     return QuietServer(uvicorn.Config(app, host=host, port=port, log_config=None, access_log=False, lifespan="off"))
 

@@ -3,8 +3,10 @@
 Start: a socket pair for the main channel and a SOCK_SEQPACKET one for state reads (`service.api.snapshots`,
 served on the control core's loop), then ``python -m service.api.worker FD SNAPSHOT_FD``. On the main channel
 the hellos come first (`service.api.wire`): a worker of another install is refused before anything of it is
-unpickled. Then the `WorkerSetup` (the `WorkerConfig`, its geometry as plain data), and the worker's `Listening`
-(or `Failed`). The snapshot channel carries each snapshot's state, plain data (`service.api.local.encode_state`).
+unpickled. Then the `WorkerSetup` (the `WorkerConfig`, its geometry as plain data), the `HttpAccess` (tokens,
+Host allow-list, CORS origins, body limit, warnings) as one JSON frame of its own (`send_access`), and the
+worker's `Listening` (or `Failed`).
+The snapshot channel carries each snapshot's state, plain data (`service.api.local.encode_state`).
 
 Run: each `Call` is answered in a task of its own, by `service.api.local.LocalAPI` on the controller (a command,
 the kinematics solved on its geometry: plain data in and out, refusals as `Refusal`), or with the metrics page.
@@ -53,11 +55,12 @@ from service.api.wire import (
     send_hello,
     send_message,
 )
+from service.config import ACCESS_FRAME, HttpAccess
 from service.logs import LogFormat
 from service.model import ControllerError, StateSnapshot
 from service.reconnect import Backoff
 
-__all__ = ["DaemonController", "HttpProcess", "answers", "worker_setup"]
+__all__ = ["DaemonController", "HttpProcess", "answers", "send_access", "worker_setup"]
 
 log = logging.getLogger(__name__)
 
@@ -79,6 +82,16 @@ def answers(controller: CoreAPI, render_metrics: MetricsRender) -> dict[str, Ans
     return {name: render_metrics if name == "render_metrics" else getattr(api, name) for name in CALLS}
 
 
+def send_access(writer: asyncio.StreamWriter, access: HttpAccess) -> None:
+    """Write `access` to the HTTP process, after the `WorkerSetup`: its JSON after `ACCESS_FRAME`, its length.
+
+    Not one of the channel's pickled messages (`service.api.wire`), whose fields the channel's fingerprint
+    covers: `HttpAccess` is plain data already, and the HTTP process checks it as it parses it.
+    """
+    body = access.to_json()
+    writer.write(ACCESS_FRAME.pack(len(body)) + body)
+
+
 def worker_setup(config: WorkerConfig) -> WorkerSetup:
     """``config`` as the HTTP process gets it: the geometry as GET /v1/geometry's body, plain data."""
     return WorkerSetup(host=config.host, port=config.port, token=config.token, robot=config.robot,
@@ -90,13 +103,15 @@ class HttpProcess:
     """The REST API's process, seen from the daemon: start, serve its calls, restart if it dies or hangs, close.
 
     Args:
-        config: host, port, token, robot, geometry and logging for the HTTP process.
+        config: host, port, robot, geometry and logging for the HTTP process.
         controller: what the calls run on, and where the snapshot channel is served from (the daemon's
             `Controller`, on its core's loop).
         render_metrics: the Prometheus exposition, for GET /metrics.
         backoff: delays between restarts of an HTTP process that died.
         ping_interval: seconds between liveness pings; an HTTP process that answers none for `ping_timeout`
             seconds is hung (its event loop stuck) and is killed and restarted like one that died.
+        access: who the API answers (`service.config.resolve_access`); default: the command token in
+            ``config.token``, if any, and loopback names only.
     """
 
     # How the HTTP process is started, after the interpreter (tests start other versions of it).
@@ -111,8 +126,10 @@ class HttpProcess:
         backoff: Backoff | None = None,
         ping_interval: float = 5.0,
         ping_timeout: float = 20.0,
+        access: HttpAccess | None = None,
     ) -> None:
         self.config = config
+        self.access = access if access is not None else HttpAccess(command_token=config.token)
         self.ping_interval = ping_interval
         self.ping_timeout = ping_timeout
         self.controller = controller
@@ -220,6 +237,7 @@ class HttpProcess:
             return None
         check_hello(theirs, peer)
         send_message(writer, worker_setup(config))
+        send_access(writer, self.access)
         try:
             return await read_message(reader)
         except (pickle.UnpicklingError, AttributeError, ImportError, TypeError, ValueError) as exc:

@@ -3,8 +3,9 @@
 
 FD is its end of the main channel (`service.api.wire`). The daemon's hello comes first: of another install, this
 process answers with its own hello (so the daemon can say which) and exits with status 3, having unpickled
-nothing. Otherwise it sends its hello, reads the `WorkerSetup`, answers `Listening` once uvicorn listens (or
-`Failed`), and serves the REST API until the daemon closes the socket. SNAPSHOT_FD is its end of the snapshot
+nothing. Otherwise it sends its hello, reads the `WorkerSetup` and the `HttpAccess` frame
+(`service.api.supervisor.send_access`), answers `Listening` once uvicorn listens (or `Failed`), and serves the
+REST API until the daemon closes the socket. SNAPSHOT_FD is its end of the snapshot
 channel (`service.api.snapshots.SnapshotReader`), which state reads take.
 
 What this process imports matters: the kinematics endpoints are calls to the daemon, so nothing here loads the
@@ -21,6 +22,8 @@ import os
 import signal
 import socket
 import sys
+
+from pydantic import ValidationError
 
 from service.api.client import RemoteController
 from service.api.serving import bound_port, build_server, start_serving
@@ -41,6 +44,7 @@ from service.api.wire import (
     send_hello,
     send_message,
 )
+from service.config import ACCESS_FRAME, ACCESS_FRAME_LIMIT, HttpAccess
 from service.logs import setup_logging
 
 __all__ = ["VERSION_MISMATCH", "main"]
@@ -49,6 +53,25 @@ log = logging.getLogger("service.api.worker")
 
 # Exit status when the daemon runs another install (the daemon logs both versions).
 VERSION_MISMATCH = 3
+
+
+async def read_access(reader: asyncio.StreamReader) -> HttpAccess | None:
+    """The daemon's `HttpAccess` frame, or None if the daemon went away first.
+
+    Raises:
+        ValueError: the frame is too long or not an `HttpAccess`, naming why.
+    """
+    try:
+        (size,) = ACCESS_FRAME.unpack(await reader.readexactly(ACCESS_FRAME.size))
+        if size > ACCESS_FRAME_LIMIT:
+            raise ValueError(f"the daemon's access settings are {size} bytes (limit {ACCESS_FRAME_LIMIT})")
+        body = await reader.readexactly(size)
+    except asyncio.IncompleteReadError:
+        return None
+    try:
+        return HttpAccess.from_json(body)
+    except ValidationError as exc:
+        raise ValueError(f"the daemon's access settings do not parse: {exc}") from None
 
 
 async def serve(fd: int, snapshot_fd: int) -> int:
@@ -75,6 +98,14 @@ async def serve(fd: int, snapshot_fd: int) -> int:
         raise ConnectionError(f"expected a WorkerSetup first, got {type(first).__name__}")
     config = first
     setup_logging(config.log_level, config.log_format)
+    try:
+        access = await read_access(reader)
+    except ValueError as exc:
+        send_message(writer, Failed(f"HTTP process not started: {exc}"))
+        await writer.drain()
+        return 1
+    if access is None:
+        return 0  # the daemon went away before configuring us
     if config.cpus and os.sched_getaffinity(0) != config.cpus:
         # A restart comes from the daemon's main thread, pinned to the control core's CPU by loop.core_cpu.
         try:
@@ -85,7 +116,7 @@ async def serve(fd: int, snapshot_fd: int) -> int:
     snapshots.start()
     controller = RemoteController(reader, writer, robot=config.robot, geometry=config.geometry, snapshots=snapshots)
     server = build_server(controller, controller.render_metrics, host=config.host, port=config.port,
-                          token=config.token)
+                          access=access)
 
     def on_message(message: Message) -> None:
         match message:

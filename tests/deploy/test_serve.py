@@ -552,7 +552,8 @@ def test_sighup_reloads_limits_without_dropping_the_link(
     d.signal(signal.SIGHUP)
     d.log_has("SIGHUP: reloaded limits and log level; changes to http need a restart")
     after = move(-10.0)
-    assert after == pytest.approx(2 * before, rel=1e-6)
+    # Both are rounded to 1e-6 s on output, so twice the first may be off by two of those steps.
+    assert after == pytest.approx(2 * before, abs=2.01e-6)
 
     link_after = d.state()["link"]
     assert link_after["connected"] is True

@@ -1,13 +1,17 @@
-"""Read-only endpoints: full state, measured pose, geometry, liveness and readiness checks. Never need a token."""
+"""Read-only endpoints: full state, measured pose, geometry, liveness and readiness checks.
+
+With tokens configured, `create_app` has those of `router` ask for the observe token; `probes` stay open.
+"""
 
 from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, HTTPException, status
+from fastapi import APIRouter, HTTPException, Request, status
 
 from service.api.contract import State
 from service.api.deps import ApiDep
+from service.api.routes._responses import ANSWERS, answers
 from service.api.schemas import (
     CommandError,
     GeometryOut,
@@ -18,16 +22,23 @@ from service.api.schemas import (
     StateOut,
 )
 
-__all__ = ["not_ready_because", "router"]
+__all__ = ["not_ready_because", "probes", "router"]
 
-router = APIRouter(tags=["state"])
+router = APIRouter(tags=["state"], responses=answers(400, 413))
+# The liveness and readiness probes, apart: they answer without a token (systemd, a load balancer or a
+# monitor asks them with no secret), where `create_app` has the rest of `router` need the observe token.
+probes = APIRouter(tags=["state"], responses=answers(400, 413))
 
 
 @router.get(
-    "/v1/state", response_model=StateOut, summary="Everything the controller knows after its last tick"
+    "/v1/state",
+    response_model=StateOut,
+    summary="Everything the controller knows after its last tick",
+    responses={503: ANSWERS[503]},
 )
-async def get_state(api: ApiDep) -> State:
-    return await api.read_state()
+async def get_state(api: ApiDep, request: Request) -> State:
+    # The warnings are the HTTP side's own (its access settings), not the control core's snapshot.
+    return {**await api.read_state(), "warnings": list(request.app.state.access.warnings)}
 
 
 @router.get(
@@ -65,7 +76,7 @@ async def get_geometry(api: ApiDep) -> dict[str, Any]:
     return dict(api.geometry)
 
 
-@router.get(
+@probes.get(
     "/healthz",
     response_model=HealthOut,
     summary="Liveness: 200 while the daemon runs and its control core answers, whatever the mode",
@@ -90,7 +101,7 @@ def not_ready_because(state: State) -> str | None:
     return "; ".join(reasons) or None
 
 
-@router.get(
+@probes.get(
     "/readyz",
     response_model=ReadyOut,
     summary="Readiness: 200 only while the link is up and no fault is latched",
