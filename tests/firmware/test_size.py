@@ -3,7 +3,7 @@
 The sizes are read from the ELF's sections (pyelftools, which pyocd brings): flash holds every allocated
 section placed in flash plus the initial values of .data; RAM holds .data, .bss and the stack the linker script
 reserves. The .bin that gets flashed must be exactly the flash part, and start with a vector table that points
-into RAM and flash.
+into RAM and flash and routes each interrupt the board uses to its handler.
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from elftools.elf.constants import SH_FLAGS
 from elftools.elf.elffile import ELFFile
 
 from tests.firmware.qemu_helpers import BUILD, build, require_cross_toolchain
+from tests.firmware.test_svd import load_device, svd_path_in_pyocd
 
 FLASH_ORIGIN, FLASH_BYTES = 0x0800_0000, 64 * 1024  # STM32F103C8
 RAM_ORIGIN, RAM_BYTES = 0x2000_0000, 20 * 1024
@@ -103,6 +104,33 @@ def test_the_bin_is_the_flash_image(built: str) -> None:
     assert initial_sp == RAM_ORIGIN + RAM_BYTES, "the stack starts at the top of the C8's RAM"
     assert reset & 1, "the reset vector is a Thumb address"
     assert FLASH_ORIGIN <= reset & ~1 < FLASH_ORIGIN + len(image)
+
+
+def symbols(elf: Path) -> dict[str, int]:
+    """Every named symbol's address in the ELF's symbol table (Thumb bit included for functions)."""
+    with elf.open("rb") as f:
+        table = ELFFile(f).get_section_by_name(".symtab")
+        assert table is not None, "the image keeps its symbol table"
+        return {sym.name: int(sym["st_value"]) for sym in table.iter_symbols() if sym.name}
+
+
+def test_the_vector_table_routes_the_interrupts_the_board_uses(built: str) -> None:
+    """Each handler sits at the vector of its interrupt, the number taken from ST's SVD: a wrong index would send
+    the USART's or the ADC DMA's interrupts to the fault handler, which only a real board would show."""
+    elf = BUILD / "stm32f103" / "hexapod-fw.elf"
+    image = (BUILD / "stm32f103" / "hexapod-fw.bin").read_bytes()
+    names = symbols(elf)
+    irqs = load_device(svd_path_in_pyocd()).interrupts
+    vector = {i: struct.unpack_from("<I", image, 4 * i)[0] for i in range(16 + 60)}
+    assert vector[1] == names["reset_handler"]
+    assert vector[15] == names["systick_handler"]
+    assert vector[16 + irqs["USART1"]] == names["usart1_handler"]
+    assert vector[16 + irqs["DMA1_CHANNEL1"]] == names["dma1_channel1_handler"]
+    used = {1, 15, 16 + irqs["USART1"], 16 + irqs["DMA1_CHANNEL1"]}
+    reserved = {7, 8, 9, 10, 13}
+    for i, address in vector.items():
+        if i and i not in used:
+            assert address == (0 if i in reserved else names["fault_handler"]), f"vector {i}: {address:#x}"
 
 
 def test_the_qemu_image_fits_its_8_kib(built: str) -> None:
