@@ -81,7 +81,11 @@ def _serve(args: argparse.Namespace) -> int:
         # configuration error (exit status 2, which the unit does not restart on).
         access = resolve_access(cfg.http, token_on_command_line=args.token is not None)
     except ConfigError as exc:
-        print(f"hexapod serve: {exc}", file=sys.stderr)
+        message = str(exc)
+        for flag, key in (("--token", "http.token"), ("--token-file", "http.token_file")):
+            if getattr(args, flag[2:].replace("-", "_")) is not None and message.startswith((key + ":", key + " (")):
+                message = flag + message[len(key):]  # the flag it came from, not the file's key
+        print(f"hexapod serve: {message}", file=sys.stderr)
         return 2
     return run_daemon(cfg, config_path=args.config, access=access)
 

@@ -129,7 +129,8 @@ def test_an_observe_token_from_the_environment(start: Callable[..., Served], tmp
 @pytest.mark.parametrize(
     ("args", "http", "named"),
     [
-        (["--token", "CHANGE-ME"], "", "http.token: the token is the shipped placeholder CHANGE-ME"),
+        (["--token", "CHANGE-ME"], "", "--token: the token is the shipped placeholder CHANGE-ME"),
+        (["--token-file", "short.token"], "", "--token-file (short.token): the token is 10 characters"),
         ([], 'token_file = "short.token"', "http.token_file"),
         ([], 'token_credential = "command-token"', "$CREDENTIALS_DIRECTORY is not set"),
     ],
