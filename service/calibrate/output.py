@@ -24,7 +24,7 @@ def _range(r: tuple[float, float]) -> str:
 
 
 def format_report(fits: Sequence[ChannelFit], verdict: Verdict) -> list[str]:
-    """The table of fits and the verdict, one line per list entry.
+    """The table of fits and the verdict's summary, one line per list entry (the refusals go to stderr).
 
     Args:
         fits: one per drive.
@@ -44,10 +44,8 @@ def format_report(fits: Sequence[ChannelFit], verdict: Verdict) -> list[str]:
             f"{_range(f.measured)}    {f.stations} × {f.readings // max(f.stations, 1)}"
             + (f" ({f.saturated} saturated left out)" if f.saturated else "")
         )
-    if verdict.ok:
-        lines.append("all checks passed")
-    else:
-        lines += [f"REFUSED: {p.message}" for p in verdict.problems]
+    n = len(verdict.problems)
+    lines.append("all checks passed" if verdict.ok else f"{n} check{'s' if n > 1 else ''} failed (on stderr)")
     return lines
 
 

@@ -147,7 +147,7 @@ class Procedure:
         for line in format_report(fits, verdict):
             self._say(line)
         if not verdict.ok:
-            where = f"{output} was not changed" if output is not None else "nothing written"
+            where = f"nothing was written to {output}" if output is not None else "nothing was written"
             for problem in verdict.problems:
                 print(f"hexapod calibrate: refused: {problem.message}", file=sys.stderr)
             print(f"hexapod calibrate: {where}; see docs/calibration.md, 'When it refuses'", file=sys.stderr)

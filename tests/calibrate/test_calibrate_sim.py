@@ -61,7 +61,8 @@ def test_a_residual_over_the_bound_is_refused_and_nothing_is_written(tmp_path: P
                           result.stderr)
     assert {int(d) for d, _ in refusals} == set(range(6))
     assert all(float(r) > 0.25 for _, r in refusals)
-    assert f"{out} was not changed" in result.stderr
+    assert f"nothing was written to {out}" in result.stderr
+    assert "6 checks failed" in result.stdout
     assert out.read_text() == "# the old calibration\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["calibration.toml"]
 
