@@ -222,6 +222,41 @@ class Pose:
         rpy = _rotation_class().from_quat(quat).as_euler("xyz")
         return cls(_vector(position, (3,), "position"), rpy)
 
+    def moved(self, translation: tuple[float, float, float], rotvec: tuple[float, float, float]) -> Pose:
+        """This pose translated by ``translation`` (m, base frame) and turned by the rotation vector ``rotvec``
+        (rad, base frame): position + translation, orientation Exp(rotvec) · R.
+
+        What a trajectory sample is (the control loop makes one per tick), written out in floats: Rodrigues, one
+        3×3 product and the roll/pitch/yaw read-back cost less by hand than numpy's or scipy's per-call overhead.
+        The arguments are not checked; a non-finite one gives a non-finite pose.
+        """
+        cx, cy, cz = rotvec
+        r = self._flat.tolist()
+        theta2 = cx * cx + cy * cy + cz * cz
+        if theta2 >= 1e-24:
+            theta = math.sqrt(theta2)
+            a = math.sin(theta) / theta
+            b = (1.0 - math.cos(theta)) / theta2
+            e00, e01, e02 = 1.0 - b * (cy * cy + cz * cz), b * cx * cy - a * cz, b * cx * cz + a * cy
+            e10, e11, e12 = b * cx * cy + a * cz, 1.0 - b * (cx * cx + cz * cz), b * cy * cz - a * cx
+            e20, e21, e22 = b * cx * cz - a * cy, b * cy * cz + a * cx, 1.0 - b * (cx * cx + cy * cy)
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = r[:9]
+            r[:9] = (
+                e00 * r00 + e01 * r10 + e02 * r20, e00 * r01 + e01 * r11 + e02 * r21, e00 * r02 + e01 * r12 + e02 * r22,
+                e10 * r00 + e11 * r10 + e12 * r20, e10 * r01 + e11 * r11 + e12 * r21, e10 * r02 + e11 * r12 + e12 * r22,
+                e20 * r00 + e21 * r10 + e22 * r20, e20 * r01 + e21 * r11 + e22 * r21, e20 * r02 + e21 * r12 + e22 * r22,
+            )
+        r[9] += translation[0]
+        r[10] += translation[1]
+        r[11] += translation[2]
+        # R = Rz(yaw)·Ry(pitch)·Rx(roll): R20 = -sin(pitch), R21/R22 = tan(roll), R10/R00 = tan(yaw).
+        r.append(math.atan2(r[7], r[8]))
+        r.append(-math.asin(max(-1.0, min(1.0, r[6]))))
+        r.append(math.atan2(r[3], r[0]))
+        buffer = np.array(r)
+        buffer.flags.writeable = False
+        return Pose._from_buffer(buffer)
+
     def xyzrpy(self) -> FloatArray:
         """The pose as ``[x, y, z, roll, pitch, yaw]``, shape (6,), metres and radians (a new array)."""
         return np.concatenate((self.position, self.rpy))

@@ -1,7 +1,8 @@
 """A planned trajectory (`Trajectory`) and what it commands at one instant (`TrajectorySample`).
 
-The control core calls `Trajectory.sample` every tick: it is written out by hand in floats (Rodrigues, the
-roll/pitch/yaw read-back) because a scipy `Rotation` per call would cost more than the tick's budget.
+The control core calls `Trajectory.sample` every tick: it is written out by hand in floats (the profile, the
+blends, the angular rate; the pose itself by `Pose.moved`) because a scipy `Rotation` per call would cost more than
+the tick's budget.
 `Trajectory._moves` is the vectorised form the planner's whole-path check uses.
 """
 
@@ -46,9 +47,7 @@ class Trajectory:
     goal: Pose
     duration: float
     _profile: _Profile = field(repr=False, compare=False)
-    _p0: tuple[float, float, float] = field(repr=False, compare=False)
     _dp: tuple[float, float, float] = field(repr=False, compare=False)
-    _r0: FloatArray = field(repr=False, compare=False)
     _c: tuple[float, float, float] = field(repr=False, compare=False)
     _lin_blend: tuple[float, float, float, float] = field(repr=False, compare=False)  # v0 (3), tau
     _ang_blend: tuple[float, float, float, float] = field(repr=False, compare=False)  # w0 (3), tau
@@ -63,11 +62,10 @@ class Trajectory:
             return self._final
         t = max(t, 0.0)
         s, sd, _ = self._profile.at(t)
-        position, lin = self._linear(t, s, sd)
+        displacement, lin = self._linear(t, s, sd)
         c, cd = self._rotvec(t, s, sd)
-        rotation, ang = _exp_and_rate(c, cd)
-        twist = Twist(np.array(lin), np.array(ang))
-        return TrajectorySample(_pose(position, rotation @ self._r0), twist, False)
+        twist = Twist(np.array(lin), np.array(_rate(c, cd)))
+        return TrajectorySample(self.start.moved(displacement, c), twist, False)
 
     def path_parameter(self, t: float) -> float:
         """s(t): the fraction of the straight-line path covered at ``t`` (0..1)."""
@@ -87,11 +85,12 @@ class Trajectory:
         return translations, rotvecs, s
 
     def _linear(self, t: float, s: float, sd: float) -> tuple[tuple[float, float, float], tuple[float, ...]]:
-        (px, py, pz), (dx, dy, dz) = self._p0, self._dp
+        """The displacement from the start position at ``t`` and its rate."""
+        dx, dy, dz = self._dp
         vx, vy, vz, tau = self._lin_blend
         bb, bd = _blend(t, tau)
-        position = (px + s * dx + bb * vx, py + s * dy + bb * vy, pz + s * dz + bb * vz)
-        return position, (sd * dx + bd * vx, sd * dy + bd * vy, sd * dz + bd * vz)
+        displacement = (s * dx + bb * vx, s * dy + bb * vy, s * dz + bb * vz)
+        return displacement, (sd * dx + bd * vx, sd * dy + bd * vy, sd * dz + bd * vz)
 
     def _rotvec(self, t: float, s: float, sd: float) -> tuple[tuple[float, float, float], tuple[float, ...]]:
         cx, cy, cz = self._c
@@ -102,38 +101,21 @@ class Trajectory:
 
 
 
-def _exp_and_rate(c: tuple[float, float, float], cd: Sequence[float]) -> tuple[FloatArray, tuple[float, ...]]:
-    """Rotation matrix Exp(c) and the base-frame angular velocity J_l(c)·ċ of R(t) = Exp(c(t))·R0.
+def _rate(c: tuple[float, float, float], cd: Sequence[float]) -> tuple[float, float, float]:
+    """The base-frame angular velocity J_l(c)·ċ of R(t) = Exp(c(t))·R0 (`Pose.moved` makes Exp(c)·R0 itself).
 
-    Hand-written Rodrigues because this runs every control tick and a scipy Rotation per call costs more than
-    the whole budget; scipy is used everywhere else.
+    Written out in floats because this runs every control tick; scipy is used everywhere else.
     """
     cx, cy, cz = c
     ax, ay, az = cd
     theta2 = cx * cx + cy * cy + cz * cz
     if theta2 < 1e-24:
-        return np.eye(3), (ax, ay, az)
+        return ax, ay, az
     theta = math.sqrt(theta2)
-    sin_t, cos_t = math.sin(theta), math.cos(theta)
-    a = sin_t / theta
-    b = (1.0 - cos_t) / theta2
-    xx, yy, zz, xy, xz, yz = cx * cx, cy * cy, cz * cz, cx * cy, cx * cz, cy * cz
-    rot = np.array([
-        [1.0 - b * (yy + zz), b * xy - a * cz, b * xz + a * cy],
-        [b * xy + a * cz, 1.0 - b * (xx + zz), b * yz - a * cx],
-        [b * xz - a * cy, b * yz + a * cx, 1.0 - b * (xx + yy)],
-    ])
+    sin_t = math.sin(theta)
+    b = (1.0 - math.cos(theta)) / theta2
     # Left Jacobian of SO(3): ω = ċ + b·(c × ċ) + e·(c × (c × ċ)), e = (θ − sin θ)/θ³.
     e = (theta - sin_t) / (theta2 * theta)
     kx, ky, kz = cy * az - cz * ay, cz * ax - cx * az, cx * ay - cy * ax
     mx, my, mz = cy * kz - cz * ky, cz * kx - cx * kz, cx * ky - cy * kx
-    return rot, (ax + b * kx + e * mx, ay + b * ky + e * my, az + b * kz + e * mz)
-
-
-def _pose(position: Sequence[float], rotation: FloatArray) -> Pose:
-    # R = Rz(yaw)·Ry(pitch)·Rx(roll) read back by hand: two atan2 and an asin are cheaper per tick than a
-    # scipy Rotation.
-    pitch = -math.asin(max(-1.0, min(1.0, float(rotation[2, 0]))))
-    roll = math.atan2(float(rotation[2, 1]), float(rotation[2, 2]))
-    yaw = math.atan2(float(rotation[1, 0]), float(rotation[0, 0]))
-    return Pose.from_xyzrpy(position[0], position[1], position[2], roll, pitch, yaw)
+    return ax + b * kx + e * mx, ay + b * ky + e * my, az + b * kz + e * mz

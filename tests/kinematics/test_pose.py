@@ -45,6 +45,33 @@ def test_quaternion_round_trip_against_scipy(position: tuple[float, ...], rpy: t
     np.testing.assert_array_equal(again.position, pose.position)
 
 
+rotvecs = st.tuples(*(st.floats(-2.0, 2.0),) * 3)
+
+
+@given(positions, angles, positions, rotvecs)
+def test_moved_is_the_translation_and_the_base_frame_rotation_vector_against_scipy(
+        position: tuple[float, ...], rpy: tuple[float, ...], translation: tuple[float, float, float],
+        rotvec: tuple[float, float, float]) -> None:
+    pose = Pose.from_xyzrpy(*position, *rpy)
+    moved = pose.moved(translation, rotvec)
+    expected = Rotation.from_rotvec(rotvec).as_matrix() @ pose.rotation
+    np.testing.assert_allclose(moved.rotation, expected, atol=1e-12)
+    np.testing.assert_allclose(moved.position, np.add(position, translation), atol=1e-15)
+    # Its roll, pitch, yaw are those of its own rotation (R = Rz·Ry·Rx): the pose is one, not two halves (away from
+    # pitch ±90°, where roll and yaw are not determined and their read-back only nearly so).
+    if abs(moved.rpy[1]) < 1.5:
+        np.testing.assert_allclose(rotation_from_rpy(*moved.rpy), moved.rotation, atol=1e-9)
+    assert not moved.rotation.flags.writeable and not moved.position.flags.writeable
+
+
+def test_moved_by_nothing_is_the_same_pose() -> None:
+    pose = Pose.from_xyzrpy(0.01, -0.02, 0.15, 0.1, -0.2, 0.3)
+    still = pose.moved((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    np.testing.assert_array_equal(still.rotation, pose.rotation)
+    np.testing.assert_array_equal(still.position, pose.position)
+    np.testing.assert_allclose(still.rpy, pose.rpy, atol=1e-15)
+
+
 @given(positions, angles)
 def test_matrix_round_trip_against_scipy(position: tuple[float, ...], rpy: tuple[float, ...]) -> None:
     pose = Pose.from_xyzrpy(*position, *rpy)
