@@ -1,6 +1,7 @@
 # The STM32F103 board (C8 and ZET6): register-level drivers, no vendor library. See firmware/Makefile for the
-# contract. make -C firmware stm32f103 [BAUD=1000000] [PWM_HZ=333] builds build/stm32f103/hexapod-fw.elf, .bin and .hex.
-BAUD          ?= 115200
+# contract. make -C firmware stm32f103 [BAUD=115200] [PWM_HZ=333] builds build/stm32f103/hexapod-fw.elf, .bin and .hex.
+# 1 Mbaud by default, as the daemon's link.baud: 500 Hz needs it (docs/protocol.md section 8). 72 MHz / 16 / 1 M = 4.5, exact.
+BAUD          ?= 1000000
 # Servo frame rate: 50 Hz for analog servos, up to 333 Hz for digital ones.
 PWM_HZ        ?= 50
 STM32_DIR     := boards/stm32f103
