@@ -83,8 +83,8 @@ def _fields_of(message: Message) -> list[str]:
             return [_angle_text(q) for q in _ANGLES.unpack(payload)]
         case HelloReply(major, minor, firmware, adc_bits, channels):
             return [str(major), str(minor), ".".join(map(str, firmware)), str(adc_bits), str(channels)]
-        case State(mcu_time_us, last_seq, adc, enabled, watchdog_tripped, fault):
-            status = int(enabled) | int(watchdog_tripped) << 1
+        case State(mcu_time_us, last_seq, adc, enabled, watchdog_tripped, fault, adc_stale):
+            status = int(enabled) | int(watchdog_tripped) << 1 | int(adc_stale) << 2
             return [*map(str, adc), str(status), str(int(fault)), str(mcu_time_us & 0xFFFFFFFF),
                     str(last_seq & 0xFFFF)]
         case Nak(refused_type, refused_seq, reason):
@@ -176,6 +176,7 @@ def _parse_state(f: Sequence[str]) -> Message:
         (adc[0], adc[1], adc[2], adc[3], adc[4], adc[5]),
         bool(status & 1), bool(status & 2),
         FaultCode(_int("State", "fault", f[7], 0, 255)),
+        bool(status & 4),
     )
 
 

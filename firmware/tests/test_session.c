@@ -300,6 +300,28 @@ static void poll_ticks_at_the_configured_rate(void **state) {
     assert_int_equal(out[0].payload[18] & HX_STATUS_WATCHDOG, 0);
 }
 
+static void a_setpoint_read_during_a_late_poll_does_not_trip_the_watchdog(void **state) {
+    (void)state;
+    running(500, 50);
+    send_empty(0x13); /* ENABLE */
+    wire_take(out, 64);
+    /* The board was descheduled for 10 ms; the host's SETPOINT waiting in its buffer is read first, then the
+     * late poll runs: the excused lateness must not move the feed time past now. */
+    rec_set_time(rec.now_us + 10000u);
+    send_setpoint(100, 0);
+    assert_true(hx_core_poll(&c));
+    wire_take(out, 64);
+    for (int i = 0; i < 20; i++) { /* 40 ms of SETPOINTs every tick: within the 50 ms watchdog, always */
+        rec_set_time(rec.now_us + 2000u);
+        send_setpoint(100, 0);
+        assert_true(hx_core_poll(&c));
+        assert_int_equal(wire_take(out, 64), 1);
+        assert_int_equal(out[0].payload[18] & HX_STATUS_WATCHDOG, 0);
+        assert_int_equal(out[0].payload[19], 0);
+    }
+    assert_int_equal(hx_core_counters(&c)->watchdog_trips, 0);
+}
+
 static void adc_averaged_per_tick(void **state) {
     (void)state;
     running(100, 100);
@@ -365,6 +387,7 @@ int main(void) {
         cmocka_unit_test_setup(watchdog_idle_while_disabled_and_across_wrap, setup),
         cmocka_unit_test_setup(disable_goes_limp, setup),
         cmocka_unit_test_setup(poll_ticks_at_the_configured_rate, setup),
+        cmocka_unit_test_setup(a_setpoint_read_during_a_late_poll_does_not_trip_the_watchdog, setup),
         cmocka_unit_test_setup(adc_averaged_per_tick, setup),
         cmocka_unit_test_setup(board_servo_mapping, setup),
         cmocka_unit_test_setup(pulse_width_mapping, setup),

@@ -63,15 +63,10 @@ def test_active_calibration_recovers_the_host_firmwares_pots(firmware: Path, tmp
     out = tmp_path / "calibration.toml"
     with firmware_process(firmware, "--listen", "127.0.0.1:0", "--offset", offsets, "--gain", gains,
                           "--seed", "11") as url:
-        # 200 Hz rather than the daemon's 500: see the xfail below; the calibration itself is the same.
-        result = calibrate("--link", url, "--output", str(out), *FAST, "--rate", "200")
+        # At the daemon's 500 Hz: the firmware's late-tick excuse used to trip its watchdog here though
+        # SETPOINTs kept coming (fixed in hx_core_poll; firmware/tests/test_session.c has the case).
+        result = calibrate("--link", url, "--output", str(out), *FAST, "--rate", "500")
 
-    if result.returncode != 0 and "latched fault WATCHDOG" in result.stderr:
-        # Seen with the firmware of 2026-12-18 at 500 Hz on a busy machine, SETPOINTs arriving every 2 ms: when
-        # the host board runs a period late, hx_core_poll excuses the lateness by adding it to last_feed_us,
-        # which then lies past `now` if a SETPOINT came meanwhile, and `now - last_feed_us` wraps to ~2^32.
-        pytest.xfail("host firmware: the late-tick excuse in hx_core_poll (firmware/core/src/core.c) trips the "
-                     "watchdog though SETPOINTs keep coming: " + result.stderr.strip().splitlines()[-1])
     assert result.returncode == 0, result.stdout + result.stderr
     assert "all checks passed" in result.stdout
     assert worst_error_deg(Calibration.from_toml(out), truth) <= 0.2

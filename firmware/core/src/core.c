@@ -315,9 +315,12 @@ bool hx_core_poll(hx_core *c) {
     if (late >= c->period_us) {
         /* The board itself was not running for a period or more (a real MCU's timer is never this late): skip
          * the ticks it missed rather than send a burst, and do not count that time against the host, whose
-         * SETPOINTs were waiting unread in the board's receive buffer. */
+         * SETPOINTs were waiting unread in the board's receive buffer. At most the silence there was: a
+         * SETPOINT read just before this poll fed the watchdog after the lateness began, and moving the feed
+         * time past `now` would make the next check's `now - last_feed_us` wrap and trip it. */
         if (c->enabled) {
-            c->last_feed_us += late;
+            uint32_t silent = now - c->last_feed_us;
+            c->last_feed_us += late < silent ? late : silent;
         }
         c->next_tick_us = now;
     }
