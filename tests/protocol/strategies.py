@@ -40,7 +40,7 @@ messages: st.SearchStrategy[Message] = st.one_of(
     st.builds(HelloReply, u8, u8, st.tuples(u8, u8, u8), u8, u8),
     st.builds(
         State, u32, u16, st.tuples(*([u16] * 6)), st.booleans(), st.booleans(),
-        st.one_of(st.sampled_from(FaultCode), u8.map(FaultCode)),
+        st.one_of(st.sampled_from(FaultCode), u8.map(FaultCode)), st.booleans(),  # adc_stale (1.1)
     ),
     st.builds(Nak, u8, u16, st.integers(1, 255).map(NakReason)),
 )
