@@ -350,7 +350,15 @@ ACCESS_FRAME_LIMIT = 65536
 
 
 def is_loopback(host: str) -> bool:
-    """True for ``localhost`` and loopback addresses: only this machine can reach a server bound there."""
+    """True for ``localhost`` and loopback addresses: only this machine can reach a server bound there.
+
+    Args:
+        host: a bind address or name, as in `http.host` (IPv6 with or without brackets).
+
+    Returns:
+        False for wildcards (``0.0.0.0``, ``::``), other addresses, and names other than ``localhost``, which
+        may resolve to any interface.
+    """
     if host.lower().rstrip(".") == "localhost":
         return True
     try:

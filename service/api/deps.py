@@ -62,14 +62,22 @@ def _credentials(credentials: HTTPAuthorizationCredentials | None) -> str | None
 async def require_observe(
     request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)]
 ) -> None:
-    """With tokens configured: 401 unless the request carries the observe or the command token."""
+    """With tokens configured: 401 unless the request carries the observe or the command token.
+
+    Raises:
+        HTTPException: 401 ``unauthorized`` with the Bearer challenge.
+    """
     _authorize(request, _credentials(credentials), TokenScope.OBSERVE)
 
 
 async def require_command(
     request: Request, credentials: Annotated[HTTPAuthorizationCredentials | None, Security(_bearer)]
 ) -> None:
-    """With tokens configured: 401 without a token of this daemon, 403 with the observe token."""
+    """With tokens configured: 401 without a token of this daemon, 403 with the observe token.
+
+    Raises:
+        HTTPException: 401 ``unauthorized`` with the Bearer challenge, or 403 ``forbidden`` (``scope``, ``needed``).
+    """
     _authorize(request, _credentials(credentials), TokenScope.COMMAND)
 
 

@@ -47,6 +47,13 @@ def scope_of(access: HttpAccess, presented: str | None) -> TokenScope | None:
 
     Both tokens are always compared, each as a SHA-256 digest with `hmac.compare_digest`: the time taken tells
     neither how much of a guess matched nor its length, nor which token it came close to.
+
+    Args:
+        access: the configured tokens.
+        presented: the request's bearer token, None if it sent none.
+
+    Returns:
+        `TokenScope.COMMAND` for the command token, `TokenScope.OBSERVE` for the observe token, else None.
     """
     if presented is None:
         return None
@@ -69,7 +76,15 @@ def _host_name(header: str) -> str:
 
 
 def host_allowed(header: str, allowed: tuple[str, ...]) -> bool:
-    """True if the Host header value `header` names one of `allowed` (exact, ``*.domain`` or ``*``)."""
+    """True if the Host header value `header` names one of `allowed`.
+
+    Args:
+        header: the Host header as sent (``name``, ``name:port``, ``[v6]:port``); empty if there was none.
+        allowed: lower-case names and addresses, ``*.domain`` (its subdomains) or ``*`` (any).
+
+    Returns:
+        Whether the request may go on.
+    """
     name = _host_name(header)
     if not name:
         return False
@@ -122,7 +137,15 @@ class JsonBodies:
         self.cors_origins = cors_origins
 
     def refusal(self, method: str, headers: Headers) -> str | None:
-        """Why a `method` request with `headers` is refused, or None if it may go on."""
+        """Why a `method` request with `headers` is refused (the 415's message), or None if it may go on.
+
+        Args:
+            method: POST, PUT or PATCH.
+            headers: the request's headers.
+
+        Returns:
+            The reason, naming what was sent, or None.
+        """
         given = headers.get("content-type")
         if given is not None:
             if given.partition(";")[0].strip().lower() == "application/json":
@@ -150,6 +173,10 @@ def install_security(app: FastAPI, access: HttpAccess) -> None:
 
     The Host check is outermost, so a request under a foreign name gets nothing else, CORS answers preflights
     before the content type is checked, and the content type is checked before any body is read.
+
+    Args:
+        app: the app `create_app` builds.
+        access: its allowed hosts and CORS origins.
     """
     app.add_middleware(JsonBodies, cors_origins=access.cors_origins)
     if access.cors_origins:

@@ -56,7 +56,10 @@ VERSION_MISMATCH = 3
 
 
 async def read_access(reader: asyncio.StreamReader) -> HttpAccess | None:
-    """The daemon's `HttpAccess` frame, or None if the daemon went away first.
+    """The daemon's `HttpAccess` frame (`service.api.supervisor.send_access`), or None if the daemon went away first.
+
+    Args:
+        reader: the main channel, right after the `WorkerSetup`.
 
     Raises:
         ValueError: the frame is too long or not an `HttpAccess`, naming why.
