@@ -305,25 +305,25 @@ async def test_kinematics_refusals(daemon: Daemon) -> None:
     assert r.json()["detail"]["error"] == "fk_diverged"
 
 
-async def test_token_guards_commands_but_not_reads_or_kinematics(daemon_with_token: Daemon) -> None:
+async def test_the_token_guards_commands_and_reads_but_not_the_probes(daemon_with_token: Daemon) -> None:
+    # tests/api/test_auth.py holds every route to the two scopes; this is the single `http.token` of before.
     client = daemon_with_token.client
-    token = daemon_with_token.token
-    assert (await client.get("/v1/state")).status_code == 200
+    auth = {"Authorization": f"Bearer {daemon_with_token.token}"}
     assert (await client.get("/healthz")).status_code == 200
+    assert (await client.get("/v1/state")).status_code == 401
     for path in ("/v1/enable", "/v1/disable", "/v1/stop", "/v1/reset"):
         r = await client.post(path)
         assert r.status_code == 401, path
-        assert r.headers["www-authenticate"] == "Bearer"
+        assert r.headers["www-authenticate"].startswith("Bearer")
         assert r.json()["detail"]["error"] == "unauthorized"
     r = await client.post("/v1/enable", headers={"Authorization": "Bearer wrong-token"})
     assert r.status_code == 401
-    r = await client.post("/v1/goal", json={"pose": await home(client)})
-    assert r.status_code == 401
-    assert (await client.get("/v1/state")).json()["mode"] == "disabled", "a refused command must do nothing"
-    r = await client.post("/v1/enable", headers={"Authorization": f"Bearer {token}"})
+    assert (await client.get("/v1/state", headers=auth)).json()["mode"] == "disabled", "a refused command does nothing"
+    r = await client.post("/v1/enable", headers=auth)
     assert r.status_code == 200 and r.json()["mode"] == "enabled"
-    r = await client.post("/v1/kinematics/inverse", json={"pose": await home(client)})
-    assert r.status_code == 200
+    pose = (await client.get("/v1/pose", headers=auth)).json()["pose"]
+    assert (await client.post("/v1/kinematics/inverse", json={"pose": pose})).status_code == 401
+    assert (await client.post("/v1/kinematics/inverse", json={"pose": pose}, headers=auth)).status_code == 200
 
 
 async def test_unexpected_error_is_500_and_the_server_goes_on(

@@ -83,7 +83,9 @@ async def remote() -> AsyncIterator[Remote]:
 
         await wait_for(connected, timeout=CONNECT_TIMEOUT_S, what="controller connected to the simulator")
         await http.start()
-        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{http.port}", timeout=20.0) as client:
+        # The command token on every request: with a token configured, reads need one too (issue 14).
+        async with httpx.AsyncClient(base_url=f"http://127.0.0.1:{http.port}", timeout=20.0,
+                                     headers=AUTH) as client:
             yield Remote(controller, http, client)
     finally:
         await http.close()
@@ -127,7 +129,8 @@ async def test_every_route_reaches_the_controller_across_the_process(remote: Rem
     assert diverged.status_code == 422 and diverged.json()["detail"]["error"] == "fk_diverged"
 
     # Refusals keep their status and body: the daemon makes each a `Refusal`, which the HTTP process renders.
-    assert (await client.post("/v1/enable")).status_code == 401  # the token is checked there too
+    no_token = {"Authorization": ""}  # the client sends AUTH unless told otherwise
+    assert (await client.post("/v1/enable", headers=no_token)).status_code == 401  # the token is checked there too
     refused = await client.post("/v1/goal", json={"pose": HOME}, headers=AUTH)
     assert refused.status_code == 409 and refused.json()["detail"]["error"] == "not_enabled"
 
@@ -280,7 +283,7 @@ async def test_a_lost_daemon_is_a_503_for_pending_and_later_requests() -> None:
         with pytest.raises(Unavailable, match="gone"):
             await pending
         app = create_app(remote)
-        async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://t") as client:
+        async with httpx.AsyncClient(transport=httpx.ASGITransport(app=app), base_url="http://127.0.0.1") as client:
             response = await client.get("/v1/state")
         assert response.status_code == 503 and response.json()["detail"]["error"] == "core_unavailable"
 
