@@ -163,7 +163,7 @@ class ErrorBody(BaseModel):
 class CommandError(BaseModel):
     """Every refusal: ``{"detail": {"error": <code>, "message": ..., ...}}``."""
 
-    detail: ErrorBody
+    detail: ErrorBody = Field(description="The cause (`error`), its explanation and the cause's own fields")
 
 
 class ValidationErrorItem(BaseModel):
@@ -176,7 +176,7 @@ class ValidationErrorItem(BaseModel):
 
 
 class ValidationErrorBody(BaseModel):
-    error: Literal["invalid_request"]
+    error: Literal["invalid_request"] = Field(description="The body does not fit the endpoint's schema")
     message: str = Field(description="Every offending field and why, e.g. 'pose.x: Input should be less than or "
                          "equal to 10000'")
     errors: list[ValidationErrorItem] = Field(description="One entry per offending field")
@@ -185,7 +185,7 @@ class ValidationErrorBody(BaseModel):
 class ValidationErrorOut(BaseModel):
     """A body that does not fit the endpoint's schema (mistyped, out of bounds, missing or unknown field)."""
 
-    detail: ValidationErrorBody
+    detail: ValidationErrorBody = Field(description="The offending fields, in the one error shape")
 
 
 class LimitErrorBody(BaseModel):
@@ -200,7 +200,7 @@ class LimitErrorBody(BaseModel):
 class LimitError(BaseModel):
     """A request refused by the size limits before its body is parsed."""
 
-    detail: LimitErrorBody
+    detail: LimitErrorBody = Field(description="Which limit the request passed, in the one error shape")
 
 
 class GoalRefusedBody(BaseModel):
@@ -212,22 +212,22 @@ class GoalRefusedBody(BaseModel):
 
 
 class GoalRefused(BaseModel):
-    detail: GoalRefusedBody
+    detail: GoalRefusedBody = Field(description="Why and where along the path the goal was refused")
 
 
 class GoalTooFastBody(BaseModel):
-    error: Literal["too_fast"]
+    error: Literal["too_fast"] = Field(description="The requested duration is shorter than the limits allow")
     limit: str = Field(description="The motion limit that makes the requested duration infeasible")
     minimum_duration: float | None = Field(description="Fastest feasible duration, if known [s]")
     message: str = Field(description="Human-readable explanation, including the fastest feasible duration")
 
 
 class GoalTooFastError(BaseModel):
-    detail: GoalTooFastBody
+    detail: GoalTooFastBody = Field(description="Which limit binds, and the fastest feasible duration")
 
 
 class ReadingOut(BaseModel):
-    pose: PoseOut
+    pose: PoseOut = Field(description="Platform pose in the base frame (mm, deg)")
     drive_angles: list[float] = Field(description="The six drive angles θi1, arm 0 first [deg]")
 
 
@@ -269,7 +269,7 @@ class LoopOut(BaseModel):
 
 class GoalOut(BaseModel):
     id: str = Field(description="Goal id as returned by POST /v1/goal")
-    pose: PoseOut
+    pose: PoseOut = Field(description="The goal's target pose (mm, deg)")
     duration: Rounded = Field(description="Planned duration [s]")
     progress: float = Field(description="Elapsed share of the duration, 0..1 [fraction]")
 
@@ -288,7 +288,7 @@ class StateOut(BaseModel):
     robot: str = Field(description="Robot name from the configuration")
     stamp: float = Field(description="Host wall-clock time of the snapshot, since the Unix epoch [s]")
     sequence: int = Field(description="Increments on every processed STATE frame [count]")
-    mode: Mode
+    mode: Mode = Field(description="The controller's mode (docs/api.md, Modes)")
     measured: ReadingOut | None = Field(
         description="Latest measured pose (from FK) and drive angles; null if none"
     )
@@ -297,8 +297,8 @@ class StateOut(BaseModel):
         description="Largest |commanded − measured| over the six drives; null when not commanding [deg]"
     )
     mcu_time_us: int | None = Field(description="MCU clock of the latest STATE frame [µs]")
-    link: LinkOut
-    loop: LoopOut
+    link: LinkOut = Field(description="The serial link to the MCU and its counters")
+    loop: LoopOut = Field(description="Control loop rate, jitter, compute and latency statistics")
     goal: GoalOut | None = Field(description="The goal in progress, or null")
     fk: FKOut | None = Field(description="How the latest forward kinematics converged, or null")
     fault: FaultOut | None = Field(description="The latched fault, or null")
@@ -316,11 +316,11 @@ class PoseReadingOut(BaseModel):
     residual_mm: float = Field(description="Largest rod-length constraint violation after FK [mm]")
     stamp: float = Field(description="Host wall-clock time of the measurement, since the Unix epoch [s]")
     sequence: int = Field(description="STATE frame sequence; advances with every new measurement [count]")
-    mode: Mode
+    mode: Mode = Field(description="The controller's mode at the measurement")
 
 
 class InverseRequest(_Strict):
-    pose: PoseIn
+    pose: PoseIn = Field(description="The pose to solve for (positions within ±10 000 mm, angles within ±360°)")
 
 
 class InverseResponse(BaseModel):
@@ -341,7 +341,7 @@ class ForwardRequest(_Strict):
 
 
 class ForwardResponse(BaseModel):
-    pose: PoseOut
+    pose: PoseOut = Field(description="The platform pose the drive angles give (mm, deg)")
     iterations: int = Field(description="Newton iterations [count]")
     residual_mm: float = Field(description="Largest rod-length constraint violation at the solution [mm]")
 
@@ -380,10 +380,10 @@ class ReadyOut(BaseModel):
 
 
 class NotReadyBody(BaseModel):
-    error: Literal["not_ready"]
+    error: Literal["not_ready"] = Field(description="The daemon runs but cannot take commands now")
     message: str = Field(description="Why not: the link is down, or which fault is latched (and how to clear it)")
     mode: Mode = Field(description="The controller's mode: disconnected or fault")
 
 
 class NotReadyError(BaseModel):
-    detail: NotReadyBody
+    detail: NotReadyBody = Field(description="Why the daemon is not ready, in the one error shape")

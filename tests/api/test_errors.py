@@ -113,3 +113,10 @@ async def test_openapi_lists_401_and_403_with_a_token(daemon_with_token: Daemon)
     assert all(403 in s for op, s in guarded.items() if op.startswith("POST /v1/") and "kinematics" not in op)
     r = await client.post("/v1/enable")
     assert r.status_code == 401 and _detail(r)["error"] == "unauthorized"
+
+
+async def test_openapi_describes_every_property(daemon: Daemon) -> None:
+    schemas = (await daemon.client.get("/openapi.json")).json()["components"]["schemas"]
+    bare = [(name, prop) for name, model in schemas.items() for prop, spec in model.get("properties", {}).items()
+            if not spec.get("description")]
+    assert schemas and not bare, f"properties without a description: {bare}"
