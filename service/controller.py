@@ -22,7 +22,7 @@ from kinematics import Geometry, Pose
 from service.calibration import Calibration
 from service.core.core import ControlCore
 from service.core.listeners import Listeners
-from service.core.planning import Planned, plan_goal
+from service.core.planning import Planned, plan_goal, warm_up
 from service.core.runner import CoreRunner, pin_thread
 from service.core.settings import ControllerSettings
 from service.core.supervisor import HandshakeError, LinkSupervisor
@@ -138,6 +138,8 @@ class Controller:
         `fifo_priority`: with `own_thread`, SCHED_FIFO for that thread alone at this priority (without the
         privilege, a warning). `cpu`: with `own_thread`, pin that thread to this CPU.
         """
+
+        warm_up(self.geometry, self.limits)  # here, before the link: the first goal is then as quick as any
 
         def main(loop: asyncio.AbstractEventLoop) -> None:
             self.core.loop = loop

@@ -11,6 +11,7 @@ reach the core. Pure: no asyncio; the planning time is measured with `perf_count
 from __future__ import annotations
 
 import collections
+import contextlib
 import time
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -18,9 +19,17 @@ from typing import NamedTuple
 from kinematics import Geometry, Pose, PoseError
 from service.core.commander import CommandBasis
 from service.model import Mode
-from service.trajectory import InvalidGoal, Trajectory, TrajectoryError, Twist, compose_relative, plan
+from service.trajectory import (
+    InvalidGoal,
+    MotionLimits,
+    Trajectory,
+    TrajectoryError,
+    Twist,
+    compose_relative,
+    plan,
+)
 
-__all__ = ["PlanBasis", "Planned", "SwitchLead", "plan_goal"]
+__all__ = ["PlanBasis", "Planned", "SwitchLead", "plan_goal", "warm_up"]
 
 _LEAD_FIRST_S = 0.02
 _LEAD_MIN_PERIODS = 2
@@ -107,3 +116,13 @@ class SwitchLead:
         if late:
             lead = max(lead, 2.0 * self.seconds)
         self.seconds = min(lead, _LEAD_MAX_S)  # bounded, should the MCU's clock ever jump
+
+
+def warm_up(geometry: Geometry, limits: MotionLimits) -> None:
+    """Plan one small move from home and throw it away, so that the first real goal does not pay for what planning
+    loads once (scipy's rotations, imported lazily for the REST API's sake: ~0.5-1 s here, which the first goal's
+    latency would otherwise show). A refusal is as good as a plan for this."""
+    home = geometry.home
+    target = home.moved((0.0, 0.0, 0.001), (0.0, 0.0, 0.01))
+    with contextlib.suppress(TrajectoryError):
+        plan(geometry, home, target, limits)
