@@ -92,11 +92,14 @@ class Run:
         rate: the loop rate, Hz (``--rate``).
         label: names the daemon's log file (kept only if the run fails).
         env: environment variables for the daemon on top of the bench's own (the layout settings).
+        config: a configuration file for the daemon (``--config``); the bench's flags override what it sets.
     """
 
-    def __init__(self, rate: int, label: str, env: Mapping[str, str] | None = None) -> None:
+    def __init__(self, rate: int, label: str, env: Mapping[str, str] | None = None,
+                 config: Path | None = None) -> None:
         self.rate = rate
         self.env = dict(env or {})
+        self.config = config
         safe = "".join(c if c.isalnum() else "-" for c in label)
         self.log_path = Path(f"/tmp/bench-loop-{os.getpid()}-{safe}-{rate}.log")
         self.zenoh_endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -120,7 +123,8 @@ class Run:
         hexapod = [str(script)] if script.exists() else [sys.executable, "-m", "service.cli"]
         self.log = self.log_path.open("w")
         self.daemon = subprocess.Popen(
-            [*hexapod, "serve", "--link", url, "--rate", str(self.rate), "--http", f"127.0.0.1:{self.port}",
+            [*hexapod, "serve", *(("--config", str(self.config)) if self.config is not None else ()),
+             "--link", url, "--rate", str(self.rate), "--http", f"127.0.0.1:{self.port}",
              "--zenoh-listen", self.zenoh_endpoint, "--log-level", "info"],
             stdout=self.log, stderr=subprocess.STDOUT, env=dict(os.environ, **self.env), cwd=ROOT)
         self.http = Http(self.port)

@@ -16,6 +16,7 @@ import os
 import subprocess
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from bench.lib import procfs
@@ -169,12 +170,13 @@ class Burners:
             p.wait(10)
 
 
-def run_load(idle_seconds: float, load_seconds: float) -> dict[str, Any]:
+def run_load(idle_seconds: float, load_seconds: float, config: Path | None = None) -> dict[str, Any]:
     """Start a daemon as shipped at 500 Hz with a Zenoh subscriber, measure the four phases, print them.
 
     Args:
         idle_seconds: each idle phase's length.
         load_seconds: the CPU burners' time, split between holding and moving.
+        config: a configuration file for the daemon, to measure a setting beside the daemon as shipped (None).
 
     Returns:
         Everything measured (what the JSON line holds).
@@ -188,7 +190,7 @@ def run_load(idle_seconds: float, load_seconds: float) -> dict[str, Any]:
                "load hold": load_seconds / 2, "load move": load_seconds / 2}
     results: dict[str, dict[str, Any]] = {}
     burner_pct: list[float] = []
-    with Run(RATE_HZ, "load") as run:
+    with Run(RATE_HZ, "load", config=config) as run:
         watch = ZenohWatch(run.zenoh_endpoint)
         try:
             if not watch.wait_for_samples(50, timeout=15.0):
@@ -217,7 +219,8 @@ def run_load(idle_seconds: float, load_seconds: float) -> dict[str, Any]:
            "rate_hz": RATE_HZ, "burners": BURNERS, "burner_core_pct": burner_pct,
            "loadavg_before": load_before, "loadavg_after": os.getloadavg(),
            "fk_ik_us": baseline * 1e6, "fk_ik_us_before": baseline_before * 1e6,
-           "fk_ik_us_after": baseline_after * 1e6, "phases": results}
+           "fk_ik_us_after": baseline_after * 1e6, "config": None if config is None else str(config),
+           "phases": results}
     report(out)
     return out
 
@@ -260,7 +263,8 @@ ROWS: tuple[tuple[str, str, str, Callable[[float], bool] | None, str], ...] = (
 def report(out: dict[str, Any]) -> None:
     """Print the load mode's table, its verdicts and the JSON line (last, on one line)."""
     phases: dict[str, dict[str, Any]] = out["phases"]
-    print(f"\n-- load mode: {out['rate_hz']} Hz, daemon as shipped (normal priority, REST API in its own process), "
+    shipped = "as shipped" if out.get("config") is None else f"with --config {out['config']}"
+    print(f"\n-- load mode: {out['rate_hz']} Hz, daemon {shipped} (normal priority, REST API in its own process), "
           f"1 Zenoh subscriber; {out['burners']} CPU burners at normal priority in the load phases; "
           f"{out['cpus']} CPUs")
     print(f"   FK + IK in this process: {out['fk_ik_us']:.2f} µs (before {out['fk_ik_us_before']:.2f}, after "
