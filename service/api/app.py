@@ -14,11 +14,12 @@ from service.api.contract import RestAPI
 from service.api.deps import require_command, require_observe
 from service.api.errors import http_error, install_error_handlers
 from service.api.limits import BodyLimits
-from service.api.routes import commands, state
+from service.api.routes import commands, console, state
 from service.api.routes import kinematics as kinematics_routes
 from service.api.routes._responses import document_shared_answers
 from service.api.schemas import CommandError
 from service.api.security import install_security
+from service.api.stream import StateStream
 from service.config import HttpAccess
 
 if TYPE_CHECKING:
@@ -56,7 +57,8 @@ def create_app(
             (`service.config.resolve_access`); default: open, loopback names only.
 
     Returns:
-        The FastAPI app; Swagger UI at /docs, ReDoc at /redoc, schema at /openapi.json, all served from here.
+        The FastAPI app; Swagger UI at /docs, ReDoc at /redoc, schema at /openapi.json, the web console at /
+        (docs/console.md), all served from here.
     """
     if isinstance(controller, RestAPI):
         api: RestAPI = controller
@@ -87,6 +89,10 @@ def create_app(
     app.include_router(commands.router, dependencies=command, responses=refused or None)
     app.include_router(kinematics_routes.router, dependencies=observe,
                        responses={401: refused[401]} if refused else None)
+    # The web console: its page without a token (it asks for one), its state stream with the observe token.
+    app.state.stream = StateStream(api.read_state)
+    app.include_router(console.router, dependencies=observe)
+    app.router.routes.extend(console.page_routes)
     _add_docs(app, observe)
     document_shared_answers(app)
     return app
