@@ -385,6 +385,7 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
     monkeypatch.setattr(service.core.planning, "plan", recording_plan)
     async with enabled_on_its_own_thread(sim) as c:
         core = c.core
+        del planned_on[:]  # the warm-up plan of `start` (service.core.planning.warm_up), on this thread too
         goal = Pose.from_xyzrpy(0.006, 0.004, 0.152, math.radians(2), 0.0, math.radians(-3))
         await c.submit_goal(goal)
         # Planned once, here, and installed as it was: no second plan on the core's behalf.
