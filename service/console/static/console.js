@@ -280,7 +280,7 @@ function showState(s) {
   $("reset").disabled = s.mode !== "fault";
   for (const [row, reading] of [["pose-measured", s.measured], ["pose-commanded", s.commanded]]) {
     const cells = $(row).querySelectorAll("td");
-    AXES.forEach((a, i) => { cells[i].textContent = reading ? reading.pose[a].toFixed(2) : "–"; });
+    AXES.forEach((a, i) => { cells[i].textContent = reading ? reading.pose[a].toFixed(1) : "–"; });
   }
   $("tracking-error").textContent = s.tracking_error == null ? "–" : s.tracking_error.toFixed(2);
   $("loop-rate").textContent = s.loop.rate_hz == null ? "–" : s.loop.rate_hz.toFixed(0);
