@@ -35,6 +35,7 @@ Orientation is roll, pitch, yaw about the fixed base axes: R = Rz(yaw)·Ry(pitch
 Arms are numbered 0..5. With tokens configured, everything but /healthz and /readyz needs
 `Authorization: Bearer <token>`: the observe token reads (state, pose, geometry, kinematics, metrics, these docs),
 the command token also moves the robot and changes its mode (docs/deploy.md).
+The web console is at / (docs/console.md); its page and files need no token, its state stream the observe token.
 """
 
 # Swagger UI and ReDoc, as fastapi-offline ships them: served from here, so /docs works with no internet.

@@ -201,8 +201,8 @@ class StateStream:
         loop = asyncio.get_running_loop()
         previous: State | None = None
         sent_at = -_IDLE_RESEND_S
-        next_read = loop.time()
         while self._subscribers:
+            started = loop.time()
             try:
                 state = await self._read()
             except Refusal as exc:
@@ -220,10 +220,9 @@ class StateStream:
                 for subscription in self._subscribers:
                     subscription._offer(events, body)
                 previous, sent_at = state, now
-            # Absolute deadlines: a slow read shortens the next wait instead of lowering the rate; after a stall
-            # the schedule restarts from now rather than reading in a burst to catch up.
-            next_read = max(next_read + self.period, now)
-            await asyncio.sleep(next_read - now)
+            # A period from the start of this read: a slow read shortens the wait rather than lowering the rate,
+            # and two reads are never closer than a period (no burst to catch up after a stall).
+            await asyncio.sleep(max(started + self.period - loop.time(), 0.0))
 
     def _end_all(self, last: bytes) -> None:
         for subscription in list(self._subscribers):
