@@ -10,14 +10,17 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import urllib.error
 import urllib.request
+from pathlib import Path
 from typing import Any, TextIO
 
-__all__ = ["DEFAULT_URL", "EXIT_OK", "EXIT_REFUSED", "EXIT_UNREACHABLE", "add_parsers", "run"]
+__all__ = ["DEFAULT_URL", "EXIT_OK", "EXIT_REFUSED", "EXIT_UNREACHABLE", "TOKEN_ENV", "add_parsers", "run"]
 
 DEFAULT_URL = "http://127.0.0.1:8000"
+TOKEN_ENV = "HEXAPOD_TOKEN"  # where the client commands look for a token when no flag gives one
 EXIT_OK = 0
 EXIT_REFUSED = 1
 EXIT_UNREACHABLE = 2
@@ -52,7 +55,11 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     """
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--url", default=DEFAULT_URL, help=f"daemon base URL (default {DEFAULT_URL})")
-    common.add_argument("--token", default=None, help="bearer token, if the daemon has one configured")
+    common.add_argument("--token", default=None,
+                        help="bearer token, if the daemon has one configured (visible to every user in ps: prefer "
+                             f"--token-file or ${TOKEN_ENV})")
+    common.add_argument("--token-file", default=None, metavar="FILE",
+                        help=f"file holding the bearer token (default: ${TOKEN_ENV}, if set)")
 
     helps = {
         "state": "print the daemon's full state as JSON",
@@ -95,7 +102,12 @@ def run(args: argparse.Namespace, *, out: TextIO | None = None, err: TextIO | No
     body = _goal_body(args) if args.client_command == "move" else None
     url = args.url.rstrip("/") + path
     try:
-        status, payload = _request(method, url, body, args.token)
+        token = _token(args)
+    except OSError as exc:
+        print(f"hexapod {args.client_command}: cannot read the token file: {exc}", file=err)
+        return EXIT_REFUSED
+    try:
+        status, payload = _request(method, url, body, token)
     except _Unreachable as exc:
         print(f"hexapod: cannot reach the daemon at {args.url}: {exc}", file=err)
         return EXIT_UNREACHABLE
@@ -104,6 +116,20 @@ def run(args: argparse.Namespace, *, out: TextIO | None = None, err: TextIO | No
         return EXIT_REFUSED
     print(json.dumps(payload, indent=2) if args.client_command == "state" else _summary(payload), file=out)
     return EXIT_OK
+
+
+def _token(args: argparse.Namespace) -> str | None:
+    """The token to send: ``--token``, else the contents of ``--token-file``, else ``$HEXAPOD_TOKEN``, else none.
+
+    Raises:
+        OSError: the token file cannot be read.
+    """
+    if getattr(args, "token", None):
+        return str(args.token)
+    path = getattr(args, "token_file", None)
+    if path:
+        return Path(path).read_text(encoding="utf-8").strip() or None
+    return os.environ.get(TOKEN_ENV) or None
 
 
 def _goal_body(args: argparse.Namespace) -> dict[str, Any]:

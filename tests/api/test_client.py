@@ -12,6 +12,7 @@ import io
 import json
 import socket
 import threading
+from pathlib import Path
 
 import pytest
 
@@ -112,6 +113,23 @@ async def test_token_is_sent_when_given(daemon_with_token: Daemon) -> None:
     assert code == client.EXIT_REFUSED
     code, out, err = await run_cli(["enable", "--url", url, "--token", str(daemon_with_token.token)])
     assert (code, out.strip()) == (0, "mode: enabled"), err
+
+
+async def test_the_token_can_come_from_a_file_or_the_environment(
+        daemon_with_token: Daemon, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    url, token = daemon_with_token.url, str(daemon_with_token.token)
+    path = tmp_path / "token"
+    path.write_text(token + "\n")
+    code, out, err = await run_cli(["enable", "--url", url, "--token-file", str(path)])
+    assert (code, out.strip()) == (0, "mode: enabled"), err
+    code, _, err = await run_cli(["disable", "--url", url, "--token-file", str(path) + ".missing"])
+    assert code == client.EXIT_REFUSED and "cannot read the token file" in err
+    monkeypatch.setenv(client.TOKEN_ENV, token)
+    code, out, err = await run_cli(["disable", "--url", url])
+    assert (code, out.strip()) == (0, "mode: disabled"), err
+    # A flag wins over the environment.
+    code, _, err = await run_cli(["enable", "--url", url, "--token", "not-it-either-not-it"])
+    assert code == client.EXIT_REFUSED and "401" in err
 
 
 async def test_no_daemon_is_exit_2_with_a_clear_message() -> None:
