@@ -3,7 +3,9 @@
 Run by hand, not by pytest (a measurement, not a test): ``.venv/bin/python -m tests.console.measure_cpu``.
 It starts ``hexapod serve`` as shipped (sim://, 500 Hz) on free loopback ports, and per window reads the
 daemon's and its HTTP process's utime + stime from /proc (bench/lib/procfs.py, as `make bench` does) while
-that many clients read GET /v1/stream, each as a browser would (every event read and parsed). Windows
+that many clients read GET /v1/stream: plain readers (every event read and parsed), or with ``--browsers``
+console pages in Debian's headless chromium, the 3D view and plots drawn (the browser's own CPU is not
+counted: it is the viewing machine's). Windows
 alternate so that a neighbour's load on a shared machine shows up as a spread, not as a trend.
 """
 
@@ -35,12 +37,38 @@ def _reader(url: str, stop: threading.Event, counts: list[int], slot: int) -> No
                 return
 
 
-def _window(url: str, pids: dict[str, int], clients: int, seconds: float) -> dict[str, float]:
+def _browsers(url: str, stop: threading.Event, counts: list[int], started: threading.Event) -> None:
+    """``len(counts)`` console pages in Debian's headless chromium (as tests/console opens them) until ``stop``."""
+    from playwright.sync_api import sync_playwright
+
+    from tests.console.conftest import CHROMIUM, CHROMIUM_FLAGS
+
+    with sync_playwright() as driver, tempfile.TemporaryDirectory(prefix="console-cpu-profile-") as profile:
+        context = driver.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=CHROMIUM_FLAGS,
+                                                            headless=True, viewport={"width": 1280, "height": 900})
+        pages = []
+        for _ in counts:
+            page = context.new_page()
+            page.goto(url + "/")
+            page.wait_for_selector('#scene[data-drawn="true"]')
+            pages.append(page)
+        started.set()
+        stop.wait()
+        context.close()
+
+
+def _window(url: str, pids: dict[str, int], clients: int, seconds: float, browsers: bool) -> dict[str, float]:
     stop = threading.Event()
     counts = [0] * clients
-    threads = [threading.Thread(target=_reader, args=(url, stop, counts, i), daemon=True) for i in range(clients)]
+    started = threading.Event()
+    if browsers and clients:
+        threads = [threading.Thread(target=_browsers, args=(url, stop, counts, started), daemon=True)]
+    else:
+        started.set()
+        threads = [threading.Thread(target=_reader, args=(url, stop, counts, i), daemon=True) for i in range(clients)]
     for t in threads:
         t.start()
+    started.wait(60)
     time.sleep(1.0)  # the streams open and settle before the window starts
     before = {name: cpu_seconds(pid) for name, pid in pids.items()}
     counts_before = sum(counts)
@@ -51,14 +79,16 @@ def _window(url: str, pids: dict[str, int], clients: int, seconds: float) -> dic
     rate = (sum(counts) - counts_before) / elapsed / max(clients, 1)
     stop.set()
     for t in threads:
-        t.join(timeout=5)
-    return {**used, "events_per_s_per_client": rate}
+        t.join(timeout=30)
+    return {**used, "events_per_s_per_client": float("nan") if browsers else rate}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=15.0, help="length of each window")
     parser.add_argument("--rounds", type=int, default=2, help="rounds of the 0, 1, 3 clients windows")
+    parser.add_argument("--browsers", action="store_true",
+                        help="the clients are console pages in headless chromium, not plain stream readers")
     args = parser.parse_args()
     port = free_port()
     url = f"http://127.0.0.1:{port}"
@@ -86,13 +116,15 @@ def main() -> int:
             results: dict[int, list[dict[str, float]]] = {0: [], 1: [], 3: []}
             for _ in range(args.rounds):
                 for clients in (0, 1, 3):
-                    results[clients].append(_window(url, pids, clients, args.seconds))
-            print(f"hexapod serve (sim://, 500 Hz), {args.rounds} x {args.seconds:g} s per case; CPU % of one core")
+                    results[clients].append(_window(url, pids, clients, args.seconds, args.browsers))
+            what = "console pages in chromium" if args.browsers else "stream readers"
+            print(f"hexapod serve (sim://, 500 Hz), {what}, {args.rounds} x {args.seconds:g} s per case; "
+                  "CPU % of one core")
             for clients, runs in results.items():
                 daemon = " ".join(f"{r['daemon']:5.2f}" for r in runs)
                 worker = " ".join(f"{r.get('http', float('nan')):5.2f}" for r in runs)
                 rate = " ".join(f"{r['events_per_s_per_client']:5.1f}" for r in runs)
-                print(f"{clients} stream(s): daemon {daemon} | HTTP process {worker} | states/s per client {rate}")
+                print(f"{clients} client(s): daemon {daemon} | HTTP process {worker} | states/s per client {rate}")
         finally:
             proc.terminate()
             proc.wait(timeout=30)
