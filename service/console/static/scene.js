@@ -37,8 +37,10 @@ function span(mesh, a, b, radius) {
 
 class Arms {
   // One robot's moving parts: six cranks, six rods, the platform with its tool frame.
-  constructor(geometry, scene, color, opacity) {
+  // `thickness` scales the rods: the ghost's are thicker, a translucent sleeve where it coincides with the solid.
+  constructor(geometry, scene, color, opacity, thickness = 1) {
     this.g = geometry;
+    this.thickness = thickness;
     const material = new THREE.MeshStandardMaterial({ color, transparent: opacity < 1, opacity, depthWrite: opacity >= 1 });
     this.material = material;
     this.cranks = [];
@@ -80,8 +82,8 @@ class Arms {
       const tip = drive.clone().add(new THREE.Vector3(l1 * Math.cos(theta) * Math.cos(phi), l1 * Math.cos(theta) * Math.sin(phi), l1 * Math.sin(theta)));
       const joint = new THREE.Vector3(g.platform_radius[i] * Math.cos(zeta), g.platform_radius[i] * Math.sin(zeta), 0)
         .applyQuaternion(rotation).add(position);
-      span(this.cranks[i], drive, tip, 3);
-      span(this.rods[i], tip, joint, 1.5);
+      span(this.cranks[i], drive, tip, 3 * this.thickness);
+      span(this.rods[i], tip, joint, 1.5 * this.thickness);
     }
     this.visible(true);
   }
@@ -108,7 +110,7 @@ export class RobotView {
     sun.position.set(200, -300, 500);
     this.scene.add(sun);
     this.base(geometry);
-    this.ghost = new Arms(geometry, this.scene, cssColor("--commanded"), 0.35);
+    this.ghost = new Arms(geometry, this.scene, cssColor("--commanded"), 0.4, 1.8);
     this.measured = new Arms(geometry, this.scene, cssColor("--measured"), 1);
     this.dirty = true;
     this.frames = 0;
