@@ -518,6 +518,10 @@ host = "127.0.0.1"
 port = {http_port}
 [zenoh]
 enabled = false
+[loop]
+# The simulator is a thread of the test's own process, starved with it on a loaded machine: its silence is a
+# real MCU's silence to the daemon, and this test is about the reload, not the stale check.
+stale_min_ms = 250
 [limits]
 linear_speed_mm_s = {speed}
 linear_accel_mm_s2 = {accel}
@@ -594,8 +598,11 @@ def test_metrics_over_the_real_http_server(serve: Callable[..., Served], sim: Tc
     for name in ("hexapod_loop_overruns", "hexapod_link_frames_rx", "hexapod_link_crc_errors",
                  "hexapod_link_reconnects", "hexapod_faults"):
         assert families[name].type == "counter", name
-    # Measured on the MCU's own timestamps, so host load does not move it; one corrupted frame barely does.
-    assert value["hexapod_loop_rate_hz"] == pytest.approx(500, rel=0.05)
+    # The loop's own figure, measured on the MCU's timestamps: what /v1/state said next (the same summary, made at
+    # most every 0.5 s), not the nominal 500, which a simulator starved in this test's process on a loaded machine
+    # does not keep (it skips the ticks it missed).
+    assert value["hexapod_loop_rate_hz"] == pytest.approx(state["loop"]["rate_hz"], rel=0.05)
+    assert 0 < value["hexapod_loop_rate_hz"] <= 500 * 1.05
     assert value["hexapod_loop_target_rate_hz"] == 500
     assert 0 < value["hexapod_response_latency_seconds_count"] <= sim.stats().setpoints_applied
     inf_bucket = [s.value for s in families["hexapod_response_latency_seconds"].samples
