@@ -91,7 +91,7 @@ def create_app(
     app.include_router(kinematics_routes.router, dependencies=observe,
                        responses={401: refused[401]} if refused else None)
     # The web console: its page without a token (it asks for one), its state stream with the observe token.
-    app.state.stream = StateStream(api.read_state)
+    app.state.stream = StateStream(api.read_state, read_events=api.read_events)
     app.include_router(console.router, dependencies=observe)
     app.router.routes.extend(console.page_routes)
     _add_docs(app, observe)

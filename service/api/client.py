@@ -66,6 +66,10 @@ class RemoteController:
     async def read_state(self) -> State:
         return await self._snapshots.read()
 
+    async def read_events(self, after: int | None = None) -> dict[str, Any]:
+        events: dict[str, Any] = await self._call("read_events", after=after)
+        return events
+
     async def enable(self) -> None:
         await self._call("enable")
 

@@ -13,6 +13,7 @@ from collections.abc import Awaitable, Callable, Mapping, Sequence
 from typing import Any, Protocol, runtime_checkable
 
 __all__ = [
+    "EVENT_BACKLOG",
     "ControllerAPI",
     "KinematicsAPI",
     "MetricsRender",
@@ -23,6 +24,9 @@ __all__ = [
     "State",
     "Unavailable",
 ]
+
+EVENT_BACKLOG = 256
+"""Events the daemon keeps for `ControllerAPI.read_events` (a console reads them 50 times a second)."""
 
 MetricsRender = Callable[[], Awaitable[tuple[bytes, str]]]
 """Renders the Prometheus exposition: (body, content type)."""
@@ -47,6 +51,13 @@ class ControllerAPI(Protocol):
     """GET /v1/geometry's body: `Geometry.to_mapping()` and the home pose."""
 
     async def read_state(self) -> State: ...
+
+    async def read_events(self, after: int | None = None) -> dict[str, Any]:
+        """The daemon's events numbered after `after`, oldest first, as the Zenoh events carry them (``kind``,
+        ``stamp`` and their fields): ``{"last": n, "events": [...]}``, ``n`` the number of the newest event. Only
+        the last `EVENT_BACKLOG` are kept; `after` None (or a number from before a restart) gives none, and the
+        number to ask after."""
+        ...
 
     async def enable(self) -> None: ...
 

@@ -9,20 +9,22 @@ refusal becomes a `Refusal` (`service.api.refusals`); nothing numpy leaves.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import logging
 import math
-from collections.abc import Iterator, Mapping, Sequence
+import threading
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, Protocol
 
 from kinematics import Geometry, Pose, forward, inverse
 from service import views
-from service.api.contract import PoseMapping, State
+from service.api.contract import EVENT_BACKLOG, PoseMapping, State
 from service.api.refusals import plain, refusal
 from service.api.snapshots import encode_plain
-from service.model import GoalAccepted, StateSnapshot
+from service.model import Event, GoalAccepted, StateSnapshot
 
-__all__ = ["CoreAPI", "LocalAPI", "encode_state", "refused"]
+__all__ = ["CoreAPI", "EventLog", "LocalAPI", "encode_state", "refused"]
 
 log = logging.getLogger(__name__)
 _warned_not_plain = False
@@ -33,6 +35,9 @@ class CoreAPI(Protocol):
 
     robot: str
     geometry: Geometry
+
+    def add_listener(self, *, on_state: Callable[[StateSnapshot], None] | None = None,
+                     on_event: Callable[[Event], None] | None = None) -> Callable[[], None]: ...
 
     async def read_snapshot(self) -> StateSnapshot: ...
 
@@ -77,6 +82,30 @@ def refused() -> Iterator[None]:
         raise answer from exc
 
 
+class EventLog:
+    """The controller's last `EVENT_BACKLOG` events, numbered, as plain data: recorded on the core's thread (the
+    listener), read on another (`since`)."""
+
+    def __init__(self, robot: str) -> None:
+        self.robot = robot
+        self._lock = threading.Lock()
+        self._events: collections.deque[tuple[int, dict[str, Any]]] = collections.deque(maxlen=EVENT_BACKLOG)
+        self._last = 0
+
+    def record(self, event: Event) -> None:
+        data = plain(views.event_dict(self.robot, event))
+        with self._lock:
+            self._last += 1
+            self._events.append((self._last, data))
+
+    def since(self, after: int | None) -> dict[str, Any]:
+        with self._lock:
+            last = self._last
+            if after is None or after > last:
+                return {"last": last, "events": []}
+            return {"last": last, "events": [data for number, data in self._events if number > after]}
+
+
 class LocalAPI:
     """`RestAPI` on ``controller``, in this process: what the routes call, in mm/deg, with SI inside.
 
@@ -93,6 +122,8 @@ class LocalAPI:
         # The last snapshot read and its dict; the object is held so that its identity is not reused.
         self._snapshot: StateSnapshot | None = None
         self._state: State = {}
+        self.events = EventLog(controller.robot)
+        self._unlisten = controller.add_listener(on_event=self.events.record)
 
     async def read_state(self) -> State:
         with refused():
@@ -101,6 +132,13 @@ class LocalAPI:
             self._state = views.state_dict(snapshot, full=True)
             self._snapshot = snapshot
         return self._state
+
+    async def read_events(self, after: int | None = None) -> dict[str, Any]:
+        return self.events.since(after)
+
+    def close(self) -> None:
+        """Stop recording the controller's events."""
+        self._unlisten()
 
     async def enable(self) -> None:
         with refused():

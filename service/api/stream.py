@@ -7,10 +7,10 @@ encoded bytes. So the daemon's cost is one state read per period whatever the nu
 itself, `docs/console.md`, measures it), and a browser that reads slowly is sent the newest state when it is
 ready again, never a backlog: each subscriber holds one state, and a bounded list of events.
 
-The events are derived here from consecutive states (mode changes, faults, goals accepted and ended, the link
-going and coming): the REST API's process has no event channel from the daemon, and at 50 Hz a change between
-two reads is seen unless it is undone within 20 ms. The daemon's own events, with every detail, are on Zenoh
-(`hexapod/<robot>/events`).
+The events are the daemon's own (`RestAPI.read_events`: mode changes with their reason, faults, goals accepted,
+replaced and finished with their result), read with each state, so none is missed between two reads; the link's
+going and coming, which is not an event of the daemon's, is derived from consecutive states. Without an event
+source (`read_events` None) every event is derived from the states, as far as they show it.
 
 When a read fails (the daemon gone, or its core not answering) every stream ends with an ``unavailable`` event
 naming why; the page reconnects. That is also how the streams end when the daemon closes its HTTP process:
@@ -29,7 +29,7 @@ from typing import Any
 
 from service.api.contract import Refusal, State
 
-__all__ = ["MAX_RATE_HZ", "StateStream", "Subscription", "derive_events", "sse"]
+__all__ = ["MAX_RATE_HZ", "StateStream", "Subscription", "derive_events", "link_events", "sse"]
 
 log = logging.getLogger(__name__)
 
@@ -68,10 +68,7 @@ def derive_events(previous: State | None, state: State) -> list[dict[str, Any]]:
     if previous is None:
         return []
     stamp = state.get("stamp")
-    events: list[dict[str, Any]] = []
-    was, now = previous["link"]["connected"], state["link"]["connected"]
-    if was != now:
-        events.append({"kind": "link", "stamp": stamp, "connected": now})
+    events = link_events(previous, state)
     if previous["mode"] != state["mode"]:
         events.append({"kind": "mode", "stamp": stamp, "mode": state["mode"], "previous": previous["mode"]})
     fault = state["fault"]
@@ -87,6 +84,14 @@ def derive_events(previous: State | None, state: State) -> list[dict[str, Any]]:
             events.append({"kind": "goal_accepted", "stamp": stamp, "id": new_id, "pose": goal["pose"],
                            "duration": goal["duration"]})
     return events
+
+
+def link_events(previous: State | None, state: State) -> list[dict[str, Any]]:
+    """``link`` (``connected``, ``stamp``) if the link came or went from ``previous`` to ``state``: the one event the
+    daemon does not send itself."""
+    if previous is None or previous["link"]["connected"] == state["link"]["connected"]:
+        return []
+    return [{"kind": "link", "stamp": state.get("stamp"), "connected": state["link"]["connected"]}]
 
 
 def _changed(previous: State | None, state: State) -> bool:
@@ -154,16 +159,21 @@ class StateStream:
     Args:
         read: reads the latest state (`RestAPI.read_state`); a `Refusal` (503 `core_unavailable`) ends every
             subscription with an ``unavailable`` event.
+        read_events: the daemon's events after a number (`RestAPI.read_events`), read with each state; None:
+            the events are derived from the states (`derive_events`).
         rate_hz: the most reads (and so states sent to each subscriber) per second; at most `MAX_RATE_HZ`.
 
     Raises:
         ValueError: ``rate_hz`` not in (0, `MAX_RATE_HZ`].
     """
 
-    def __init__(self, read: Callable[[], Awaitable[State]], *, rate_hz: float = MAX_RATE_HZ) -> None:
+    def __init__(self, read: Callable[[], Awaitable[State]], *,
+                 read_events: Callable[[int | None], Awaitable[dict[str, Any]]] | None = None,
+                 rate_hz: float = MAX_RATE_HZ) -> None:
         if not 0.0 < rate_hz <= MAX_RATE_HZ:
             raise ValueError(f"rate_hz must be in (0, {MAX_RATE_HZ:g}], got {rate_hz!r}")
         self._read = read
+        self._read_events = read_events
         self.period = 1.0 / rate_hz
         self._subscribers: set[Subscription] = set()
         self._task: asyncio.Task[None] | None = None
@@ -201,10 +211,15 @@ class StateStream:
         loop = asyncio.get_running_loop()
         previous: State | None = None
         sent_at = -_IDLE_RESEND_S
+        after: int | None = None  # the first read asks only where the daemon's events are up to
         while self._subscribers:
             started = loop.time()
             try:
                 state = await self._read()
+                news: list[dict[str, Any]] = []
+                if self._read_events is not None:
+                    answer = await self._read_events(after)
+                    after, news = int(answer["last"]), list(answer["events"])
             except Refusal as exc:
                 self._end_all(sse("unavailable", exc.detail))
                 return
@@ -214,8 +229,9 @@ class StateStream:
                 return
             self.reads += 1
             now = loop.time()
-            if _changed(previous, state) or now - sent_at >= _IDLE_RESEND_S:
-                events = [sse("event", event) for event in derive_events(previous, state)]
+            if news or _changed(previous, state) or now - sent_at >= _IDLE_RESEND_S:
+                found = derive_events(previous, state) if self._read_events is None else link_events(previous, state)
+                events = [sse("event", event) for event in [*news, *found]]
                 body = sse("state", state)
                 for subscription in self._subscribers:
                     subscription._offer(events, body)

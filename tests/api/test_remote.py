@@ -215,6 +215,9 @@ class _NoController:
     robot = "none"
     geometry = Geometry.default()
 
+    def add_listener(self, **_: Any) -> Any:
+        return lambda: None
+
     def snapshot(self) -> Any:
         raise FaultLatched("fault latched: mcu_watchdog: test")
 

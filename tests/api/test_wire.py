@@ -82,6 +82,9 @@ class _Controller:
     def __init__(self) -> None:
         self.calls: list[tuple[str, Any]] = []
 
+    def add_listener(self, **_: Any) -> Any:
+        return lambda: None
+
     async def enable(self) -> None:
         self.calls.append(("enable", None))
 
@@ -106,8 +109,8 @@ async def _streams() -> AsyncIterator[tuple[asyncio.StreamReader, asyncio.Stream
 
 
 def test_the_calls_are_the_apis_async_methods_but_state_reads() -> None:
-    assert {"enable", "disable", "stop", "reset", "submit_goal", "inverse_kinematics",
-                     "forward_kinematics", "render_metrics"} == CALLS
+    assert {"read_events", "enable", "disable", "stop", "reset", "submit_goal", "inverse_kinematics",
+            "forward_kinematics", "render_metrics"} == CALLS
     # Both ends have every one: the HTTP process's client, and what answers it in the daemon.
     assert all(callable(getattr(RemoteController, name, None)) for name in CALLS)
     table = answers(_Controller(), _render)  # type: ignore[arg-type]

@@ -1,6 +1,7 @@
 """The console's state stream (`service.api.stream`) and its routes, against a real controller on the simulator
-and a real uvicorn on 127.0.0.1: one reader for every browser, at most 50 reads a second, events derived from
-the states, the observe token and the page's own origin, and the page's files under a Content-Security-Policy."""
+and a real uvicorn on 127.0.0.1: one reader for every browser, at most 50 reads a second, the daemon's own events
+(derived from the states where there is no event source), the observe token and the page's own origin, and the
+page's files under a Content-Security-Policy."""
 
 from __future__ import annotations
 
@@ -15,9 +16,11 @@ import pytest
 
 from service.api import create_app
 from service.api.contract import State, Unavailable
+from service.api.local import EventLog
 from service.api.routes.console import CSP
 from service.api.stream import MAX_RATE_HZ, StateStream, derive_events
 from service.config import HttpAccess
+from service.model import Event, EventKind
 from tests.api.conftest import running_daemon
 from tests.api.server import serve
 
@@ -58,6 +61,72 @@ def test_events_are_what_changed_between_two_states() -> None:
     assert events[2]["message"] == "drive 0 ..." and events[3]["id"] == "g1"
     replaced = derive_events(_state(3, goal=goal), _state(4, goal={**goal, "id": "g2"}))
     assert [(e["kind"], e["id"]) for e in replaced] == [("goal_ended", "g1"), ("goal_accepted", "g2")]
+
+
+def test_the_event_log_numbers_the_events_and_keeps_the_last_ones() -> None:
+    log = EventLog("r")
+    assert log.since(None) == {"last": 0, "events": []}
+    for i in range(300):
+        log.record(Event(EventKind.MODE, 1000.0 + i, {"mode": "enabled", "previous": "disabled", "reason": str(i)}))
+    assert log.since(None) == {"last": 300, "events": []}  # where to start, not the backlog
+    newest = log.since(297)["events"]
+    assert [e["reason"] for e in newest] == ["297", "298", "299"]
+    assert newest[0] == {"robot": "r", "kind": "mode", "stamp": 1297.0, "mode": "enabled", "previous": "disabled",
+                         "reason": "297"}
+    kept = log.since(0)["events"]
+    assert len(kept) == 256 and kept[0]["reason"] == "44"  # the oldest are gone
+    assert log.since(301) == {"last": 300, "events": []}  # a number from another daemon: start over
+
+
+async def test_the_daemons_events_are_streamed_once_each_with_the_links_derived() -> None:
+    states = iter([_state(1), _state(2), _state(3, connected=False), *(_state(4) for _ in range(1000))])
+    log = EventLog("r")
+    asked: list[int | None] = []
+
+    async def read() -> State:
+        return next(states)
+
+    async def read_events(after: int | None) -> dict[str, Any]:
+        asked.append(after)
+        if len(asked) == 2:  # between the first and second reads
+            log.record(Event(EventKind.GOAL_FINISHED, 5.0, {"id": "g1", "result": "arrived"}))
+        return log.since(after)
+
+    stream = StateStream(read, read_events=read_events, rate_hz=MAX_RATE_HZ)
+    subscription = stream.subscribe()
+    got: list[dict[str, Any]] = []
+    async with asyncio.timeout(10):
+        async for chunk in subscription:
+            for part in chunk.split(b"\n\n"):
+                if part.startswith(b"event: event\n"):
+                    got.append(json.loads(part.split(b"data: ", 1)[1]))
+            if len(asked) >= 6:
+                break
+    subscription.close()
+    await stream.close()
+    assert asked[:4] == [None, 0, 1, 1]  # each read asks after the last one it got
+    assert got == [{"robot": "r", "kind": "goal_finished", "stamp": 5.0, "id": "g1", "result": "arrived"},
+                   {"kind": "link", "stamp": 1003.0, "connected": False},
+                   {"kind": "link", "stamp": 1004.0, "connected": True}]
+
+
+async def test_a_real_daemons_mode_change_reaches_the_stream_with_its_reason() -> None:
+    async with running_daemon(None) as d:
+        app = create_app(d.controller)
+        async with serve(app) as url, httpx.AsyncClient(base_url=url, timeout=20.0) as client:
+            events: list[dict[str, Any]] = []
+            async with client.stream("GET", "/v1/stream", headers={"Origin": url}) as response:
+                assert response.status_code == 200
+                async for kind, data in _events(response):
+                    if kind == "state" and not events and data["mode"] == "disabled":
+                        assert (await client.post("/v1/enable")).status_code == 200
+                    if kind == "event":
+                        events.append(data)
+                    if any(e["kind"] == "mode" and e["mode"] == "enabled" for e in events):
+                        break
+            mode = next(e for e in events if e["kind"] == "mode")
+            assert mode["previous"] == "disabled" and mode["reason"] == "enabled by request"
+        await app.state.stream.close()
 
 
 async def test_one_reader_serves_every_subscriber_at_most_50_times_a_second() -> None:

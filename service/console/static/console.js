@@ -90,9 +90,11 @@ function fmtPose(p) {
 
 function onEvent(e) {
   switch (e.kind) {
-    case "mode": log("mode", `${e.previous} → ${e.mode}`, e.stamp); break;
+    case "mode": log("mode", `${e.previous} → ${e.mode}${e.reason ? ` (${e.reason})` : ""}`, e.stamp); break;
     case "fault": log("fault", `${e.code}: ${e.message}`, e.stamp); break;
     case "goal_accepted": log("goal", `${e.id} accepted: ${fmtPose(e.pose)} in ${e.duration.toFixed(2)} s`, e.stamp); break;
+    case "goal_finished": log("goal", `${e.id} ${e.result}`, e.stamp); break;
+    case "goal_replaced": log("goal", `${e.id} replaced by ${e.by}`, e.stamp); break;
     case "goal_ended": log("goal", `${e.id} ended`, e.stamp); break;
     case "link": log("link", e.connected ? "up" : "down", e.stamp); break;
     case "unavailable": log("refused", `daemon unavailable: ${e.message}`, e.stamp); break;
