@@ -7,8 +7,9 @@ import sys
 from typing import Any
 
 from service import bus, client
+from service.access import resolve_access
 from service.calibrate import cli as calibrate_cli
-from service.config import ConfigError, DaemonConfig, load_config, parse_host_port, resolve_access
+from service.config import ConfigError, DaemonConfig, load_config, parse_host_port
 from service.sim import cli as sim_cli
 
 __all__ = ["build_parser", "main"]

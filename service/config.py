@@ -2,44 +2,35 @@
 
 Every key has a safe default, so no file at all means: the simulated STM32, HTTP on 127.0.0.1:8000, Zenoh peer on
 tcp/127.0.0.1:7447 with multicast scouting off, 500 Hz. Unknown keys are errors (a typo must not silently fall back to
-a default on a robot), and every error names the key it is about.
+a default on a robot), and every error names the key it is about. What the `[http]` section's tokens and exposure
+rule come to once read is `service.access`.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import ipaddress
 import math
-import os
 import re
-import struct
 import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_core import PydanticCustomError
 
 __all__ = [
-    "ACCESS_FRAME",
-    "ACCESS_FRAME_LIMIT",
     "CalibrationSection",
     "ConfigError",
     "DaemonConfig",
     "GeometrySection",
-    "HttpAccess",
     "HttpSection",
     "LimitsSection",
     "LinkSection",
     "LogSection",
     "LoopSection",
     "ZenohSection",
-    "is_loopback",
     "load_config",
     "parse_host_port",
-    "resolve_access",
 ]
 
 
@@ -72,7 +63,7 @@ class HttpSection(_Section):
     host: str = Field("127.0.0.1", description="bind address of the REST API")
     port: int = Field(8000, ge=0, le=65535, description="TCP port of the REST API (0: any free port)")
     # Each scope's token comes from one source at most: inline, a file, an environment variable or a systemd
-    # credential (service.config.resolve_access reads them; docs/deploy.md says which to prefer).
+    # credential (service.access.resolve_access reads them; docs/deploy.md says which to prefer).
     token: str = Field("", description="the command token, inline (prefer token_file or token_credential)")
     token_file: str = Field("", description="file holding the command token (motion, mode changes, and observe)")
     token_env: str = Field("", description="environment variable holding the command token")
@@ -293,176 +284,3 @@ def parse_host_port(text: str, *, what: str) -> tuple[str, int]:
     if not m or not 0 <= int(m.group(2)) <= 65535:
         raise ConfigError(f"{what}: expected HOST:PORT, got {text!r}")
     return m.group(1), int(m.group(2))
-
-
-
-# ------------------------------------------------------------------------------------- the REST API's access
-
-# What the shipped deploy/hexapod.toml once held, and what people type when they mean to fill it in later.
-_PLACEHOLDERS = ("CHANGE-ME", "CHANGEME", "CHANGE_ME")
-MIN_TOKEN_LENGTH = 16
-_TOKEN_CHARS = re.compile(r"[\x21-\x7e]+")  # printable ASCII without spaces: what a Bearer header can carry
-_LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
-_WILDCARD_ADDRESSES = ("", "0.0.0.0", "::")
-_NEW_TOKEN = "python3 -c 'import secrets; print(secrets.token_urlsafe(32))'"
-
-
-@dataclass(frozen=True, slots=True)
-class HttpAccess:
-    """Who the REST API answers, resolved from the `[http]` section: the tokens read from their sources.
-
-    Plain data, so the daemon hands it to its HTTP process as JSON (`to_json`, `from_json`).
-    With neither token the API is open (loopback, or `allow_unauthenticated`); otherwise everything but the
-    liveness and readiness probes needs a token, commands the command one.
-    """
-
-    command_token: str | None = dataclasses.field(default=None, repr=False)
-    observe_token: str | None = dataclasses.field(default=None, repr=False)
-    allowed_hosts: tuple[str, ...] = _LOOPBACK_NAMES
-    cors_origins: tuple[str, ...] = ()
-    max_body_bytes: int = 65536
-    warnings: tuple[str, ...] = ()  # said at every start, and in GET /v1/state
-    notes: tuple[str, ...] = ()  # what `check-config` could not check from outside the service
-
-    @property
-    def authenticated(self) -> bool:
-        """True if requests need a token (either scope's is configured)."""
-        return self.command_token is not None or self.observe_token is not None
-
-    def to_json(self) -> bytes:
-        return _ACCESS_JSON.dump_json(self)
-
-    @classmethod
-    def from_json(cls, data: bytes) -> HttpAccess:
-        """The inverse of `to_json`.
-
-        Raises:
-            ValueError: not what `to_json` writes (say, from another install); pydantic's ValidationError.
-        """
-        return _ACCESS_JSON.validate_json(data, strict=True)
-
-
-_ACCESS_JSON = TypeAdapter(HttpAccess)
-# How the daemon hands an `HttpAccess` to its HTTP process: this 4-byte big-endian length, then `to_json`
-# (service.api.supervisor.send_access). A few hundred bytes; beyond the limit the peer is broken.
-ACCESS_FRAME = struct.Struct("!I")
-ACCESS_FRAME_LIMIT = 65536
-
-
-def is_loopback(host: str) -> bool:
-    """True for ``localhost`` and loopback addresses: only this machine can reach a server bound there.
-
-    Args:
-        host: a bind address or name, as in `http.host` (IPv6 with or without brackets).
-
-    Returns:
-        False for wildcards (``0.0.0.0``, ``::``), other addresses, and names other than ``localhost``, which
-        may resolve to any interface.
-    """
-    if host.lower().rstrip(".") == "localhost":
-        return True
-    try:
-        address = ipaddress.ip_address(host.strip("[]"))
-    except ValueError:
-        return False  # a name: it may resolve to any interface
-    if isinstance(address, ipaddress.IPv6Address) and address.ipv4_mapped is not None:
-        address = address.ipv4_mapped  # ::ffff:127.0.0.1, which Python 3.11 does not call loopback
-    return address.is_loopback
-
-
-def _read_token(http: HttpSection, prefix: str, environ: Mapping[str, str], outside_service: bool,
-                notes: list[str]) -> tuple[str | None, bool]:
-    """(the token of one scope or None, whether a source is configured), its key named in every error."""
-    if inline := getattr(http, prefix):
-        return _checked(inline, f"http.{prefix}"), True
-    if path := getattr(http, f"{prefix}_file"):
-        return _checked(_read_file(path, f"http.{prefix}_file"), f"http.{prefix}_file ({path})"), True
-    if name := getattr(http, f"{prefix}_env"):
-        if name not in environ:
-            raise ConfigError(f"http.{prefix}_env: environment variable {name} is not set")
-        return _checked(environ[name], f"http.{prefix}_env ({name})"), True
-    if name := getattr(http, f"{prefix}_credential"):
-        directory = environ.get("CREDENTIALS_DIRECTORY")
-        if directory is None:
-            if outside_service:
-                notes.append(f"http.{prefix}_credential {name!r} is read when the service starts (not checked here)")
-                return None, True
-            raise ConfigError(f"http.{prefix}_credential: $CREDENTIALS_DIRECTORY is not set: systemd sets it for "
-                              f"a unit with LoadCredential={name}:PATH (see deploy/hexapod.service)")
-        path = os.path.join(directory, name)
-        return _checked(_read_file(path, f"http.{prefix}_credential"), f"http.{prefix}_credential ({name})"), True
-    return None, False
-
-
-def _read_file(path: str, key: str) -> str:
-    try:
-        with open(path, encoding="utf-8") as f:
-            return f.read(4096)
-    except OSError as exc:
-        raise ConfigError(f"{key}: cannot read {path}: {exc.strerror or exc}") from exc
-    except UnicodeDecodeError:
-        raise ConfigError(f"{key}: {path} is not UTF-8 text") from None
-
-
-def _checked(raw: str, where: str) -> str:
-    token = raw.strip()  # a file's trailing newline is not part of the token
-    if any(p in token.upper() for p in _PLACEHOLDERS):
-        raise ConfigError(f"{where}: the token is the shipped placeholder CHANGE-ME: make one with {_NEW_TOKEN}")
-    if len(token) < MIN_TOKEN_LENGTH:
-        raise ConfigError(f"{where}: the token is {len(token)} characters, too easy to guess: at least "
-                          f"{MIN_TOKEN_LENGTH} are needed; make one with {_NEW_TOKEN}")
-    if not _TOKEN_CHARS.fullmatch(token):
-        raise ConfigError(f"{where}: the token has spaces or characters other than printable ASCII, which an "
-                          "'Authorization: Bearer' header cannot carry")
-    return token
-
-
-def resolve_access(
-    http: HttpSection,
-    *,
-    environ: Mapping[str, str] | None = None,
-    token_on_command_line: bool = False,
-    outside_service: bool = False,
-) -> HttpAccess:
-    """Read the tokens from their sources and apply the exposure rule: what `hexapod serve` starts with.
-
-    Args:
-        http: the validated `[http]` section.
-        environ: where `*_env` and `$CREDENTIALS_DIRECTORY` are looked up (default: this process's environment).
-        token_on_command_line: the command token came from ``--token`` (a warning: ``ps`` shows it).
-        outside_service: `check-config`: a systemd credential is not readable here, so it is noted, not read.
-
-    Returns:
-        The tokens, the Host allow-list (loopback names, `http.host` unless a wildcard, `http.allowed_hosts`),
-        the CORS origins, the body limit and the warnings to repeat at every start.
-
-    Raises:
-        ConfigError: a token source cannot be read, a token is the placeholder, short or unprintable, both
-            scopes have the same token, or a non-loopback `http.host` has no token without
-            `http.allow_unauthenticated = true`; the message names the key.
-    """
-    env = os.environ if environ is None else environ
-    notes: list[str] = []
-    command, command_set = _read_token(http, "token", env, outside_service, notes)
-    observe, observe_set = _read_token(http, "observe_token", env, outside_service, notes)
-    if command is not None and command == observe:
-        raise ConfigError("http: the observe token and the command token are the same, so observing would "
-                          "command too: give each scope its own")
-    warnings = []
-    where = f"{http.host}:{http.port}"
-    if not is_loopback(http.host) and not (command_set or observe_set):
-        if not http.allow_unauthenticated:
-            raise ConfigError(
-                f"http.host = {http.host!r} is reachable from other machines and no token is configured: set "
-                "http.token_file (or token_credential, token_env, observe_token_file...), or "
-                "http.allow_unauthenticated = true to let anyone who reaches it move the robot")
-        warnings.append(f"the REST API on {where} needs no token (http.allow_unauthenticated = true): anyone who "
-                        "reaches it can move the robot")
-    if token_on_command_line:
-        warnings.append("the command token was given with --token, where every user of this machine sees it "
-                        "(ps): use http.token_file, token_env or token_credential instead")
-    named = () if http.host in _WILDCARD_ADDRESSES else (http.host.lower().strip("[]"),)
-    hosts = tuple(dict.fromkeys((*_LOOPBACK_NAMES, *named, *http.allowed_hosts)))
-    return HttpAccess(command_token=command, observe_token=observe, allowed_hosts=hosts,
-                      cors_origins=http.cors_origins, max_body_bytes=http.max_body_bytes,
-                      warnings=tuple(warnings), notes=tuple(notes))

@@ -30,11 +30,12 @@ from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any
 
 from kinematics import Geometry
+from service.access import HttpAccess, resolve_access
 from service.api.supervisor import HttpProcess
 from service.api.wire import WorkerConfig
 from service.bus import StateBus, attach, open_session, zenoh_config
 from service.calibration import Calibration
-from service.config import DaemonConfig, HttpAccess, load_config, resolve_access
+from service.config import DaemonConfig, load_config
 from service.controller import Controller, ControllerSettings, pin_thread
 from service.logs import setup_logging
 from service.metrics import Metrics
@@ -395,7 +396,7 @@ def run_daemon(cfg: DaemonConfig, config_path: str | None = None, access: HttpAc
     Args:
         cfg: the validated configuration.
         config_path: the file it came from, re-read on SIGHUP (None: nothing to reload).
-        access: the REST API's tokens and rules as `service.config.resolve_access` made them from ``cfg.http``
+        access: the REST API's tokens and rules as `service.access.resolve_access` made them from ``cfg.http``
             (the CLI resolves them first, to refuse a bad token before anything starts); None: resolved here.
     """
     setup_logging(cfg.log.level, cfg.log.format)

@@ -10,6 +10,7 @@ from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.params import Depends as DependsParam
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse
 
+from service.access import HttpAccess
 from service.api.contract import RestAPI
 from service.api.deps import require_command, require_observe
 from service.api.errors import http_error, install_error_handlers
@@ -20,7 +21,6 @@ from service.api.routes._responses import document_shared_answers
 from service.api.schemas import CommandError
 from service.api.security import install_security
 from service.api.stream import StateStream
-from service.config import HttpAccess
 
 if TYPE_CHECKING:
     from service.api.local import CoreAPI
@@ -55,7 +55,7 @@ def create_app(
             reaches through `service.api.local.LocalAPI`, in this process, kinematics solved on its geometry.
         token: shorthand for an `access` with this command token and nothing else.
         access: the tokens, Host allow-list, CORS origins, body limit and start-up warnings
-            (`service.config.resolve_access`); default: open, loopback names only.
+            (`service.access.resolve_access`); default: open, loopback names only.
 
     Returns:
         The FastAPI app; Swagger UI at /docs, ReDoc at /redoc, schema at /openapi.json, the web console at /

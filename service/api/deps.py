@@ -15,10 +15,10 @@ from typing import Annotated
 from fastapi import Depends, Request, Security
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
+from service.access import HttpAccess
 from service.api.contract import RestAPI
 from service.api.errors import http_error
 from service.api.security import TokenScope, scope_of
-from service.config import HttpAccess
 
 __all__ = ["ApiDep", "RestAPI", "get_api", "require_command", "require_observe", "require_token"]
 

@@ -1,6 +1,6 @@
 """Who the REST API answers: the Host allow-list, JSON-only request bodies, CORS, and the two token scopes.
 
-The rules come from `service.config.HttpAccess` (the `[http]` section with its tokens read):
+The rules come from `service.access.HttpAccess` (the `[http]` section with its tokens read):
 
 - **Host**: a request whose ``Host`` header names no allowed host is refused with 400 before anything else. A
   browser lured to a name the attacker controls, which then resolves to the robot (DNS rebinding), sends that
@@ -25,8 +25,8 @@ from starlette.datastructures import Headers
 from starlette.middleware.cors import CORSMiddleware
 from starlette.types import ASGIApp, Receive, Scope, Send
 
+from service.access import HttpAccess
 from service.api.errors import error_response
-from service.config import HttpAccess
 
 __all__ = ["HostAllowList", "JsonBodies", "TokenScope", "host_allowed", "install_security", "scope_of"]
 

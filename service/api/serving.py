@@ -10,10 +10,10 @@ from typing import TYPE_CHECKING
 import uvicorn
 from fastapi import Depends, FastAPI, Response
 
+from service.access import HttpAccess
 from service.api.app import create_app
 from service.api.contract import MetricsRender, RestAPI
 from service.api.deps import require_observe
-from service.config import HttpAccess
 
 if TYPE_CHECKING:
     from service.api.local import CoreAPI
@@ -57,7 +57,7 @@ def build_server(
         render_metrics: the Prometheus page, for GET /metrics.
         host: the address to listen on.
         port: the port (0: the OS's choice; `bound_port` tells which).
-        access: tokens, Host allow-list, CORS origins and body limit (`service.config.resolve_access`).
+        access: tokens, Host allow-list, CORS origins and body limit (`service.access.resolve_access`).
 
     Returns:
         The server, not started (`start_serving`).

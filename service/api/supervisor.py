@@ -32,6 +32,7 @@ from collections.abc import Awaitable, Callable
 from typing import Any, Protocol
 
 from service import views
+from service.access import ACCESS_FRAME, HttpAccess
 from service.api.contract import MetricsRender, Refusal
 from service.api.local import CoreAPI, LocalAPI, encode_state
 from service.api.snapshots import SnapshotServer, SnapshotSource
@@ -55,7 +56,6 @@ from service.api.wire import (
     send_hello,
     send_message,
 )
-from service.config import ACCESS_FRAME, HttpAccess
 from service.logs import LogFormat
 from service.model import ControllerError, StateSnapshot
 from service.reconnect import Backoff
@@ -110,7 +110,7 @@ class HttpProcess:
         backoff: delays between restarts of an HTTP process that died.
         ping_interval: seconds between liveness pings; an HTTP process that answers none for `ping_timeout`
             seconds is hung (its event loop stuck) and is killed and restarted like one that died.
-        access: who the API answers (`service.config.resolve_access`); default: the command token in
+        access: who the API answers (`service.access.resolve_access`); default: the command token in
             ``config.token``, if any, and loopback names only.
     """
 

@@ -25,6 +25,7 @@ import sys
 
 from pydantic import ValidationError
 
+from service.access import ACCESS_FRAME, ACCESS_FRAME_LIMIT, HttpAccess
 from service.api.client import RemoteController
 from service.api.serving import bound_port, build_server, start_serving
 from service.api.snapshots import SnapshotReader
@@ -44,7 +45,6 @@ from service.api.wire import (
     send_hello,
     send_message,
 )
-from service.config import ACCESS_FRAME, ACCESS_FRAME_LIMIT, HttpAccess
 from service.logs import setup_logging
 
 __all__ = ["VERSION_MISMATCH", "main"]

@@ -14,10 +14,10 @@ from collections.abc import AsyncIterator
 import httpx
 from fastapi.routing import APIRoute
 
+from service.access import HttpAccess
 from service.api import create_app
 from service.api.security import TokenScope, scope_of
 from service.api.serving import add_metrics_route
-from service.config import HttpAccess
 from service.metrics import Metrics
 from tests.api.conftest import running_daemon
 from tests.api.server import serve

@@ -14,9 +14,9 @@ from collections.abc import AsyncIterator
 
 import pytest
 
+from service.access import ACCESS_FRAME, ACCESS_FRAME_LIMIT, HttpAccess
 from service.api.supervisor import send_access
 from service.api.worker import read_access
-from service.config import ACCESS_FRAME, ACCESS_FRAME_LIMIT, HttpAccess
 
 
 @contextlib.asynccontextmanager

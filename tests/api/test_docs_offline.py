@@ -15,8 +15,8 @@ from urllib.parse import urljoin, urlsplit
 
 import httpx
 
+from service.access import HttpAccess
 from service.api import create_app
-from service.config import HttpAccess
 from tests.api.conftest import running_daemon
 from tests.api.server import serve
 

@@ -12,9 +12,10 @@ from collections.abc import AsyncIterator
 import httpx
 import pytest
 
+from service.access import HttpAccess, resolve_access
 from service.api import create_app
 from service.api.security import host_allowed
-from service.config import DaemonConfig, HttpAccess, resolve_access
+from service.config import DaemonConfig
 from tests.api.conftest import running_daemon
 from tests.api.server import serve
 

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from service.config import ConfigError, DaemonConfig, HttpAccess, HttpSection, is_loopback, load_config, resolve_access
+from service.access import HttpAccess, is_loopback, resolve_access
+from service.config import ConfigError, DaemonConfig, HttpSection, load_config
 
 COMMAND = secrets.token_urlsafe(32)
 OBSERVE = secrets.token_urlsafe(32)

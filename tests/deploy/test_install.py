@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from service.config import load_config, resolve_access
+from service.access import resolve_access
+from service.config import load_config
 
 REPO = Path(__file__).resolve().parents[2]
 SYSTEM_TOOLS = ("systemctl", "udevadm", "useradd", "userdel", "chgrp")

@@ -17,10 +17,10 @@ from fastapi.responses import StreamingResponse
 from starlette.responses import FileResponse, RedirectResponse, Response
 from starlette.routing import Route
 
+from service.access import HttpAccess
 from service.api.errors import http_error
 from service.api.routes._responses import answers
 from service.api.stream import StateStream
-from service.config import HttpAccess
 from service.console import STATIC
 
 __all__ = ["CSP", "page_routes", "router"]
