@@ -77,12 +77,18 @@ class LineReader:
 
 
 @contextmanager
-def sim_process(*args: str) -> Iterator[str]:
-    """`hexapod sim ARGS` in a subprocess; yields where to connect (the line it prints)."""
-    proc = subprocess.Popen([HEXAPOD, "sim", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+def announced(argv: list[str], what: str, *, stderr: int = subprocess.PIPE) -> Iterator[str]:
+    """`argv` in a subprocess that first prints where to connect; yields that line, and ends the process after.
+
+    Args:
+        argv: the command.
+        what: its name, for the failure message.
+        stderr: where its stderr goes (a pipe, read for the message if it prints nothing; DEVNULL for a chatty one).
+    """
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=stderr, stdin=subprocess.DEVNULL)
     try:
         where = LineReader(proc).next_line(30.0)
-        assert where, f"hexapod sim printed nothing: {proc.stderr.read() if proc.stderr else ''!r}"
+        assert where, f"{what} printed nothing: {proc.stderr.read() if proc.stderr else ''!r}"
         yield where
     finally:
         proc.terminate()
@@ -94,6 +100,13 @@ def sim_process(*args: str) -> Iterator[str]:
         for pipe in (proc.stdout, proc.stderr):
             if pipe is not None:
                 pipe.close()
+
+
+@contextmanager
+def sim_process(*args: str) -> Iterator[str]:
+    """`hexapod sim ARGS` in a subprocess; yields where to connect (the line it prints)."""
+    with announced([HEXAPOD, "sim", *args], "hexapod sim") as where:
+        yield where
 
 
 def calibrate(*args: str, timeout: float = 100.0) -> subprocess.CompletedProcess[str]:

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from service.calibration import Calibration
-from tests.calibrate.helpers import FAST, ROOT, LineReader, calibrate, true_calibration, worst_error_deg
+from tests.calibrate.helpers import FAST, ROOT, announced, calibrate, true_calibration, worst_error_deg
 
 FIRMWARE = ROOT / "firmware"
 
@@ -39,21 +39,9 @@ def firmware(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @contextmanager
 def firmware_process(exe: Path, *args: str) -> Iterator[str]:
-    proc = subprocess.Popen([str(exe), *args], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                            stdin=subprocess.DEVNULL)
-    try:
-        where = LineReader(proc).next_line(30.0)
-        assert where and where.startswith("socket://"), f"hexapod-fw printed {where!r}"
+    with announced([str(exe), *args], "hexapod-fw", stderr=subprocess.DEVNULL) as where:
+        assert where.startswith("socket://"), f"hexapod-fw printed {where!r}"
         yield where
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        if proc.stdout is not None:
-            proc.stdout.close()
 
 
 def test_active_calibration_recovers_the_host_firmwares_pots(firmware: Path, tmp_path: Path) -> None:

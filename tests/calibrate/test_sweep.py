@@ -64,7 +64,10 @@ def test_the_command_starts_where_the_drives_are_ramps_one_drive_at_a_time_and_m
     start: list[float], speed_deg: float, dts: list[float], points: int, seed: int
 ) -> None:
     plan = small_plan(points)
-    s = SweepSettings(speed=math.radians(speed_deg), settle_time=0.05, settle_window=5, settle_tolerance=3.0,
+    # settle_time 5 τ: "settled" (two windows agreeing within the tolerance) does not see an exponential tail by
+    # itself, so the wait is what leaves a lag under the bound checked below (2.5 τ left ~2.6 counts of a 123°/s
+    # ramp's lag: a falsified example, start 0, speed 123°/s, steady 2 ms ticks).
+    s = SweepSettings(speed=math.radians(speed_deg), settle_time=0.1, settle_window=5, settle_tolerance=3.0,
                       samples=10, max_dt=0.05)
     sweep = Sweep(plan, start, s)
     ticks = run(sweep, Plant(start, tau=0.02, noise=0.5, seed=seed), dts)
