@@ -2,10 +2,15 @@
 simulator's runner drives it minus the I/O, and the faults a cable or a broken link adds, both ways.
 
 Faults are queued and apply to the next frames. MCU → host (`up_faults`, `(kind, arg)`): `drop`, `duplicate`,
-`replay` (an older STATE, `arg` STATEs back, after this frame), `swap` (this frame after the next), `flip` (one
+`replay` (an older STATE of the same boot, `arg` STATEs back at most, after this frame), `swap` (this frame after the next), `flip` (one
 byte, picked by `arg`). Host → MCU (`down_faults`, `(kind, type)`): `drop` or `duplicate` the next frame of that
 message type (None: of any). `block`, a predicate, loses every host frame it is true for; `up_delay` holds the
 MCU's frames back that many ticks (frames in flight).
+
+A replay stays within one boot of the MCU: a STATE from before an MCU reset cannot be told from a current one in
+protocol 1.x (STATE carries no boot id, and the clock restarts at a reset, so an old STATE can be stamped later than
+the current ones). The host drops replays within a boot by their time; across a reset that needs a boot id on the
+wire (docs/protocol.md, "Known limits").
 """
 
 from __future__ import annotations
@@ -32,6 +37,8 @@ class McuWire:
         self._decoder, self._encoder = codec(codec_name)
         self._seq = 0
         self.states_sent: list[bytes] = []  # every STATE the MCU sent, encoded
+        self._boot = 0  # index in states_sent of the current boot's first STATE
+        self._resets = mcu.counters.resets
         self.up_faults: deque[tuple[str, int]] = deque()
         self.down_faults: deque[tuple[str, type[Message] | None]] = deque()
         self.block: Callable[[Message], bool] | None = None
@@ -48,6 +55,8 @@ class McuWire:
         """One period of the MCU's timer: it handles the host's frames, `ns` pass, it sends its STATE (once
         configured). Returns the frames that reach the host now, one frame per item."""
         up = self._deliver()
+        if self.mcu.counters.resets != self._resets:
+            self._resets, self._boot = self.mcu.counters.resets, len(self.states_sent)
         configured = self.mcu.rate_hz is not None
         self.mcu.advance_ns(ns)
         if configured:
@@ -102,8 +111,8 @@ class McuWire:
             out.append(_flipped(data, arg) if kind == "flip" else data)
             if kind == "duplicate":
                 out.append(data)
-            if kind == "replay":
-                out.append(self.states_sent[max(0, len(self.states_sent) - 1 - arg)])
+            if kind == "replay" and len(self.states_sent) > self._boot:
+                out.append(self.states_sent[max(self._boot, len(self.states_sent) - 1 - arg)])
             if self._held is not None:
                 out.append(self._held)
                 self._held = None
