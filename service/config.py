@@ -141,6 +141,11 @@ class LoopSection(_Section):
         100.0, ge=0, le=1000, description="rate of the measured state, Hz: forward kinematics, the snapshot that "
         "/v1/state reads and the Zenoh state sample are made on every n-th tick, at most this often, and at every "
         "mode change; 0 = every tick. The safety checks run every tick whatever this is")
+    idle_read_ms: float = Field(
+        10.0, ge=0, le=1000, description="while nothing moves (holding, disabled, fault), the STATEs that came in "
+        "this long are read at once, each checked, the newest answered, ms; never longer than the measured state's "
+        "period or a quarter of watchdog_ms. 0 = every STATE as it comes. Any command or goal reads at once "
+        "again (docs/performance.md)")
     event_loop: Literal["uvloop", "asyncio"] = Field(
         "uvloop", description="event loop of the control core's thread: uvloop (libuv, in C; the default: its turn "
         "costs a fraction of asyncio's) or asyncio's own (docs/performance.md)")

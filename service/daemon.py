@@ -152,6 +152,7 @@ def settings_from_config(cfg: DaemonConfig) -> ControllerSettings:
         tracking_error_time=cfg.loop.tracking_error_time_s,
         servo_time_constant=cfg.loop.servo_time_constant_ms / 1000.0,
         state_rate_hz=cfg.loop.state_rate_hz,
+        idle_read=cfg.loop.idle_read_ms / 1000.0,
         event_loop=cfg.loop.event_loop,
         stale_periods=cfg.loop.stale_periods,
         stale_min=cfg.loop.stale_min_ms / 1000.0,

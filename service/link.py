@@ -87,6 +87,7 @@ class Link:
         self._transport: asyncio.BaseTransport | None = None
         self._fd = -1
         self._closed = False
+        self._resume: asyncio.TimerHandle | None = None  # while reading is paused (`pause_until`)
         self._gone: asyncio.Future[None] | None = None  # done once the transport has really let go of the port
 
     async def open(self) -> None:
@@ -125,6 +126,28 @@ class Link:
         self.counters.writes += 1
         self.counters.bytes_tx += len(data)
 
+    def pause_until(self, when: float) -> None:
+        """Stop reading until the loop's clock reaches `when` (or `resume`): what arrives meanwhile waits in the
+        OS's buffer and comes in one chunk. The control core's way of not waking for every STATE while nothing
+        moves (`service.core.pacing`)."""
+        transport = self._transport
+        if transport is None or self._closed:
+            return
+        if self._resume is not None:
+            self._resume.cancel()
+        else:
+            transport.pause_reading()  # type: ignore[attr-defined]
+        self._resume = asyncio.get_running_loop().call_at(when, self.resume)
+
+    def resume(self) -> None:
+        """Read again now, if reading was paused."""
+        timer, self._resume = self._resume, None
+        if timer is None:
+            return
+        timer.cancel()
+        if self._transport is not None and not self._closed:
+            self._transport.resume_reading()  # type: ignore[attr-defined]
+
     def unread(self) -> int:
         """Bytes the OS holds for us that have not been read yet (FIONREAD); 0 when that cannot be known.
 
@@ -142,6 +165,9 @@ class Link:
 
     def close(self) -> None:
         """Stop writing and start closing; the port is released a moment later (`wait_closed`)."""
+        if self._resume is not None:
+            self._resume.cancel()
+            self._resume = None
         if self._transport is not None and not self._closed:
             self._closed = True
             self._transport.close()
@@ -166,6 +192,9 @@ class Link:
             log.exception("error while handling %d bytes from %s", len(data), self.url)
 
     def _connection_lost(self, exc: Exception | None) -> None:
+        if self._resume is not None:
+            self._resume.cancel()
+            self._resume = None
         self._closed = True
         if self._gone is not None and not self._gone.done():
             self._gone.set_result(None)

@@ -69,16 +69,22 @@ class LoopRecorder:
         self._last_rx = None
         self._last_mcu = None
 
-    def tick(self, t_rx: float, mcu_time: float) -> None:
+    def tick(self, t_rx: float, mcu_time: float, *, arrival: bool = True) -> None:
+        """One STATE. `arrival` False: it was read in a batch (`service.core.pacing`), so its arrival time is
+        the batch's and says nothing of the link's jitter."""
         self.ticks += 1
-        if self._last_rx is not None:
-            self._arrival_jitter.add(abs((t_rx - self._last_rx) - self.period))
+        if not arrival:
+            t_rx_last: float | None = None
+        else:
+            if self._last_rx is not None:
+                self._arrival_jitter.add(abs((t_rx - self._last_rx) - self.period))
+            t_rx_last = t_rx
         if self._last_mcu is not None:
             gap = mcu_time - self._last_mcu
             lost = round(gap / self.period) - 1
             if lost > 0:
                 self.missed += lost
-        self._last_rx = t_rx
+        self._last_rx = t_rx_last
         self._last_mcu = mcu_time
         self._mcu_times.add(mcu_time)
 

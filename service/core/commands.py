@@ -88,6 +88,8 @@ class Commands:
     def new_generation(self, *, drives: bool) -> int:
         """A command's generation; `drives`: it changes the drive state, so older confirmations stop counting."""
         self.generation += 1
+        if self.link is not None:
+            self.link.resume()  # a command is not kept waiting behind a batch (`service.core.pacing`)
         if drives:
             self.drive_generation = self.generation
             for waiter in (self._enable_wait, self._reset_wait):

@@ -44,6 +44,7 @@ from service.core.commands import Commands, Waiter
 from service.core.listeners import Listeners
 from service.core.liveness import Liveness
 from service.core.modes import ModeMachine, is_enabled
+from service.core.pacing import reads_in_batches
 from service.core.planning import PlanBasis, SwitchLead
 from service.core.safety import Fault, SafetyMonitor, SafetySettings, mcu_fault
 from service.core.settings import ControllerSettings
@@ -109,6 +110,10 @@ class ControlCore(Commands):
         self.measured_angles: tuple[float, ...] | None = None  # rad, calibrated, even when FK fails
         self._pose_stale = False  # measured_angles are newer than measured (FK is solved when it is asked for)
         self.state_every = settings.state_every
+        self.batch_ticks = settings.batch_ticks
+        self.batch_period = self.batch_ticks * self.period
+        self._next_read = 0.0  # loop time of the next batch's read
+        self._refresh_due = False
         self.mcu_time = 0.0  # s, the session's unwrapped timeline
         self.mcu_time_us: int | None = None
         self.mcu_step = self.period
@@ -144,11 +149,40 @@ class ControlCore(Commands):
         session = self.session
         if session is None:
             return
-        for event in session.receive(data):
+        events = session.receive(data)
+        # Read in a batch (`service.core.pacing`): each STATE is checked, only the newest is answered.
+        batched = self._still()
+        newest = -1
+        if batched:
+            for i, event in enumerate(events):
+                if type(event) is StateReceived:
+                    newest = i
+        for i, event in enumerate(events):
             if type(event) is StateReceived:
-                self._tick(event, t_rx)
+                self._tick(event, t_rx, answer=not batched or i == newest, batched=batched)
             else:
                 self._on_event(event)
+        if self._refresh_due:
+            self._refresh_due = False
+            self.refresh()
+        if self._still():
+            self._pause_reading()
+
+    def _still(self) -> bool:
+        return self.batch_ticks > 1 and reads_in_batches(
+            self.modes.mode, moving=self.commander.moving,
+            awaiting=(self.supervisor_waiter is not None and not self.supervisor_waiter.done())
+            or any(w is not None and not w.future.done() for w in (self._enable_wait, self._reset_wait)))
+
+    def _pause_reading(self) -> None:
+        link, loop = self.link, self.loop
+        if link is None or loop is None:
+            return
+        # Phase-locked: one read every batch, whatever each read took (a batch that ends early only moves it on).
+        now = loop.time()
+        due = self._next_read + self.batch_period
+        self._next_read = due if due > now else now + self.batch_period
+        link.pause_until(self._next_read)
 
     def _on_event(self, event: SessionEvent) -> None:
         handshake = self.supervisor_waiter
@@ -181,7 +215,7 @@ class ControlCore(Commands):
 
     # ------------------------------------------------------------------ the tick
 
-    def _tick(self, event: StateReceived, t_rx: float) -> None:
+    def _tick(self, event: StateReceived, t_rx: float, *, answer: bool = True, batched: bool = False) -> None:
         # Compute is timed from here, not from t_rx: frames that arrived together share one t_rx, and the time a
         # frame waited behind the others is response latency, not its own compute.
         started = time.perf_counter()
@@ -201,20 +235,23 @@ class ControlCore(Commands):
         applied = self.commander.angles
         if enabled:
             self._confirm_enable(state)
-            sent = self._command_tick(t)
-            if sent is not None:
-                latency = sent - t_rx
-                self.recorder.response(latency)
-                self.listeners.latency_observed(latency)
-        self.recorder.tick(t_rx, t)
+            if answer:
+                sent = self._command_tick(t)
+                if sent is not None:
+                    latency = sent - t_rx
+                    self.recorder.response(latency)
+                    self.listeners.latency_observed(latency)
+        self.recorder.tick(t_rx, t, arrival=not batched)
         self._measure(state)
         self._check(state, t, applied, enabled)
         self.sequence += 1
         # The next SETPOINT before the snapshot and its listeners, whose work (the Zenoh sample above all) would leave
-        # the commander's and the codec's code cold for it; neither depends on the other.
-        self.prepare_next()
+        # the commander's and the codec's code cold for it; neither depends on the other. The snapshot is made
+        # after the chunk's last STATE (`on_data`), so a batch's is made from its newest.
+        if answer:
+            self.prepare_next()
         if self.sequence % self.state_every == 0:
-            self.refresh()
+            self._refresh_due = True
         self.basis = PlanBasis(self.modes.mode, None if self.goal is None else self.goal[1], self.commander.basis())
         self.recorder.computed(time.perf_counter() - started)
 

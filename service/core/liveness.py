@@ -29,9 +29,7 @@ class Liveness:
     def __init__(self, core: ControlCore) -> None:
         self.core = core
         settings = core.settings
-        # A host without real-time scheduling cannot promise 3 periods (6 ms at 500 Hz): GC pauses and GIL
-        # hand-offs alone exceed that. The floor keeps a slow host from faulting a live MCU.
-        self.bound = max(settings.stale_periods * core.period, settings.stale_min)
+        self.bound = settings.stale_bound
         # Later than this past its due time, the timer's own lateness says the host was not running.
         self.stall_slack = max(self.bound / 2, 2 * core.period)
         self.lost_future: asyncio.Future[Exception | None] | None = None

@@ -141,6 +141,8 @@ class FakeLink:
     def __init__(self, harness: CoreHarness) -> None:
         self._harness = harness
         self._open = True
+        self.paused_until: float | None = None  # loop time, while the core has reading paused
+        self.held: list[bytes] = []  # what arrived meanwhile
 
     @property
     def is_open(self) -> bool:
@@ -152,10 +154,33 @@ class FakeLink:
         self._harness.host_wrote(data)
 
     def unread(self) -> int:
-        return 0
+        return sum(map(len, self.held))
+
+    def pause_until(self, when: float) -> None:
+        self.paused_until = when
+
+    def resume(self) -> None:
+        """As `Link.resume`: what waits is read at the loop's next turn."""
+        if self.paused_until is not None:
+            self.paused_until = None
+            if self.held:
+                self._harness.loop.call_soon(self._harness.deliver, [])
+
+    def take(self, arrived: list[bytes]) -> list[bytes]:
+        """The chunks the core reads now, of what arrived this tick: none while paused, else all that waits as
+        one chunk (the OS's buffer read at once)."""
+        if self.paused_until is not None and self._harness.loop.time() < self.paused_until - 1e-9:
+            self.held.extend(arrived)
+            return []
+        self.paused_until = None
+        if not self.held:
+            return arrived
+        chunk, self.held = b"".join([*self.held, *arrived]), []
+        return [chunk]
 
     def close(self) -> None:
         self._open = False
+        self.held = []
 
     async def wait_closed(self) -> None:
         """Closed at once: nothing to wait for (the supervisor awaits it after `link_down`)."""
@@ -341,7 +366,14 @@ class CoreHarness:
         self.loop.advance(self.period)
         while self._landing:
             self._create(self._landing.pop(0))
+        self.deliver(arrived)
+
+    def deliver(self, arrived: list[bytes]) -> None:
+        """Hand `arrived` to the core as its link would: held back while the core has reading paused."""
         core = self.core
+        link = core.link
+        if isinstance(link, FakeLink):
+            arrived = link.take(arrived)
         for data in arrived:
             core.on_data(data, time.perf_counter())
             session = core.session

@@ -15,6 +15,7 @@ MCU's drives following the core's mode within the watchdog (off) or the confirma
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 
 import numpy as np
@@ -40,9 +41,11 @@ AFTER = st.integers(0, 4)
 class CoreMachine(RuleBasedStateMachine):
     """One `CoreHarness`, connected by the `connect` initializer; the invariants read what it recorded."""
 
+    core_settings = SETTINGS
+
     def __init__(self) -> None:
         super().__init__()
-        self.h = CoreHarness()
+        self.h = CoreHarness(self.core_settings)
         self._times_seen = 0
         self._events_seen = 0
         self._runs_seen = 0
@@ -265,3 +268,17 @@ CoreMachine.TestCase.settings = settings(
     max_examples=30, stateful_step_count=30, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
 TestCoreMachine = CoreMachine.TestCase
+
+
+class BatchedCoreMachine(CoreMachine):
+    """The same, reading in batches of 2 while nothing moves (`service.core.pacing`): the invariants hold as well."""
+
+    core_settings = dataclasses.replace(SETTINGS, state_rate_hz=SETTINGS.rate_hz / 2, idle_read=0.02)
+
+
+BatchedCoreMachine.TestCase.settings = CoreMachine.TestCase.settings
+TestBatchedCoreMachine = BatchedCoreMachine.TestCase
+
+
+def test_the_batched_machine_reads_in_batches() -> None:
+    assert BatchedCoreMachine.core_settings.batch_ticks == 2

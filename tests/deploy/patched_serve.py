@@ -29,10 +29,10 @@ from service.core import core
 def _install_stall(flag: Path) -> None:
     tick = core.ControlCore._tick
 
-    def stalling_tick(self: core.ControlCore, event: Any, t_rx: float) -> None:
+    def stalling_tick(self: core.ControlCore, event: Any, t_rx: float, **kw: bool) -> None:
         while flag.exists():
             time.sleep(0.01)
-        tick(self, event, t_rx)
+        tick(self, event, t_rx, **kw)
 
     core.ControlCore._tick = stalling_tick  # type: ignore[method-assign]
 

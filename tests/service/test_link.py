@@ -122,3 +122,56 @@ def test_the_link_runs_on_uvloop_as_on_asyncio() -> None:
             loop.close()
     with pytest.raises(ValueError, match="uvloop, asyncio"):
         new_event_loop("trio")
+
+
+async def _wait_for(received: list[bytes], size: int, timeout: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout
+    while sum(map(len, received)) < size and time.monotonic() < deadline:
+        await asyncio.sleep(0.005)
+
+
+async def test_paused_reading_holds_what_arrives_and_reads_it_at_once_when_due(
+    wire: tuple[Link, socket.socket, list[bytes]],
+) -> None:
+    link, peer, received = wire
+    loop = asyncio.get_running_loop()
+    link.pause_until(loop.time() + 0.2)
+    for _ in range(5):
+        peer.sendall(b"s" * 27)  # five STATE-sized frames, 20 ms apart
+        await asyncio.sleep(0.02)
+    assert received == [] and link.unread() == 5 * 27, "paused: the bytes wait in the kernel"
+    await _wait_for(received, 5 * 27)
+    assert received == [b"s" * 27 * 5], "read in one chunk once the pause is over"
+    peer.sendall(b"t")
+    await _wait_for(received, 5 * 27 + 1)
+    assert received[-1] == b"t", "reading goes on per chunk after the pause"
+
+
+async def test_resume_reads_what_waits_without_waiting_for_the_pause_to_end(
+    wire: tuple[Link, socket.socket, list[bytes]],
+) -> None:
+    link, peer, received = wire
+    loop = asyncio.get_running_loop()
+    link.pause_until(loop.time() + 60.0)
+    peer.sendall(b"abc")
+    await asyncio.sleep(0.05)
+    assert received == []
+    link.resume()
+    await _wait_for(received, 3, timeout=1.0)
+    assert b"".join(received) == b"abc"
+    link.resume()  # not paused: nothing happens
+    link.pause_until(loop.time() + 60.0)
+    link.pause_until(loop.time() + 0.05)  # a newer pause replaces the older one's end
+    peer.sendall(b"d")
+    await _wait_for(received, 4, timeout=2.0)
+    assert b"".join(received) == b"abcd"
+
+
+async def test_closing_a_paused_link_leaves_no_timer(wire: tuple[Link, socket.socket, list[bytes]]) -> None:
+    link, _, _ = wire
+    loop = asyncio.get_running_loop()
+    link.pause_until(loop.time() + 60.0)
+    link.close()
+    link.resume()  # after close: a no-op, not an error
+    link.pause_until(loop.time() + 60.0)  # likewise
+    assert link._resume is None
