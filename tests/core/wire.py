@@ -2,10 +2,10 @@
 simulator's runner drives it minus the I/O, and the faults a cable or a broken link adds, both ways.
 
 Faults are queued and apply to the next frames. MCU → host (`up_faults`, `(kind, arg)`): `drop`, `duplicate`,
-`replay` (an older STATE of the same boot, `arg` STATEs back at most, after this frame), `swap` (this frame after the next), `flip` (one
-byte, picked by `arg`). Host → MCU (`down_faults`, `(kind, type)`): `drop` or `duplicate` the next frame of that
-message type (None: of any). `block`, a predicate, loses every host frame it is true for; `up_delay` holds the
-MCU's frames back that many ticks (frames in flight).
+`replay` (an older STATE of the same boot, `arg` STATEs back at most, after this frame), `swap` (this frame after
+the next), `flip` (one byte, picked by `arg`). Host → MCU (`down_faults`, `(kind, type)`): `drop` or `duplicate`
+the next frame of that message type (None: of any). `block`, a predicate, loses every host frame it is true for;
+`up_delay` holds the MCU's frames back that many ticks (frames in flight).
 
 A replay stays within one boot of the MCU: a STATE from before an MCU reset cannot be told from a current one in
 protocol 1.x (STATE carries no boot id, and the clock restarts at a reset, so an old STATE can be stamped later than
