@@ -80,6 +80,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--load-child", nargs=3, metavar=("PORT", "RATE", "SECONDS"), help=argparse.SUPPRESS)
     parser.add_argument("--floor-child", nargs=2, metavar=("RATE", "SECONDS"), help=argparse.SUPPRESS)
     parser.add_argument("--burn-child", type=float, metavar="SECONDS", help=argparse.SUPPRESS)
+    parser.add_argument("--answer-child", nargs=3, metavar=("URL", "SECONDS", "MODE"), help=argparse.SUPPRESS)
     which = parser.add_mutually_exclusive_group()
     which.add_argument("--load", action="store_true", help="the load mode alone")
     which.add_argument("--no-load", action="store_true", help="the layout comparison alone")
@@ -117,6 +118,9 @@ def main() -> int:
         return children.floor_child(float(rate_text), float(seconds_text))
     if args.burn_child is not None:
         return children.burn_child(args.burn_child)
+    if args.answer_child:
+        url, seconds_text, mode = args.answer_child
+        return children.answer_child(url, float(seconds_text), mode)
     quick = args.quick or os.environ.get(QUICK_ENV, "") not in ("", "0")
     seconds = args.seconds if args.seconds is not None else 3.0 if quick else 10.0
     load_seconds = args.load_seconds if args.load_seconds is not None else 12.0 if quick else 60.0

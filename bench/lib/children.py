@@ -136,6 +136,90 @@ def floor_child(rate: float, seconds: float) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------------------- child: answer floor
+
+def answer_child(url: str, seconds: float, mode: str) -> int:
+    """Answer every STATE of the simulator at `url` with one SETPOINT and do nothing else; prints one JSON line.
+
+    What a control loop cannot cost less than on this host and link, whatever it computes: the daemon's link
+    (uvloop's TCP transport) and, with mode ``session``, `protocol.HostSession` decoding each STATE and encoding
+    each SETPOINT. Mode ``raw`` writes the same SETPOINT's bytes again without decoding anything (the wire and the
+    event loop alone). The drives are enabled and hold where they are, as in the load mode's hold phases.
+
+    Args:
+        url: ``socket://HOST:PORT`` of a simulator that nothing else is connected to.
+        seconds: how long to measure, after a second of warming up.
+        mode: ``session`` or ``raw``.
+
+    Returns:
+        0.
+    """
+    import asyncio
+    import resource
+
+    import uvloop
+
+    from protocol import Disable, Enable, HostSession, Setpoint, StateReceived, Synced
+    from service.calibration import Calibration
+
+    host, _, port = url.removeprefix("socket://").rpartition(":")
+    session = HostSession("binary", channels=6)
+    answered = [0]
+    raw: list[bytes] = []
+
+    async def run() -> dict[str, float]:
+        loop = asyncio.get_running_loop()
+        synced: asyncio.Future[Synced] = loop.create_future()
+        first: asyncio.Future[StateReceived] = loop.create_future()
+        setpoint: list[Setpoint] = []
+
+        class Answer(asyncio.Protocol):
+            transport: asyncio.Transport
+
+            def connection_made(self, transport: asyncio.BaseTransport) -> None:
+                self.transport = transport  # type: ignore[assignment]
+
+            def data_received(self, data: bytes) -> None:
+                if raw:
+                    answered[0] += 1
+                    self.transport.write(raw[0])
+                    return
+                for event in session.receive(data):
+                    if type(event) is StateReceived:
+                        if not first.done():
+                            first.set_result(event)
+                        if setpoint:
+                            answered[0] += 1
+                            self.transport.write(session.send(setpoint[0]))
+                    elif isinstance(event, Synced) and not synced.done():
+                        synced.set_result(event)
+
+        transport, _ = await loop.create_connection(Answer, host, int(port))
+        transport.write(session.hello())
+        await asyncio.wait_for(synced, 5.0)
+        transport.write(session.configure(500, 100))
+        transport.write(session.send(Disable()))
+        state = (await asyncio.wait_for(first, 5.0)).state
+        angles = tuple(float(a) for a in Calibration.default().angles_from_reading(state.adc))
+        setpoint.append(Setpoint(angles))
+        transport.write(session.send(Enable()))
+        transport.write(session.send(setpoint[0]))
+        if mode == "raw":
+            raw.append(session.send(setpoint[0]))
+        await asyncio.sleep(1.0)
+        n0, r0 = answered[0], resource.getrusage(resource.RUSAGE_SELF)
+        await asyncio.sleep(seconds)
+        n1, r1 = answered[0], resource.getrusage(resource.RUSAGE_SELF)
+        transport.close()
+        ticks = max(1, n1 - n0)
+        user, system = r1.ru_utime - r0.ru_utime, r1.ru_stime - r0.ru_stime
+        return {"ticks": n1 - n0, "cpu_tick_us": (user + system) / ticks * 1e6, "user_tick_us": user / ticks * 1e6,
+                "sys_tick_us": system / ticks * 1e6}
+
+    print(json.dumps({"mode": mode, **uvloop.run(run())}))
+    return 0
+
+
 # ---------------------------------------------------------------------------------------------- child: HTTP load
 
 def load_child(port: int, rate: float, seconds: float) -> int:

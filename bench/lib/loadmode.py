@@ -211,18 +211,41 @@ def run_load(idle_seconds: float, load_seconds: float, config: Path | None = Non
                     burners.stop()
         finally:
             watch.close()
+    floors = {mode: answer_floor(mode, min(idle_seconds, 5.0)) for mode in ("raw", "session")}
     baseline_after = kinematics_per_tick()
     baseline = min(baseline_before, baseline_after)
-    for figures in results.values():
+    for figures in [*results.values(), *floors.values()]:
         figures["cpu_ratio"] = figures["cpu_tick_us"] / (baseline * 1e6)
     out = {"bench": "loop.load", "date": time.strftime("%Y-%m-%d %H:%M:%S"), "cpus": os.cpu_count(),
            "rate_hz": RATE_HZ, "burners": BURNERS, "burner_core_pct": burner_pct,
            "loadavg_before": load_before, "loadavg_after": os.getloadavg(),
            "fk_ik_us": baseline * 1e6, "fk_ik_us_before": baseline_before * 1e6,
            "fk_ik_us_after": baseline_after * 1e6, "config": None if config is None else str(config),
-           "phases": results}
+           "phases": results, "answer_floor": floors}
     report(out)
     return out
+
+
+def answer_floor(mode: str, seconds: float) -> dict[str, Any]:
+    """CPU per tick of a process that only answers each STATE (bench/lib/children.py's `answer_child`), on a
+    simulator of its own, at 500 Hz, with nothing else of the bench running."""
+    sim = subprocess.Popen(child_command("--sim-child", "127.0.0.1:0"), stdin=subprocess.PIPE,
+                           stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert sim.stdout is not None
+        url = sim.stdout.readline().strip()
+        if not url.startswith("socket://"):
+            raise RuntimeError(f"simulator did not start: {url!r}")
+        done = subprocess.run(child_command("--answer-child", url, str(seconds), mode), capture_output=True,
+                              text=True, cwd=ROOT, timeout=seconds + 30.0, check=False)
+        lines = done.stdout.strip().splitlines()
+        if done.returncode != 0 or not lines:
+            raise RuntimeError(f"the answer floor ({mode}) failed: {done.stderr.strip()[-500:]}")
+        figures: dict[str, Any] = json.loads(lines[-1])
+        return figures
+    finally:
+        sim.kill()
+        sim.wait()
 
 
 def _cell(value: Any, fmt: str, missed: Callable[[float], bool] | None = None) -> str:
@@ -291,4 +314,9 @@ def report(out: dict[str, Any]) -> None:
     }
     for what, ok in verdicts.items():
         print(f"  target {what}: {'met' if ok else 'MISSED'}")
+    for mode, floor in out.get("answer_floor", {}).items():
+        what = ("the link and uvloop alone, the same bytes written back" if mode == "raw"
+                else "+ protocol.HostSession decoding each STATE and encoding each SETPOINT")
+        print(f"  answer floor, {what}: {floor['cpu_tick_us']:.0f} µs per tick ({floor['user_tick_us']:.0f} user, "
+              f"{floor['sys_tick_us']:.0f} sys) = {floor['cpu_ratio']:.1f}× FK + IK")
     print(json.dumps(out, separators=(",", ":")))
