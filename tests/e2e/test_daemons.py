@@ -315,3 +315,42 @@ def test_realtime_priority_puts_only_the_control_core_under_fifo(tmp_path: Path,
     _, state = alpha.request("GET", "/v1/state")
     assert alpha.request("POST", "/v1/goal", {"pose": offset(state["commanded"]["pose"], z=3.0)})[0] == 202
     assert fifo_threads() == before
+
+
+def _link_and_ticks(served: Served) -> tuple[int, int, str]:
+    _, state = served.request("GET", "/v1/state")
+    return state["link"]["frames_tx"], state["mcu_time_us"], state["mode"]
+
+
+def test_holding_reads_in_batches_and_a_goal_answers_every_state(tmp_path: Path, daemons: list[Served]) -> None:
+    # The state every 5 ticks and 25 ms batches: while holding, one SETPOINT per 5 STATEs (service.core.pacing),
+    # over the daemon's real link to its simulator (a pty); moving, one per STATE.
+    alpha = serve(tmp_path, "alpha", loop_config="state_rate_hz = 40.0\nidle_read_ms = 25.0\n")
+    daemons.append(alpha)
+    assert alpha.request("POST", "/v1/enable")[0] == 200
+    time.sleep(0.5)
+    tx0, t0, _ = _link_and_ticks(alpha)
+    time.sleep(2.0)
+    tx1, t1, mode = _link_and_ticks(alpha)
+    held_ticks = (t1 - t0) * 1e-6 * RATE_HZ
+    assert mode == "enabled" and held_ticks > 200
+    assert (tx1 - tx0) / held_ticks < 0.4, f"{tx1 - tx0} frames sent in {held_ticks:.0f} ticks of holding"
+    assert (tx1 - tx0) / held_ticks > 0.1, "and the watchdog is still fed"
+
+    _, state = alpha.request("GET", "/v1/state")
+    status, accepted = alpha.request("POST", "/v1/goal", {"pose": offset(state["commanded"]["pose"], x=15.0),
+                                                          "duration": 2.0})
+    assert status == 202, accepted
+    time.sleep(0.1)
+    tx2, t2, mode = _link_and_ticks(alpha)
+    time.sleep(1.5)
+    tx3, t3, mode3 = _link_and_ticks(alpha)
+    moving_ticks = (t3 - t2) * 1e-6 * RATE_HZ
+    assert mode == mode3 == "moving", (mode, mode3)
+    assert (tx3 - tx2) / moving_ticks > 0.9, f"{tx3 - tx2} frames sent in {moving_ticks:.0f} ticks of moving"
+    deadline = time.monotonic() + accepted["duration"] + 10
+    while alpha.request("GET", "/v1/state")[1]["mode"] == "moving" and time.monotonic() < deadline:
+        time.sleep(0.1)
+    _, state = alpha.request("GET", "/v1/state")
+    assert state["mode"] == "enabled" and state["fault"] is None, state["fault"]
+    assert abs(state["measured"]["pose"]["x"] - state["commanded"]["pose"]["x"]) < 0.5
