@@ -1,22 +1,16 @@
 """Fixtures for the console's browser tests: a real `hexapod serve` on the simulator, and Debian's headless chromium
 driven by Playwright (never `playwright install`: the browser is the distribution's, `.ci/run` installs it).
 
-The daemon's link goes to a `TcpSimulator` in this process, so a test can jam a drive (`sim.faults.stall`) and
+The daemon's link goes to a `TcpSimulator` in this process, so a test can jam a drive (`daemon.faults.stall`) and
 cause a real tracking-error fault. Everything listens on 127.0.0.1 with ports the OS picked.
 """
 
 from __future__ import annotations
 
 import contextlib
-import json
 import shutil
-import subprocess
-import sys
-import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,12 +18,12 @@ import pytest
 
 from service.sim import TcpSimulator
 from tests.net import endpoint, free_port
+from tests.served import Served, serve, stop
 
 CHROMIUM = "/usr/bin/chromium"
 # As the brief for these tests has them: no GPU, no network of the browser's own, a fresh profile per test.
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                   "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-START_TIMEOUT_S = 60.0  # a loaded 2-core CI box imports scipy, zenoh and fastapi slowly
 RATE_HZ = 200
 # Wide watchdog and staleness margins: a busy CI box stalls processes for tens of milliseconds (tests/e2e).
 CONFIG = "[loop]\nwatchdog_ms = 1000\nstale_min_ms = 500\n"
@@ -37,48 +31,16 @@ TIMEOUT_MS = 20_000  # generous waits in the browser; none of them is a measurem
 
 
 @dataclass
-class Daemon:
+class Daemon(Served):
     """A `hexapod serve` process and the simulator it drives."""
 
-    url: str
-    proc: subprocess.Popen[bytes]
-    sim: TcpSimulator
-    log: Path
-    token: str | None = None
-    requests: list[str] = field(default_factory=list)
+    sim: TcpSimulator | None = None
 
-    def request(self, method: str, path: str, body: dict[str, Any] | None = None) -> tuple[int, Any]:
-        """One call of the REST API with the command token if there is one: (status, parsed body)."""
-        data = None if body is None else json.dumps(body).encode()
-        headers = {"Content-Type": "application/json"}
-        if self.token:
-            headers["Authorization"] = f"Bearer {self.token}"
-        req = urllib.request.Request(self.url + path, data=data, method=method, headers=headers)
-        try:
-            with urllib.request.urlopen(req, timeout=20) as resp:
-                return resp.status, json.loads(resp.read())
-        except urllib.error.HTTPError as exc:
-            return exc.code, json.loads(exc.read())
-
-    def state(self) -> dict[str, Any]:
-        status, state = self.request("GET", "/v1/state")
-        assert status == 200, state
-        return dict(state)
-
-    def wait(self, check: Any, what: str, timeout: float = 20.0) -> dict[str, Any]:
-        """Poll /v1/state until ``check(state)``; fail naming ``what`` after ``timeout`` s (generous)."""
-        deadline = time.monotonic() + timeout
-        while True:
-            state = self.state()
-            if check(state):
-                return state
-            if time.monotonic() > deadline:
-                pytest.fail(f"timed out after {timeout} s waiting for {what}; last state mode {state['mode']}, "
-                            f"fault {state['fault']}")
-            time.sleep(0.05)
-
-    def logs(self) -> str:
-        return self.log.read_text(errors="replace")
+    @property
+    def faults(self) -> Any:
+        """The simulator's fault injection (`TcpSimulator.faults`)."""
+        assert self.sim is not None
+        return self.sim.faults
 
 
 def chromium_or_skip() -> str:
@@ -92,37 +54,15 @@ def chromium_or_skip() -> str:
 def running_daemon(folder: Path, *, extra_config: str = "", token: str | None = None) -> Iterator[Daemon]:
     """`hexapod serve` on a `TcpSimulator`, until the block ends; yields once it is `disabled` with a pose."""
     sim = TcpSimulator().start()
-    proc: subprocess.Popen[bytes] | None = None
     try:
-        http_port = free_port()
-        config = folder / "hexapod.toml"
-        config.write_text(CONFIG + extra_config)
-        log = folder / "serve.log"
-        argv = [sys.executable, "-m", "service.cli", "serve", "--config", str(config), "--link", sim.url,
-                "--rate", str(RATE_HZ), "--http", f"127.0.0.1:{http_port}", "--zenoh-listen", endpoint(free_port())]
-        with log.open("wb") as stream:
-            proc = subprocess.Popen(argv, stdout=stream, stderr=subprocess.STDOUT)
-        daemon = Daemon(f"http://127.0.0.1:{http_port}", proc, sim, log, token)
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while True:
-            if proc.poll() is not None:
-                pytest.fail(f"hexapod serve exited with {proc.returncode}:\n{daemon.logs()}")
-            with contextlib.suppress(urllib.error.URLError, ConnectionError):
-                status, state = daemon.request("GET", "/v1/state")
-                if status == 200 and state["mode"] == "disabled" and state["measured"] is not None:
-                    break
-            if time.monotonic() > deadline:
-                pytest.fail(f"hexapod serve not ready after {START_TIMEOUT_S} s:\n{daemon.logs()}")
-            time.sleep(0.1)
-        yield daemon
+        served = serve(folder, ["--link", sim.url, "--rate", str(RATE_HZ), "--zenoh-listen", endpoint(free_port())],
+                       config=CONFIG + extra_config, token=token)
+        daemon = Daemon(served.proc, served.url, served.log, token, sim=sim)
+        try:
+            yield daemon
+        finally:
+            stop(daemon)
     finally:
-        if proc is not None and proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
         sim.stop()
 
 
@@ -139,7 +79,7 @@ def idle(daemon: Daemon) -> Iterator[Daemon]:
     """The daemon, put back to `disabled` with no fault after the test whatever it did."""
     yield daemon
     for drive in range(6):
-        daemon.sim.faults.unstall(drive)
+        daemon.faults.unstall(drive)
     daemon.request("POST", "/v1/disable")
     if daemon.state()["mode"] == "fault":
         daemon.request("POST", "/v1/reset")

@@ -101,7 +101,7 @@ def test_a_fault_shows_its_message_and_reset_clears_it(browser_factory: Any, idl
     page = browser.page
     page.click("#enable")
     idle.wait(lambda s: s["mode"] == "enabled", "enabled")
-    idle.sim.faults.stall(0)  # drive 0 jammed: it stops following its SETPOINTs
+    idle.faults.stall(0)  # drive 0 jammed: it stops following its SETPOINTs
     home = idle.state()["commanded"]["pose"]
     status, _ = idle.request("POST", "/v1/goal", {"pose": {**home, "z": home["z"] + 12}, "duration": 1.0})
     assert status == 202
@@ -110,7 +110,7 @@ def test_a_fault_shows_its_message_and_reset_clears_it(browser_factory: Any, idl
     assert fault["code"] in banner.inner_text() and fault["message"] in banner.inner_text()
     _mode(browser, "fault")
     assert "fault" in page.inner_text("#events")
-    idle.sim.faults.unstall(0)
+    idle.faults.unstall(0)
     page.click("#fault-reset")
     idle.wait(lambda s: s["mode"] == "disabled" and s["fault"] is None, "disabled with no fault after reset")
     page.wait_for_selector("#fault", state="hidden")

@@ -12,11 +12,7 @@ import itertools
 import json
 import os
 import queue
-import subprocess
-import sys
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,8 +26,10 @@ from scipy.spatial.transform import Rotation
 from service.bus import open_session, zenoh_config
 from service.core.settings import ControllerSettings
 from tests.net import endpoint, free_port
+from tests.served import Served as Process
+from tests.served import serve as start
+from tests.served import stop
 
-START_TIMEOUT_S = 60.0  # a 2-core CI box importing scipy, zenoh and fastapi twice at once is slow
 # The daemon's default limits (service.trajectory.MotionLimits), in the units the samples carry.
 LINEAR_SPEED_MM_S = 100.0
 ANGULAR_SPEED_DEG_S = 90.0
@@ -45,64 +43,20 @@ LOADED_MACHINE_CONFIG = "[loop]\nwatchdog_ms = 1000\nstale_min_ms = 500\n"
 
 
 @dataclass
-class Served:
-    robot: str
-    proc: subprocess.Popen[bytes]
-    http: str
-    zenoh: str
-    log: Path
+class Served(Process):
+    """A daemon serving one robot, and the Zenoh endpoint it listens on."""
 
-    def request(self, method: str, path: str, body: dict[str, Any] | None = None) -> tuple[int, Any]:
-        data = None if body is None else json.dumps(body).encode()
-        req = urllib.request.Request(self.http + path, data=data, method=method,
-                                     headers={"Content-Type": "application/json"})
-        try:
-            with urllib.request.urlopen(req, timeout=20) as resp:
-                return resp.status, json.loads(resp.read())
-        except urllib.error.HTTPError as exc:
-            return exc.code, json.loads(exc.read())
-
-    def logs(self) -> str:
-        return self.log.read_text(errors="replace")
+    robot: str = ""
+    zenoh: str = ""
 
 
 def serve(tmp_path: Path, robot: str, *, connect: str | None = None, loop_config: str = "") -> Served:
-    http_port, zenoh_port = free_port(), free_port()
-    log = tmp_path / f"{robot}.log"
-    config = tmp_path / f"{robot}.toml"
-    config.write_text(LOADED_MACHINE_CONFIG + loop_config)
-    argv = [sys.executable, "-m", "service.cli", "serve", "--config", str(config), "--robot", robot,
-            "--rate", str(RATE_HZ),
-            "--http", f"127.0.0.1:{http_port}", "--zenoh-listen", endpoint(zenoh_port)]
+    zenoh_port = free_port()
+    args = ["--robot", robot, "--rate", str(RATE_HZ), "--zenoh-listen", endpoint(zenoh_port)]
     if connect is not None:
-        argv += ["--zenoh-connect", connect]
-    with log.open("wb") as stream:
-        proc = subprocess.Popen(argv, stdout=stream, stderr=subprocess.STDOUT)
-    served = Served(robot, proc, f"http://127.0.0.1:{http_port}", endpoint(zenoh_port), log)
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while True:
-        if proc.poll() is not None:
-            pytest.fail(f"hexapod serve ({robot}) exited with {proc.returncode}:\n{served.logs()}")
-        try:
-            status, state = served.request("GET", "/v1/state")
-            if status == 200 and state["mode"] == "disabled" and state["measured"] is not None:
-                return served
-        except (urllib.error.URLError, ConnectionError):
-            pass
-        if time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail(f"hexapod serve ({robot}) not ready after {START_TIMEOUT_S} s:\n{served.logs()}")
-        time.sleep(0.1)
-
-
-def stop(served: Served) -> None:
-    if served.proc.poll() is None:
-        served.proc.terminate()
-        try:
-            served.proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            served.proc.kill()
-            served.proc.wait()
+        args += ["--zenoh-connect", connect]
+    daemon = start(tmp_path, args, config=LOADED_MACHINE_CONFIG + loop_config, name=robot)
+    return Served(daemon.proc, daemon.url, daemon.log, robot=robot, zenoh=endpoint(zenoh_port))
 
 
 @dataclass

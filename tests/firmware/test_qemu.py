@@ -11,24 +11,18 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import json
 import signal
 import socket
-import subprocess
-import sys
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import pytest
 
 from protocol import PROTOCOL_VERSION, Config, Decoder, Encoder, FaultCode, Hello, HelloReply, State
 from tests.firmware.qemu_helpers import BUILD, QemuBoard, build, qemu_board, require_cross_toolchain, require_qemu
-from tests.net import free_port
+from tests.served import Served, serve, stop
 
 # A light loop: QEMU, the daemon and the test share two cores, and every millisecond the host does not schedule
 # QEMU is a millisecond without STATE (the firmware skips the ticks it missed rather than burst them).
@@ -36,7 +30,6 @@ RATE_HZ = 100
 # Wide margins: QEMU, the daemon and the test share two cores with the rest of the suite.
 WATCHDOG_MS = 1000
 CONFIG = f"[loop]\nrate_hz = {RATE_HZ}\nwatchdog_ms = {WATCHDOG_MS}\nstale_min_ms = 500\n"
-START_TIMEOUT_S = 60.0
 RATE_WINDOW_S = 4.0
 RATE_WINDOWS = 3
 RATE_TOLERANCE = 0.03  # the bound; QEMU's SysTick runs ~0.5-2 % slow
@@ -44,70 +37,10 @@ AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 
 
 @dataclass
-class Daemon:
-    proc: subprocess.Popen[bytes]
-    http: str
-    log: Path
-
-    def request(self, method: str, path: str, body: dict[str, Any] | None = None) -> tuple[int, Any]:
-        data = None if body is None else json.dumps(body).encode()
-        req = urllib.request.Request(self.http + path, data=data, method=method,
-                                     headers={"Content-Type": "application/json"})
-        try:
-            with urllib.request.urlopen(req, timeout=20) as resp:
-                return resp.status, json.loads(resp.read())
-        except urllib.error.HTTPError as exc:
-            return exc.code, json.loads(exc.read())
-
-    def state(self) -> dict[str, Any]:
-        status, body = self.request("GET", "/v1/state")
-        assert status == 200, body
-        return dict(body)
-
-    def logs(self) -> str:
-        return self.log.read_text(errors="replace")
-
-
-@dataclass
 class Rig:
     board: QemuBoard
-    daemon: Daemon
+    daemon: Served
     first_reply: Any
-
-
-def start_daemon(tmp: Path, link: str) -> Daemon:
-    http_port = free_port()
-    config = tmp / "hexapod.toml"
-    config.write_text(CONFIG)
-    log = tmp / "serve.log"
-    argv = [sys.executable, "-m", "service.cli", "serve", "--config", str(config), "--link", link,
-            "--http", f"127.0.0.1:{http_port}", "--no-zenoh"]
-    with log.open("wb") as stream:
-        proc = subprocess.Popen(argv, stdout=stream, stderr=subprocess.STDOUT)
-    daemon = Daemon(proc, f"http://127.0.0.1:{http_port}", log)
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while True:
-        if proc.poll() is not None:
-            pytest.fail(f"hexapod serve exited with {proc.returncode}:\n{daemon.logs()}")
-        with contextlib.suppress(urllib.error.URLError, ConnectionError):
-            state = daemon.state()
-            if state["mode"] == "disabled" and state["measured"] is not None:
-                return daemon
-        if time.monotonic() > deadline:
-            proc.kill()
-            proc.wait()
-            pytest.fail(f"hexapod serve not ready after {START_TIMEOUT_S} s:\n{daemon.logs()}")
-        time.sleep(0.1)
-
-
-def stop_daemon(daemon: Daemon) -> None:
-    if daemon.proc.poll() is None:
-        daemon.proc.terminate()
-        try:
-            daemon.proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            daemon.proc.kill()
-            daemon.proc.wait()
 
 
 @pytest.fixture(scope="module")
@@ -117,11 +50,11 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     build("qemu")
     with qemu_board(BUILD / "qemu" / "hexapod-fw.elf") as board:
         reply = board.hello()  # the USART is up: bytes sent from now on arrive
-        daemon = start_daemon(tmp_path_factory.mktemp("qemu"), board.url)
+        daemon = serve(tmp_path_factory.mktemp("qemu"), ["--link", board.url, "--no-zenoh"], config=CONFIG)
         try:
             yield Rig(board, daemon, reply)
         finally:
-            stop_daemon(daemon)
+            stop(daemon)
 
 
 def xyzrpy(pose: dict[str, float]) -> list[float]:
@@ -143,6 +76,13 @@ def test_a_burst_of_frames_is_received_whole() -> None:
         encoder, decoder = Encoder(), Decoder()
         burst = b"".join(encoder.encode(Hello(*PROTOCOL_VERSION), seq) for seq in range(count))
         with socket.create_connection(("127.0.0.1", board.port), timeout=5) as s:
+            # The probe's other HELLOs may still be answered: their replies, whole or the tail of one, come to
+            # the next client. Read until the firmware has been quiet for 0.5 s, so the burst's replies start clean.
+            s.settimeout(0.5)
+            with contextlib.suppress(TimeoutError):
+                quiet_by = time.monotonic() + 10
+                while s.recv(65536) and time.monotonic() < quiet_by:
+                    pass
             s.settimeout(0.2)
             t0 = time.monotonic()
             s.sendall(burst)
