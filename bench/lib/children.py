@@ -143,8 +143,9 @@ def answer_child(url: str, seconds: float, mode: str) -> int:
 
     What a control loop cannot cost less than on this host and link, whatever it computes: the daemon's link
     (uvloop's TCP transport) and, with mode ``session``, `protocol.HostSession` decoding each STATE and encoding
-    each SETPOINT, as the daemon's core does. Mode ``raw`` writes the same SETPOINT's bytes again without decoding anything (the wire and the
-    event loop alone). The drives are enabled and hold where they are, as in the load mode's hold phases.
+    each SETPOINT, as the daemon's core does. Mode ``raw`` writes the same SETPOINT's bytes again without decoding
+    anything (the wire and the event loop alone). The drives are enabled and hold where they are, as in the load
+    mode's hold phases.
 
     Args:
         url: ``socket://HOST:PORT`` of a simulator that nothing else is connected to.
