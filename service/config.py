@@ -144,8 +144,8 @@ class LoopSection(_Section):
     idle_read_ms: float = Field(
         10.0, ge=0, le=1000, description="while nothing moves (holding, disabled, fault), the STATEs that came in "
         "this long are read at once, each checked, the newest answered, ms; never longer than the measured state's "
-        "period or a quarter of watchdog_ms. 0 = every STATE as it comes. Any command or goal reads at once "
-        "again (docs/performance.md)")
+        "period, a quarter of watchdog_ms or half the stale-MCU bound. 0 = every STATE as it comes. Any command "
+        "or goal reads at once again (docs/performance.md)")
     event_loop: Literal["uvloop", "asyncio"] = Field(
         "uvloop", description="event loop of the control core's thread: uvloop (libuv, in C; the default: its turn "
         "costs a fraction of asyncio's) or asyncio's own (docs/performance.md)")

@@ -133,20 +133,22 @@ class Link:
         transport = self._transport
         if transport is None or self._closed:
             return
-        if self._resume is not None:
-            self._resume.cancel()
-        else:
+        if not self._cancel_resume():
             transport.pause_reading()  # type: ignore[attr-defined]
         self._resume = asyncio.get_running_loop().call_at(when, self.resume)
 
     def resume(self) -> None:
         """Read again now, if reading was paused."""
+        if self._cancel_resume() and self._transport is not None and not self._closed:
+            self._transport.resume_reading()  # type: ignore[attr-defined]
+
+    def _cancel_resume(self) -> bool:
+        """Cancel the paused reading's timer; whether reading was paused."""
         timer, self._resume = self._resume, None
         if timer is None:
-            return
+            return False
         timer.cancel()
-        if self._transport is not None and not self._closed:
-            self._transport.resume_reading()  # type: ignore[attr-defined]
+        return True
 
     def unread(self) -> int:
         """Bytes the OS holds for us that have not been read yet (FIONREAD); 0 when that cannot be known.
@@ -165,9 +167,7 @@ class Link:
 
     def close(self) -> None:
         """Stop writing and start closing; the port is released a moment later (`wait_closed`)."""
-        if self._resume is not None:
-            self._resume.cancel()
-            self._resume = None
+        self._cancel_resume()
         if self._transport is not None and not self._closed:
             self._closed = True
             self._transport.close()
@@ -192,9 +192,7 @@ class Link:
             log.exception("error while handling %d bytes from %s", len(data), self.url)
 
     def _connection_lost(self, exc: Exception | None) -> None:
-        if self._resume is not None:
-            self._resume.cancel()
-            self._resume = None
+        self._cancel_resume()
         self._closed = True
         if self._gone is not None and not self._gone.done():
             self._gone.set_result(None)

@@ -73,18 +73,14 @@ class LoopRecorder:
         """One STATE. `arrival` False: it was read in a batch (`service.core.pacing`), so its arrival time is
         the batch's and says nothing of the link's jitter."""
         self.ticks += 1
-        if not arrival:
-            t_rx_last: float | None = None
-        else:
-            if self._last_rx is not None:
-                self._arrival_jitter.add(abs((t_rx - self._last_rx) - self.period))
-            t_rx_last = t_rx
+        if arrival and self._last_rx is not None:
+            self._arrival_jitter.add(abs((t_rx - self._last_rx) - self.period))
         if self._last_mcu is not None:
             gap = mcu_time - self._last_mcu
             lost = round(gap / self.period) - 1
             if lost > 0:
                 self.missed += lost
-        self._last_rx = t_rx_last
+        self._last_rx = t_rx if arrival else None
         self._last_mcu = mcu_time
         self._mcu_times.add(mcu_time)
 
