@@ -39,6 +39,23 @@ def child_command(*args: str) -> list[str]:
     return [sys.executable, str(LOOP_SCRIPT), *args]
 
 
+def start_sim() -> tuple[subprocess.Popen[str], str]:
+    """The simulated MCU in a child process of its own (bench/lib/children.py's `sim_child`), and its URL.
+
+    Raises:
+        RuntimeError: it printed no ``socket://`` URL (it failed to start).
+    """
+    sim = subprocess.Popen(child_command("--sim-child", "127.0.0.1:0"), stdin=subprocess.PIPE,
+                           stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    assert sim.stdout is not None
+    url = sim.stdout.readline().strip()
+    if not url.startswith("socket://"):
+        sim.kill()
+        sim.wait()
+        raise RuntimeError(f"simulator did not start: {url!r}")
+    return sim, url
+
+
 class Http:
     """One keep-alive connection to the daemon's REST API; reconnects after an error, and raises it."""
 
@@ -110,13 +127,7 @@ class Run:
         return self.daemon.pid
 
     def __enter__(self) -> Run:
-        self.sim = subprocess.Popen(child_command("--sim-child", "127.0.0.1:0"), stdin=subprocess.PIPE,
-                                    stdout=subprocess.PIPE, text=True, cwd=ROOT)
-        assert self.sim.stdout is not None
-        url = self.sim.stdout.readline().strip()
-        if not url.startswith("socket://"):
-            self.sim.kill()
-            raise RuntimeError(f"simulator did not start: {url!r}")
+        self.sim, url = start_sim()
         self.port = free_port()
         script = Path(sys.executable).with_name("hexapod")
         # `hexapod serve`; the same entry point through -m when this interpreter has no console script beside it.

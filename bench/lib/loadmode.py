@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.lib import procfs
-from bench.lib.daemon import GOALS, ROOT, Run, child_command
+from bench.lib.daemon import GOALS, ROOT, Run, child_command, start_sim
 from bench.lib.probes import ZenohWatch, kinematics_per_tick, process_figures
 
 RATE_HZ = 500
@@ -229,13 +229,8 @@ def run_load(idle_seconds: float, load_seconds: float, config: Path | None = Non
 def answer_floor(mode: str, seconds: float) -> dict[str, Any]:
     """CPU per tick of a process that only answers each STATE (bench/lib/children.py's `answer_child`), on a
     simulator of its own, at 500 Hz, with nothing else of the bench running."""
-    sim = subprocess.Popen(child_command("--sim-child", "127.0.0.1:0"), stdin=subprocess.PIPE,
-                           stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    sim, url = start_sim()
     try:
-        assert sim.stdout is not None
-        url = sim.stdout.readline().strip()
-        if not url.startswith("socket://"):
-            raise RuntimeError(f"simulator did not start: {url!r}")
         done = subprocess.run(child_command("--answer-child", url, str(seconds), mode), capture_output=True,
                               text=True, cwd=ROOT, timeout=seconds + 30.0, check=False)
         lines = done.stdout.strip().splitlines()
