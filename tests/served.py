@@ -21,6 +21,7 @@ from typing import Any
 import pytest
 
 from tests.net import free_port
+from tests.processes import end
 
 __all__ = ["START_TIMEOUT_S", "Served", "serve", "stop"]
 
@@ -98,10 +99,4 @@ def serve(folder: Path, args: Sequence[str], *, config: str = "", name: str = "s
 
 def stop(served: Served) -> None:
     """End it: SIGTERM (the daemon turns the drives off and closes), SIGKILL if it has not gone after 20 s."""
-    if served.proc.poll() is None:
-        served.proc.terminate()
-        try:
-            served.proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            served.proc.kill()
-            served.proc.wait()
+    end(served.proc, timeout=20)

@@ -16,6 +16,7 @@ import numpy as np
 
 from service.calibration import Calibration
 from service.sim import TcpSimulator
+from tests.processes import end
 
 HEXAPOD = str(Path(sys.executable).with_name("hexapod"))
 ROOT = Path(__file__).resolve().parents[2]
@@ -91,12 +92,7 @@ def announced(argv: list[str], what: str, *, stderr: int = subprocess.PIPE) -> I
         assert where, f"{what} printed nothing: {proc.stderr.read() if proc.stderr else ''!r}"
         yield where
     finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        end(proc)
         for pipe in (proc.stdout, proc.stderr):
             if pipe is not None:
                 pipe.close()

@@ -13,7 +13,6 @@ them, with the loaded-machine margins of `tests/e2e/test_daemons.py`.
 
 from __future__ import annotations
 
-import select
 import subprocess
 import time
 from collections.abc import Callable, Iterator
@@ -28,6 +27,7 @@ from service.sim.proxy import FaultProxy, ProxyStats
 from tests.deploy.test_serve import Served, eventually, hexapod_command
 from tests.deploy.test_serve import serve as serve  # the fixture, under its own name for pytest
 from tests.e2e.test_daemons import LOADED_MACHINE_CONFIG, RATE_HZ
+from tests.processes import end, printed_address
 
 GOAL_S = 10.0
 GOAL_DX_MM = 20.0
@@ -82,20 +82,9 @@ def sim_address(tmp_path: Path) -> Iterator[tuple[str, int]]:
         stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err, cwd=tmp_path,
     ) as proc:
         try:
-            assert proc.stdout is not None
-            ready, _, _ = select.select([proc.stdout], [], [], SIM_START_S)
-            assert ready, f"hexapod sim printed nothing in {SIM_START_S} s; stderr:\n{log.read_text()}"
-            url = proc.stdout.readline().decode().strip()  # printed whole, once it listens (or EOF: it died)
-            assert url.startswith("socket://"), f"hexapod sim printed {url!r}; stderr:\n{log.read_text()}"
-            host, _, port = url.removeprefix("socket://").rpartition(":")
-            yield host, int(port)
+            yield printed_address(proc, "hexapod sim", SIM_START_S, log.read_text)
         finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            end(proc, timeout=20)
 
 
 def enable(d: Served) -> None:

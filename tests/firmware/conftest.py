@@ -5,13 +5,14 @@ Where a tool is missing the tests skip and name the Debian package that brings i
 
 from __future__ import annotations
 
-import select
 import shutil
 import subprocess
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+
+from tests.processes import end, printed_address
 
 FIRMWARE = Path(__file__).resolve().parents[2] / "firmware"
 HOST_FW = FIRMWARE / "build" / "host" / "hexapod-fw"
@@ -64,22 +65,11 @@ def host_firmware(host_firmware_built: Path, tmp_path: Path) -> Iterator[Callabl
         )
         log.close()
         procs.append(proc)
-        assert proc.stdout is not None
-        ready, _, _ = select.select([proc.stdout], [], [], START_S)
-        assert ready, f"hexapod-fw printed nothing in {START_S} s; stderr:\n{fw_log(tmp_path)}"
-        url = proc.stdout.readline().decode().strip()
-        assert url.startswith("socket://"), f"hexapod-fw printed {url!r}; stderr:\n{fw_log(tmp_path)}"
-        host, _, port = url.removeprefix("socket://").rpartition(":")
-        return host, int(port)
+        return printed_address(proc, "hexapod-fw", START_S, lambda: fw_log(tmp_path))
 
     yield start
     for proc in procs:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        end(proc)
         if proc.stdout is not None:
             proc.stdout.close()
 

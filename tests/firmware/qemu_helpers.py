@@ -20,6 +20,7 @@ import pytest
 
 from protocol import PROTOCOL_VERSION, Decoder, Encoder, Hello, HelloReply
 from tests.net import free_port
+from tests.processes import end
 
 ROOT = Path(__file__).resolve().parents[2]
 FIRMWARE = ROOT / "firmware"
@@ -140,9 +141,4 @@ def qemu_board(elf: Path) -> Iterator[QemuBoard]:
         try:
             yield QemuBoard(proc, port, log)
         finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            end(proc)
