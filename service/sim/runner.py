@@ -19,6 +19,7 @@ import os
 import select
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import TracebackType
 from typing import Any, Self
@@ -30,6 +31,7 @@ from service.calibration import Calibration
 from service.sim.device import RATE_RANGE_HZ, MCUCounters, SimulatedMCU
 from service.sim.faults import FaultInjector, LineStats
 from service.sim.servo import ServoParams
+from service.threads import LoopThread
 
 __all__ = [
     "READ_SIZE",
@@ -123,11 +125,9 @@ class SimulatorBase:
         self.mcu = SimulatedMCU(calibration, seed, initial_angles, servo, noise_counts)
         self.faults = FaultInjector(seed + 1, self._device_action)
         self._lock = threading.Lock()
-        self._thread: threading.Thread | None = None
-        self._stopping = threading.Event()
+        self._device = LoopThread(f"{type(self).__name__}-device", self._run, wake=self._wake)
         self._wake_r = -1
         self._wake_w = -1
-        self._error: BaseException | None = None
         self._tx = bytearray()
         self._tx_seq = 0
         self._mcu_ns = 0  # perf_counter_ns the MCU clock has been advanced to
@@ -146,33 +146,32 @@ class SimulatorBase:
 
     def start(self) -> Self:
         """Open the device's I/O and start its thread. Returns self, for ``with Sim().start() as sim``."""
-        if self._thread is not None:
+        if self._device.started:
             raise SimulatorStateError(f"{type(self).__name__} already started")
         self._open()
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
         self._mcu_ns = time.perf_counter_ns()
-        self._thread = threading.Thread(target=self._run, name=f"{type(self).__name__}-device", daemon=True)
-        self._thread.start()
+        self._device.start()
         return self
 
     def stop(self) -> None:
-        """Stop and join the thread, close its descriptors. Idempotent. Raises SimulatorCrashed if it died."""
-        thread, self._thread = self._thread, None
-        if thread is None:
+        """Stop and join the thread, close its descriptors. Idempotent. Raises SimulatorCrashed if it died.
+
+        A thread that would not stop is warned about (`LoopThread.stop`) and keeps its descriptors: closed under it,
+        their numbers could go to another file while it still selects on them. A later `stop` tries again.
+        """
+        if not self._device.started or not self._device.stop():
             return
-        self._stopping.set()
-        with contextlib.suppress(OSError):
-            os.write(self._wake_w, b"x")
-        thread.join()
         os.close(self._wake_r)
         os.close(self._wake_w)
         self._close()
-        if self._error is not None:
-            raise SimulatorCrashed(f"the simulated device thread died: {self._error!r}") from self._error
+        if self._device.error is not None:
+            error = self._device.error
+            raise SimulatorCrashed(f"the simulated device thread died: {error!r}") from error
 
     def __enter__(self) -> Self:
-        if self._thread is None:
+        if not self._device.started:
             self.start()
         return self
 
@@ -183,7 +182,7 @@ class SimulatorBase:
 
     @property
     def running(self) -> bool:
-        return self._thread is not None and self._thread.is_alive()
+        return self._device.alive
 
     def stats(self) -> SimStats:
         with self._lock:
@@ -298,16 +297,19 @@ class SimulatorBase:
         rate = self._rate_override if self._rate_override is not None else self.mcu.rate_hz
         return None if rate is None else round(1e9 / rate)
 
-    def _run(self) -> None:
-        try:
-            self._loop()
-        except BaseException as exc:  # kept for stop() to re-raise in the owner's thread
-            self._error = exc
+    def _run(self, ready: Callable[[], None]) -> None:
+        # What it raises, LoopThread keeps for stop() to re-raise in the owner's thread.
+        ready()
+        self._loop()
+
+    def _wake(self) -> None:
+        with contextlib.suppress(OSError):
+            os.write(self._wake_w, b"x")
 
     def _loop(self) -> None:
         period: int | None = None
         deadline: int | None = None
-        while not self._stopping.is_set():
+        while not self._device.stopping.is_set():
             with self._lock:
                 new_period = self._period_ns() if self.mcu.rate_hz is not None else None
                 rfds = [self._wake_r, *self._read_fds()]
