@@ -19,6 +19,8 @@ import os
 import threading
 from collections.abc import Callable
 
+from service.threads import LoopThread
+
 __all__ = ["EVENT_LOOPS", "CoreRunner", "new_event_loop", "pin_thread"]
 
 EVENT_LOOPS = ("uvloop", "asyncio")
@@ -66,7 +68,12 @@ class CoreRunner:
     def __init__(self, name: str) -> None:
         self.name = name
         self.loop: asyncio.AbstractEventLoop | None = None
-        self.thread: threading.Thread | None = None
+        self._thread: LoopThread | None = None
+
+    @property
+    def thread(self) -> threading.Thread | None:
+        """The core's own thread (None when it runs on the caller's loop), still there once it ended."""
+        return None if self._thread is None else self._thread.thread
 
     def start_here(self, main: Callable[[asyncio.AbstractEventLoop], None]) -> None:
         self.loop = asyncio.get_running_loop()
@@ -74,13 +81,17 @@ class CoreRunner:
 
     def start_thread(self, main: Callable[[asyncio.AbstractEventLoop], None], *, fifo_priority: int | None = None,
                      cpu: int | None = None, event_loop: str = "uvloop") -> None:
-        """A thread with its own loop. `fifo_priority`: SCHED_FIFO for that thread alone (without CAP_SYS_NICE: a
-        warning, and normal priority); `cpu`: pin that thread to one CPU (one this process may not use: a warning);
-        `event_loop`: which loop (see `new_event_loop`)."""
-        started = threading.Event()
+        """A thread with its own loop, returning once `main(loop)` has run there. `fifo_priority`: SCHED_FIFO for
+        that thread alone (without CAP_SYS_NICE: a warning, and normal priority); `cpu`: pin that thread to one CPU
+        (one this process may not use: a warning); `event_loop`: which loop (see `new_event_loop`).
+
+        Raises:
+            ValueError: an unknown `event_loop`.
+            BaseException: whatever `main` raised, here rather than on the thread, which has ended by then.
+        """
         every_cpu = frozenset(os.sched_getaffinity(0))
 
-        def run() -> None:
+        def run(ready: Callable[[], None]) -> None:
             if cpu is not None:
                 pin_thread(cpu, "the control core")
             if fifo_priority is not None:
@@ -90,30 +101,47 @@ class CoreRunner:
                     log.warning("control core stays at normal priority: SCHED_FIFO %d refused: %s",
                                 fifo_priority, exc)
             loop = new_event_loop(event_loop)
-            asyncio.set_event_loop(loop)
-            if fifo_priority is not None or cpu is not None:
-                # Threads inherit their creator's policy and CPUs: without this, the executor that plans goals (and
-                # opens serial ports) would run at real-time priority too, where a long plan could starve everything
-                # else, and on the core's one CPU.
-                loop.set_default_executor(concurrent.futures.ThreadPoolExecutor(
-                    max_workers=2, thread_name_prefix=f"{self.name}-worker",
-                    initializer=functools.partial(_like_the_process, every_cpu)))
-            self.loop = loop
-            main(loop)
-            started.set()
             try:
-                loop.run_forever()
+                asyncio.set_event_loop(loop)
+                if fifo_priority is not None or cpu is not None:
+                    # Threads inherit their creator's policy and CPUs: without this, the executor that plans goals
+                    # (and opens serial ports) would run at real-time priority too, where a long plan could starve
+                    # everything else, and on the core's one CPU.
+                    loop.set_default_executor(concurrent.futures.ThreadPoolExecutor(
+                        max_workers=2, thread_name_prefix=f"{self.name}-worker",
+                        initializer=functools.partial(_like_the_process, every_cpu)))
+                self.loop = loop
+                main(loop)
+                ready()
+                try:
+                    loop.run_forever()
+                except BaseException:
+                    # Nobody waits on this thread to hear of it, and the controller only sees that it is gone.
+                    log.exception("the control core's event loop failed")
+                    raise
             finally:
-                loop.run_until_complete(loop.shutdown_default_executor())
-                loop.close()
+                try:
+                    loop.run_until_complete(loop.shutdown_default_executor())
+                finally:
+                    loop.close()
 
-        self.thread = threading.Thread(target=run, name=f"{self.name}-core", daemon=True)
-        self.thread.start()
-        started.wait()
+        def wake() -> None:
+            # self.loop is set before the thread is ready, and a stop scheduled before run_forever still ends it.
+            loop = self.loop
+            if loop is not None:
+                with contextlib.suppress(RuntimeError):  # closed: the thread has ended already
+                    loop.call_soon_threadsafe(loop.stop)
+
+        self._thread = LoopThread(f"{self.name}-core", run, wake=wake)
+        try:
+            self._thread.start()
+        except BaseException:
+            self.loop = None  # closed: nothing may be handed to it
+            raise
 
     @property
     def alive(self) -> bool:
-        return self.thread is None or self.thread.is_alive()
+        return self._thread is None or self._thread.alive
 
     def on_core_loop(self) -> bool:
         try:
@@ -122,7 +150,5 @@ class CoreRunner:
             return False
 
     async def stop(self) -> None:
-        thread, loop = self.thread, self.loop
-        if thread is not None and loop is not None:
-            loop.call_soon_threadsafe(loop.stop)
-            await asyncio.to_thread(thread.join, 5.0)
+        if self._thread is not None:
+            await asyncio.to_thread(self._thread.stop)

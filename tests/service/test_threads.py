@@ -1,7 +1,8 @@
-"""`LoopThread`: start, stop, and failures."""
+"""`LoopThread`, the thread under the simulator, the fault proxy and the control core: start, stop, and failures."""
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import threading
 import time
@@ -9,6 +10,7 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
+from service.core.runner import CoreRunner
 from service.threads import LoopThread
 
 WAIT_S = 10.0  # a bound on what should take milliseconds, so that a broken helper fails instead of hanging
@@ -176,3 +178,42 @@ def test_a_stop_from_the_loops_own_thread_does_not_wait_for_itself() -> None:
     assert answers == [False]
     assert thread.error is None
     assert thread.stop()
+
+
+# --- the control core's runner, on it -------------------------------------------------------------------------
+
+
+async def test_the_cores_thread_runs_main_on_its_own_loop_and_stops() -> None:
+    runner = CoreRunner("test")
+    ran_on: list[str] = []
+
+    def main(loop: asyncio.AbstractEventLoop) -> None:
+        ran_on.append(threading.current_thread().name)
+        assert asyncio.get_event_loop() is loop
+
+    runner.start_thread(main, event_loop="asyncio")
+    assert ran_on == ["test-core"]
+    assert runner.alive and runner.thread is not None and runner.thread.name == "test-core"
+    assert runner.loop is not None and runner.loop is not asyncio.get_running_loop()
+    assert not runner.on_core_loop()
+    await runner.stop()
+    assert not runner.alive and runner.loop.is_closed()
+    await runner.stop()
+
+
+async def test_a_core_whose_main_fails_raises_in_start_thread_instead_of_hanging(
+    excepthook_calls: list[threading.ExceptHookArgs],
+) -> None:
+    runner = CoreRunner("test")
+
+    def main(loop: asyncio.AbstractEventLoop) -> None:
+        raise RuntimeError("the link cannot be set up")
+
+    with pytest.raises(RuntimeError, match="cannot be set up"):
+        runner.start_thread(main, event_loop="asyncio")
+    assert runner.loop is None and not runner.alive
+    assert excepthook_calls == []
+    await runner.stop()
+
+    with pytest.raises(ValueError, match="event loop must be one of"):
+        runner.start_thread(main, event_loop="tokio")
