@@ -137,8 +137,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.choices["proxy"].set_defaults(func=sim_cli.run_proxy)
     _add_check_config(sub)
     calibrate_cli.add_parser(sub)
-    client.add_parsers(sub)
-    for name in ("state", "move", "enable", "disable", "stop", "reset"):
+    for name in client.add_parsers(sub):  # state, and a subcommand per declared command (service.commands)
         sub.choices[name].set_defaults(func=client.run)
     bus.add_parser(sub)
     return parser

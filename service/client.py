@@ -2,7 +2,11 @@
 
 `hexapod state | move | enable | disable | stop | reset` are thin: they build one request, print the answer
 and turn the outcome into an exit code (0 done, 1 refused by the daemon, 2 daemon unreachable), so scripts can
-tell "the robot said no" from "nothing is listening". Standard library only: the CLI needs no HTTP package.
+tell "the robot said no" from "nothing is listening". Standard library only for HTTP: the CLI needs no HTTP
+package.
+
+Every subcommand but `state` is a declared command (`service.commands`): its name, help, arguments, the request
+body they make, the route it is sent to and the line printed on success all come from the declaration.
 """
 
 from __future__ import annotations
@@ -11,11 +15,20 @@ import argparse
 import json
 import math
 import os
+import re
 import sys
+import types
+import typing
 import urllib.error
 import urllib.request
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, TextIO
+
+from pydantic import BaseModel
+from pydantic.fields import FieldInfo
+
+from service.commands import COMMANDS, Command
 
 __all__ = ["DEFAULT_URL", "EXIT_OK", "EXIT_REFUSED", "EXIT_UNREACHABLE", "TOKEN_ENV", "add_parsers", "run"]
 
@@ -26,18 +39,9 @@ EXIT_REFUSED = 1
 EXIT_UNREACHABLE = 2
 _TIMEOUT_S = 10.0
 
-# command -> (method, path); `move` builds its body from its arguments.
-_ROUTES: dict[str, tuple[str, str]] = {
-    "state": ("GET", "/v1/state"),
-    "move": ("POST", "/v1/goal"),
-    "enable": ("POST", "/v1/enable"),
-    "disable": ("POST", "/v1/disable"),
-    "stop": ("POST", "/v1/stop"),
-    "reset": ("POST", "/v1/reset"),
-}
-
-
-_AXES = (("x", "mm"), ("y", "mm"), ("z", "mm"), ("roll", "deg"), ("pitch", "deg"), ("yaw", "deg"))
+# The one client command that is no command: a read, printed whole.
+_STATE = ("state", "GET", "/v1/state", "print the daemon's full state as JSON")
+_UNIT = re.compile(r"\[([^\]]+)\]$")  # a field description's unit, "... [mm]"
 
 
 def _finite(text: str) -> float:
@@ -47,11 +51,16 @@ def _finite(text: str) -> float:
     return value
 
 
-def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    """Register the client commands on the `hexapod` CLI's subparsers.
+def add_parsers(
+    subparsers: argparse._SubParsersAction[argparse.ArgumentParser], commands: Iterable[Command] = COMMANDS
+) -> list[str]:
+    """Register the client commands on the `hexapod` CLI's subparsers: `state`, and each of ``commands``.
 
-    Each parsed namespace carries ``client_command`` (the command name), so the CLI can dispatch with
-    ``if hasattr(args, "client_command"): return client.run(args)``.
+    Each parsed namespace carries ``client_command`` (the subcommand), and for a declared command its
+    ``declaration``, so the CLI can dispatch with ``if hasattr(args, "client_command"): return client.run(args)``.
+
+    Returns:
+        The subcommands added, in order.
     """
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--url", default=DEFAULT_URL, help=f"daemon base URL (default {DEFAULT_URL})")
@@ -61,28 +70,76 @@ def add_parsers(subparsers: argparse._SubParsersAction[argparse.ArgumentParser])
     common.add_argument("--token-file", default=None, metavar="FILE",
                         help=f"file holding the bearer token (default: ${TOKEN_ENV}, if set)")
 
-    helps = {
-        "state": "print the daemon's full state as JSON",
-        "enable": "power the drives and hold the current pose",
-        "disable": "drives off; measured poses keep flowing",
-        "stop": "controlled stop, then hold",
-        "reset": "clear a latched fault",
-    }
-    for name, text in helps.items():
-        sub = subparsers.add_parser(name, parents=[common], help=text, description=text)
-        sub.set_defaults(client_command=name)
+    name, _, _, text = _STATE
+    subparsers.add_parser(name, parents=[common], help=text, description=text).set_defaults(client_command=name)
+    added = [name]
+    # Those that take no arguments first: in `hexapod --help`, the plain commands, then the one with a pose.
+    for command in sorted((c for c in commands if c.cli is not None), key=lambda c: c.request is not None):
+        assert command.cli is not None
+        cli = command.cli
+        sub = subparsers.add_parser(cli.name, parents=[common], help=cli.help, description=cli.description or cli.help)
+        if command.request is not None:
+            _add_arguments(sub, command)
+        sub.set_defaults(client_command=cli.name, declaration=command)
+        added.append(cli.name)
+    return added
 
-    move = subparsers.add_parser(
-        "move",
-        parents=[common],
-        help="move the platform to a pose (mm, deg)",
-        description="Move to X Y Z (mm) ROLL PITCH YAW (deg, about the fixed base axes).",
-    )
-    for axis, unit in _AXES:
-        move.add_argument(axis, type=_finite, metavar=axis.upper(), help=unit)
-    move.add_argument("--duration", type=_finite, default=None, metavar="S", help="take this long (seconds)")
-    move.add_argument("--relative", action="store_true", help="add the pose to the current goal")
-    move.set_defaults(client_command="move")
+
+def _field_type(info: FieldInfo) -> Any:
+    """A field's type, None left out of an optional one and bounds of an annotated one (``float | None``,
+    ``Annotated[float, Field(gt=0)] | None``: float)."""
+    annotation = info.annotation
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        kept = [a for a in typing.get_args(annotation) if a is not type(None)]
+        annotation = kept[0] if len(kept) == 1 else annotation
+    if typing.get_origin(annotation) is typing.Annotated:
+        annotation = typing.get_args(annotation)[0]
+    return annotation
+
+
+def _add_arguments(parser: argparse.ArgumentParser, command: Command) -> None:
+    """The arguments of ``command``'s request (see `service.commands.Cli`)."""
+    assert command.request is not None and command.cli is not None
+    shown = {option.field: option for option in command.cli.options}
+    for name, info in command.request.model_fields.items():
+        kind = _field_type(info)
+        option = shown.get(name)
+        text = option.help if option is not None else (info.description or name)
+        if isinstance(kind, type) and issubclass(kind, BaseModel):
+            for part, part_info in kind.model_fields.items():
+                unit = _UNIT.search(part_info.description or "")
+                parser.add_argument(part, type=_finite, metavar=part.upper(), help=unit[1] if unit else None)
+        elif kind is bool:
+            parser.add_argument(f"--{name}", action="store_true", help=text)
+        elif kind in (float, int, str):
+            parser.add_argument(f"--{name}", type=_finite if kind is float else kind, default=None,
+                                metavar=option.metavar if option is not None else None, help=text)
+        else:
+            raise TypeError(f"{command.name}: no command-line form for {name}: {info.annotation}")
+
+
+def _body(command: Command, args: argparse.Namespace) -> dict[str, Any] | None:
+    """The request body of ``command`` from the parsed ``args``; an option not given is left out."""
+    if command.request is None:
+        return None
+    body: dict[str, Any] = {}
+    for name, info in command.request.model_fields.items():
+        kind = _field_type(info)
+        if isinstance(kind, type) and issubclass(kind, BaseModel):
+            body[name] = {part: getattr(args, part) for part in kind.model_fields}
+        elif kind is bool:
+            body[name] = bool(getattr(args, name))
+        elif getattr(args, name) is not None:
+            body[name] = getattr(args, name)
+    return body
+
+
+def _declaration(args: argparse.Namespace) -> Command | None:
+    """The declared command of ``args``: the parser's, else the one of that subcommand; None for `state`."""
+    declared: Command | None = getattr(args, "declaration", None)
+    if declared is not None or args.client_command == _STATE[0]:
+        return declared
+    return next(c for c in COMMANDS if c.cli is not None and c.cli.name == args.client_command)
 
 
 def run(args: argparse.Namespace, *, out: TextIO | None = None, err: TextIO | None = None) -> int:
@@ -98,8 +155,11 @@ def run(args: argparse.Namespace, *, out: TextIO | None = None, err: TextIO | No
     """
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
-    method, path = _ROUTES[args.client_command]
-    body = _goal_body(args) if args.client_command == "move" else None
+    command = _declaration(args)
+    if command is None:
+        method, path, body = _STATE[1], _STATE[2], None
+    else:
+        method, path, body = command.method, command.path, _body(command, args)
     url = args.url.rstrip("/") + path
     try:
         token = _token(args)
@@ -114,7 +174,7 @@ def run(args: argparse.Namespace, *, out: TextIO | None = None, err: TextIO | No
     if status >= 400:
         print(f"hexapod {args.client_command}: refused ({status}): {describe_error(payload)}", file=err)
         return EXIT_REFUSED
-    print(json.dumps(payload, indent=2) if args.client_command == "state" else _summary(payload), file=out)
+    print(json.dumps(payload, indent=2) if command is None else _summary(command, payload), file=out)
     return EXIT_OK
 
 
@@ -130,14 +190,6 @@ def _token(args: argparse.Namespace) -> str | None:
     if path:
         return Path(path).read_text(encoding="utf-8").strip() or None
     return os.environ.get(TOKEN_ENV) or None
-
-
-def _goal_body(args: argparse.Namespace) -> dict[str, Any]:
-    pose = {axis: getattr(args, axis) for axis, _ in _AXES}
-    body: dict[str, Any] = {"pose": pose, "relative": bool(args.relative)}
-    if args.duration is not None:
-        body["duration"] = args.duration
-    return body
 
 
 class _Unreachable(Exception):
@@ -193,9 +245,10 @@ def describe_error(payload: Any) -> str:
     return str(detail)
 
 
-def _summary(payload: Any) -> str:
-    if isinstance(payload, dict) and "mode" in payload:
-        return f"mode: {payload['mode']}"
-    if isinstance(payload, dict) and "id" in payload:
-        return f"goal {payload['id']} accepted, duration {payload['duration']:.3f} s"
-    return json.dumps(payload)
+def _summary(command: Command, payload: Any) -> str:
+    """The declared success line, from the answer's fields; the answer itself if it has not got them."""
+    assert command.cli is not None
+    try:
+        return command.cli.summary.format(**payload)
+    except (TypeError, KeyError, ValueError, IndexError):
+        return json.dumps(payload)
