@@ -1,7 +1,8 @@
 """The daemon's REST API: `create_app(controller, token=...)` builds a FastAPI app around a controller.
 
 The routes run on plain data (`RestAPI`, `service.api.contract`), so that the daemon's HTTP process imports
-neither numpy nor the kinematics; a `Controller` in the same process is reached through `service.api.local`.
+neither numpy nor the kinematics; a `Controller` in the same process is reached through `service.daemon.LocalAPI`.
+This package is what the HTTP process runs; the daemon's side of their channel is `service.daemon`.
 `create_app` is loaded on first use: the daemon imports this package for its channel to the HTTP process and must
 not load FastAPI, which only the HTTP process runs.
 """

@@ -19,11 +19,11 @@ from service.api.routes import commands, console, state
 from service.api.routes import kinematics as kinematics_routes
 from service.api.routes._responses import document_shared_answers
 from service.api.schemas import CommandError
-from service.api.security import install_security
+from service.api.security import TokenScope, install_security
 from service.api.stream import StateStream
 
 if TYPE_CHECKING:
-    from service.api.local import CoreAPI
+    from service.daemon.local import CoreAPI
 
 __all__ = ["create_app"]
 
@@ -52,7 +52,7 @@ def create_app(
     Args:
         controller: what the routes call, in plain data (`RestAPI`: the HTTP process's `RemoteController`), or
             the daemon's `service.controller.Controller` itself (anything with `CoreAPI`), which the app then
-            reaches through `service.api.local.LocalAPI`, in this process, kinematics solved on its geometry.
+            reaches through `service.daemon.LocalAPI`, in this process, kinematics solved on its geometry.
         token: shorthand for an `access` with this command token and nothing else.
         access: the tokens, Host allow-list, CORS origins, body limit and start-up warnings
             (`service.access.resolve_access`); default: open, loopback names only.
@@ -65,7 +65,7 @@ def create_app(
         api: RestAPI = controller
     else:
         # Here, not at the top: it imports numpy and the kinematics, which the HTTP process does without.
-        from service.api.local import LocalAPI
+        from service.daemon.local import LocalAPI
 
         api = LocalAPI(controller)
     if access is None:
@@ -87,7 +87,11 @@ def create_app(
     } if access.authenticated else {}
     app.include_router(state.probes)
     app.include_router(state.router, dependencies=observe, responses={401: refused[401]} if refused else None)
-    app.include_router(commands.router, dependencies=command, responses=refused or None)
+    for scope, router in commands.routers.items():
+        if scope is TokenScope.COMMAND:
+            app.include_router(router, dependencies=command, responses=refused or None)
+        else:
+            app.include_router(router, dependencies=observe, responses={401: refused[401]} if refused else None)
     app.include_router(kinematics_routes.router, dependencies=observe,
                        responses={401: refused[401]} if refused else None)
     # The web console: its page without a token (it asks for one), its state stream with the observe token.

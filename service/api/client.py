@@ -1,9 +1,12 @@
 """The HTTP process's side of the channel: `RemoteController`, the `DaemonAPI` the routes use.
 
 Each method is a `Call` to the daemon, answered with a `CallResult` or `CallError` of the same number; state
-reads take the snapshot channel (`SnapshotReader`). The kinematics endpoints are calls too: the daemon solves
-with its geometry, so this process never loads the compiled solvers (numba), about 150 MB it would otherwise hold.
-Everything is plain data both ways (`service.api.contract`): this process imports neither numpy nor `kinematics`.
+reads take the snapshot channel (`SnapshotReader`). A command is `command` with its declaration
+(`service.commands`): a call of the command's name with its validated request's fields. `RemoteController` has
+a method of each command's name too, made from the declarations, not written per command. The kinematics
+endpoints are calls too: the daemon solves with its geometry, so this process never loads the compiled solvers
+(numba), about 150 MB it would otherwise hold. Everything is plain data both ways (`service.api.contract`): this
+process imports neither numpy nor `kinematics`.
 """
 
 from __future__ import annotations
@@ -11,8 +14,10 @@ from __future__ import annotations
 import asyncio
 import logging
 import pickle
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Awaitable, Callable, Mapping, Sequence
 from typing import Any
+
+from pydantic import BaseModel
 
 from service.api.contract import PoseMapping, State, Unavailable
 from service.api.snapshots import SnapshotReader
@@ -26,6 +31,7 @@ from service.api.wire import (
     send_message,
     unpack_exception,
 )
+from service.commands import COMMANDS, Command
 
 __all__ = ["CALL_TIMEOUT_S", "RemoteController"]
 
@@ -70,24 +76,10 @@ class RemoteController:
         events: dict[str, Any] = await self._call("read_events", after=after)
         return events
 
-    async def enable(self) -> None:
-        await self._call("enable")
-
-    async def disable(self) -> None:
-        await self._call("disable")
-
-    async def stop(self) -> None:
-        await self._call("stop")
-
-    async def reset(self) -> None:
-        await self._call("reset")
-
-    async def submit_goal(
-        self, pose: PoseMapping, *, duration: float | None = None, relative: bool = False
-    ) -> dict[str, Any]:
-        accepted: dict[str, Any] = await self._call("submit_goal", pose=dict(pose), duration=duration,
-                                                    relative=relative)
-        return accepted
+    async def command(self, command: Command, request: BaseModel | None) -> Any:
+        # JSON-ready fields: the daemon reads them as JSON would be, against the same declared type.
+        fields = {} if request is None else request.model_dump(mode="json")
+        return await self._call(command.name, **fields)
 
     async def inverse_kinematics(self, pose: PoseMapping) -> dict[str, Any]:
         solution: dict[str, Any] = await self._call("inverse_kinematics", pose=dict(pose))
@@ -146,3 +138,25 @@ class RemoteController:
             raise Unavailable(f"the control core did not answer {method} in {CALL_TIMEOUT_S:g} s") from None
         finally:
             self._waiting.discard(call_id)
+
+
+def _command_method(command: Command) -> Callable[..., Awaitable[Any]]:
+    """``RemoteController.<name>(request=None)``: ``command`` run with ``request``, for callers that name it."""
+
+    async def method(self: RemoteController, request: BaseModel | None = None) -> Any:
+        return await self.command(command, request)
+
+    method.__name__ = command.name
+    method.__qualname__ = f"RemoteController.{command.name}"
+    method.__doc__ = f"{command.method} {command.path}: {command.summary}."
+    return method
+
+
+def _add_command_methods() -> None:
+    for command in COMMANDS:
+        if hasattr(RemoteController, command.name):  # a command named as a method would replace it
+            raise ValueError(f"command {command.name!r} is named as a method of RemoteController")
+        setattr(RemoteController, command.name, _command_method(command))
+
+
+_add_command_methods()

@@ -3,14 +3,21 @@
 Plain data means JSON-ready dicts, lists, strings and numbers, in the external units (millimetres, degrees,
 seconds): what a request body holds and what a response body will. The HTTP process runs on nothing else, so
 it imports neither numpy nor the kinematics (~20 MiB of its memory); the daemon turns its controller's SI objects
-into these (`service.api.local.LocalAPI`, which also serves one-process mode). No web framework here either:
+into these (`service.daemon.LocalAPI`, which also serves one-process mode). No web framework here either:
 the daemon imports this module and must not load FastAPI, Starlette or uvicorn.
+
+The commands are not methods here: each is a declaration (`service.commands`), run through `command`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Awaitable, Callable, Mapping, Sequence
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+
+if TYPE_CHECKING:
+    from pydantic import BaseModel
+
+    from service.commands import Command
 
 __all__ = [
     "EVENT_BACKLOG",
@@ -59,18 +66,13 @@ class ControllerAPI(Protocol):
         number to ask after."""
         ...
 
-    async def enable(self) -> None: ...
+    async def command(self, command: Command, request: BaseModel | None) -> Any:
+        """Run the declared ``command`` with ``request`` (an instance of its `Command.request`, None without one).
 
-    async def disable(self) -> None: ...
-
-    async def stop(self) -> None: ...
-
-    async def reset(self) -> None: ...
-
-    async def submit_goal(
-        self, pose: PoseMapping, *, duration: float | None = None, relative: bool = False
-    ) -> dict[str, Any]:
-        """POST /v1/goal's 202 body, ``{"id", "duration"}``."""
+        Returns:
+            Its answer, checked against its `Command.result` in the daemon: that model's fields as plain data,
+            or None for a command that answers nothing of its own.
+        """
         ...
 
 

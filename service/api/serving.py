@@ -16,7 +16,7 @@ from service.api.contract import MetricsRender, RestAPI
 from service.api.deps import require_observe
 
 if TYPE_CHECKING:
-    from service.api.local import CoreAPI
+    from service.daemon.local import CoreAPI
 
 __all__ = ["MetricsRender", "QuietServer", "add_metrics_route", "bound_port", "build_server", "start_serving"]
 

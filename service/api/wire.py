@@ -10,8 +10,11 @@ checks the other's (`check_hello`): a mismatch is refused, and nothing of that p
 What crosses is plain data (`service.api.contract`): the calls' arguments and results, the state, the geometry
 are dicts, lists, strings and numbers in mm/deg, never a `kinematics` object, so the HTTP process never imports
 numpy to unpickle one. Messages are frozen dataclasses, one per kind, dispatched on their type. The calls the
-HTTP process may make are the async methods of `DaemonAPI` (the routes' `RestAPI`, and the metrics page), less
-`read_state`, which takes the snapshot channel (`service.api.snapshots`).
+HTTP process may make (`calls`) are the declared commands (`service.commands`), each a `Call` of its name with
+its validated request's fields, and the `QUERIES`: the async methods of `DaemonAPI` (the routes' `RestAPI`, and
+the metrics page) less `read_state`, which takes the snapshot channel (`service.api.snapshots`), and less
+`command`, the commands' envelope. `CHANNEL` covers the commands' request and result types, by their JSON
+schemas: both ends validate against them, so a change to one is a change of the channel.
 
 Exceptions cross as (class, args, attributes), rebuilt without calling ``__init__``, and only of classes the HTTP
 process has loaded anyway: `Refusal` (every refusal, made one in the daemon), builtins, and for any other a
@@ -28,14 +31,18 @@ import itertools
 import json
 import pickle
 import struct
+from collections.abc import Iterable
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any, Protocol
 
 from service.api.contract import Refusal, RemoteError, RestAPI
+from service.commands import COMMANDS, Command, by_name
 from service.logs import LogFormat
 
 if TYPE_CHECKING:
+    from pydantic import BaseModel
+
     from kinematics import Geometry
 
 __all__ = [
@@ -43,6 +50,7 @@ __all__ = [
     "CHANNEL",
     "MESSAGES",
     "PACKAGE_VERSION",
+    "QUERIES",
     "Call",
     "CallError",
     "CallResult",
@@ -60,6 +68,7 @@ __all__ = [
     "WorkerConfig",
     "WorkerSetup",
     "async_methods",
+    "calls",
     "check_hello",
     "encode_hello",
     "our_hello",
@@ -76,10 +85,11 @@ _MAX_MESSAGE = 16 * 1024 * 1024
 # A hello is a few dozen bytes; anything longer is not one (a pickle from an install without hellos).
 _MAX_HELLO = 4096
 _HELLO_TAG = "hexapod-http-channel"
-# Bump on a change of meaning the fingerprint in CHANNEL cannot see (it sees the messages' fields and the
-# calls' signatures). Revision 1 was the tuples without a hello; 2 pickled snapshots and `kinematics` objects;
-# 3 carries plain data only, the snapshot channel the state dict rather than the snapshot.
-_CHANNEL_REVISION = 3
+# Bump on a change of meaning the fingerprint in CHANNEL cannot see (it sees the messages' fields, the queries'
+# signatures and the commands' types). Revision 1 was the tuples without a hello; 2 pickled snapshots and
+# `kinematics` objects; 3 carries plain data only, the snapshot channel the state dict rather than the snapshot;
+# 4 carries the declared commands, a command's answer checked against its result type (enable's is None).
+_CHANNEL_REVISION = 4
 
 PackedException = tuple[type[BaseException], tuple[Any, ...], dict[str, Any]]
 
@@ -96,8 +106,20 @@ def async_methods(protocol: type) -> frozenset[str]:
                      if not name.startswith("_"))
 
 
+# The daemon's calls besides the commands: what the routes read (the state aside) and the metrics page.
+QUERIES = async_methods(DaemonAPI) - {"read_state", "command"}
+
+
+def calls(commands: Iterable[Command] = COMMANDS) -> frozenset[str]:
+    """The calls the HTTP process may make with ``commands`` declared: their names, and the `QUERIES`."""
+    names = frozenset(by_name(commands))
+    if names & QUERIES:
+        raise ValueError(f"commands named as the daemon's queries: {sorted(names & QUERIES)}")
+    return QUERIES | names
+
+
 # The daemon's calls the HTTP process may make; anything else is refused (a bug, never a user's input).
-CALLS = async_methods(DaemonAPI) - {"read_state"}
+CALLS = calls()
 
 
 # ------------------------------------------------------------------------------------------------ the messages
@@ -105,7 +127,7 @@ CALLS = async_methods(DaemonAPI) - {"read_state"}
 
 @dataclass(frozen=True, slots=True)
 class WorkerConfig:
-    """How the daemon configures its HTTP process (`service.api.supervisor.HttpProcess`); not itself a message:
+    """How the daemon configures its HTTP process (`service.daemon.HttpProcess`); not itself a message:
     it goes as a `WorkerSetup`, the geometry in plain data."""
 
     host: str
@@ -148,7 +170,11 @@ class Failed:
 
 @dataclass(frozen=True, slots=True)
 class Call:
-    """From the HTTP process: run ``method(**kwargs)`` of `DaemonAPI` and answer with the same `id`."""
+    """From the HTTP process: run ``method(**kwargs)`` and answer with the same `id`.
+
+    ``method`` is one of `QUERIES` with its arguments, or a declared command's name with its request's fields,
+    validated against `Command.request` here and again in the daemon (plain data: JSON-ready).
+    """
 
     id: int
     method: str
@@ -233,11 +259,18 @@ def _package_version() -> str:
         return "0+unknown"
 
 
-def _fingerprint() -> str:
-    """A digest of every message's fields and every call's signature: a change to either changes CHANNEL."""
+def _schema(model: type[BaseModel] | None) -> str:
+    return "null" if model is None else json.dumps(model.model_json_schema(), sort_keys=True)
+
+
+def _fingerprint(commands: Iterable[Command] = COMMANDS) -> str:
+    """A digest of every message's fields, every query's signature and every command's request and result
+    schemas: a change to any of them changes CHANNEL."""
     parts = [f"{cls.__qualname__}({', '.join(f'{f.name}: {f.type}' for f in dataclasses.fields(cls))})"
              for cls in MESSAGES]
-    parts += [f"{name}{inspect.signature(getattr(DaemonAPI, name))}" for name in sorted(CALLS)]
+    parts += [f"{name}{inspect.signature(getattr(DaemonAPI, name))}" for name in sorted(QUERIES)]
+    parts += [f"{c.name}: {_schema(c.request)} -> {_schema(c.result)}"
+              for c in sorted(commands, key=lambda c: c.name)]
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:12]
 
 

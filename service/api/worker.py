@@ -1,10 +1,10 @@
 """The HTTP process: ``python -m service.api.worker FD SNAPSHOT_FD``, started by the daemon
-(`service.api.supervisor.HttpProcess`).
+(`service.daemon.HttpProcess`).
 
 FD is its end of the main channel (`service.api.wire`). The daemon's hello comes first: of another install, this
 process answers with its own hello (so the daemon can say which) and exits with status 3, having unpickled
 nothing. Otherwise it sends its hello, reads the `WorkerSetup` and the `HttpAccess` frame
-(`service.api.supervisor.send_access`), answers `Listening` once uvicorn listens (or `Failed`), and serves the
+(`service.daemon.http_process.send_access`), answers `Listening` once uvicorn listens (or `Failed`), and serves the
 REST API until the daemon closes the socket. SNAPSHOT_FD is its end of the snapshot
 channel (`service.api.snapshots.SnapshotReader`), which state reads take.
 
@@ -56,7 +56,8 @@ VERSION_MISMATCH = 3
 
 
 async def read_access(reader: asyncio.StreamReader) -> HttpAccess | None:
-    """The daemon's `HttpAccess` frame (`service.api.supervisor.send_access`), or None if the daemon went away first.
+    """The daemon's `HttpAccess` frame (`service.daemon.http_process.send_access`), or None if the daemon went away
+    first.
 
     Args:
         reader: the main channel, right after the `WorkerSetup`.

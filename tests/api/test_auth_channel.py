@@ -15,8 +15,8 @@ from collections.abc import AsyncIterator
 import pytest
 
 from service.access import ACCESS_FRAME, ACCESS_FRAME_LIMIT, HttpAccess
-from service.api.supervisor import send_access
 from service.api.worker import read_access
+from service.daemon.http_process import send_access
 
 
 @contextlib.asynccontextmanager

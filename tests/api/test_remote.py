@@ -31,7 +31,6 @@ from service.api import create_app
 from service.api.client import RemoteController
 from service.api.contract import Refusal, Unavailable
 from service.api.snapshots import SnapshotReader
-from service.api.supervisor import HttpProcess
 from service.api.wire import (
     CHANNEL,
     PACKAGE_VERSION,
@@ -44,6 +43,7 @@ from service.api.wire import (
 )
 from service.calibration import Calibration
 from service.controller import Controller
+from service.daemon import HttpProcess
 from service.metrics import Metrics
 from service.model import FaultLatched, Mode
 from service.reconnect import Backoff

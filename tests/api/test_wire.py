@@ -27,9 +27,7 @@ import pytest
 from kinematics import ForwardKinematicsDiverged, Geometry, UnreachablePose
 from service.api.client import RemoteController
 from service.api.contract import Refusal, RemoteError
-from service.api.refusals import refusal
 from service.api.snapshots import encode_plain
-from service.api.supervisor import answers, worker_setup
 from service.api.wire import (
     CALLS,
     CHANNEL,
@@ -57,6 +55,9 @@ from service.api.wire import (
     send_message,
     unpack_exception,
 )
+from service.daemon.http_process import worker_setup
+from service.daemon.local import answers
+from service.daemon.refusals import refusal
 from service.model import (
     ControllerError,
     CoreUnavailable,

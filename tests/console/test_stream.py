@@ -17,9 +17,9 @@ import pytest
 from service.access import HttpAccess
 from service.api import create_app
 from service.api.contract import State, Unavailable
-from service.api.local import EventLog
 from service.api.routes.console import CSP
 from service.api.stream import MAX_RATE_HZ, StateStream, derive_events
+from service.daemon import EventLog
 from service.model import Event, EventKind
 from tests.api.conftest import running_daemon
 from tests.api.server import serve

@@ -6,10 +6,12 @@ the hellos come first (`service.api.wire`): a worker of another install is refus
 unpickled. Then the `WorkerSetup` (the `WorkerConfig`, its geometry as plain data), the `HttpAccess` (tokens,
 Host allow-list, CORS origins, body limit, warnings) as one JSON frame of its own (`send_access`), and the
 worker's `Listening` (or `Failed`).
-The snapshot channel carries each snapshot's state, plain data (`service.api.local.encode_state`).
+The snapshot channel carries each snapshot's state, plain data (`service.daemon.local.encode_state`).
 
-Run: each `Call` is answered in a task of its own, by `service.api.local.LocalAPI` on the controller (a command,
-the kinematics solved on its geometry: plain data in and out, refusals as `Refusal`), or with the metrics page.
+Run: each `Call` is answered in a task of its own, from the table `service.daemon.local.answers` makes: a declared
+command run on the controller, its request validated and its answer checked against its declaration, a query
+(events, the kinematics solved on its geometry) or the metrics page; plain data in and out, refusals as
+`Refusal`.
 A `Ping` every `ping_interval`; a worker that dies, or answers no ping for `ping_timeout`, is killed and started
 again on the same port, after a backoff.
 
@@ -28,16 +30,14 @@ import os
 import pickle
 import socket
 import sys
-from collections.abc import Awaitable, Callable
+from collections.abc import Iterable
 from typing import Any, Protocol
 
 from service import views
 from service.access import ACCESS_FRAME, HttpAccess
 from service.api.contract import MetricsRender, Refusal
-from service.api.local import CoreAPI, LocalAPI, encode_state
 from service.api.snapshots import SnapshotServer, SnapshotSource
 from service.api.wire import (
-    CALLS,
     Call,
     CallError,
     CallResult,
@@ -56,11 +56,13 @@ from service.api.wire import (
     send_hello,
     send_message,
 )
+from service.commands import COMMANDS, Command
+from service.daemon.local import CoreAPI, answers, encode_state
 from service.logs import LogFormat
 from service.model import ControllerError, StateSnapshot
 from service.reconnect import Backoff
 
-__all__ = ["DaemonController", "HttpProcess", "answers", "send_access", "worker_setup"]
+__all__ = ["DaemonController", "HttpProcess", "send_access", "worker_setup"]
 
 log = logging.getLogger(__name__)
 
@@ -69,17 +71,9 @@ _START_TIMEOUT_S = 60.0
 # Registering or removing the snapshot channel on the core's loop takes microseconds when the core runs.
 _CORE_CALL_TIMEOUT_S = 2.0
 
-Answer = Callable[..., Awaitable[Any]]
-
 
 class DaemonController(CoreAPI, SnapshotSource, Protocol):
     """What the HTTP process's calls and state reads run on (`service.controller.Controller`)."""
-
-
-def answers(controller: CoreAPI, render_metrics: MetricsRender) -> dict[str, Answer]:
-    """What answers each of `CALLS` in the daemon: `LocalAPI` on ``controller``, and the metrics page."""
-    api = LocalAPI(controller)
-    return {name: render_metrics if name == "render_metrics" else getattr(api, name) for name in CALLS}
 
 
 def send_access(writer: asyncio.StreamWriter, access: HttpAccess) -> None:
@@ -112,6 +106,7 @@ class HttpProcess:
             seconds is hung (its event loop stuck) and is killed and restarted like one that died.
         access: who the API answers (`service.access.resolve_access`); default: the command token in
             ``config.token``, if any, and loopback names only.
+        commands: the declared commands it answers (`service.commands.COMMANDS`; the HTTP process has those).
     """
 
     # How the HTTP process is started, after the interpreter (tests start other versions of it).
@@ -127,13 +122,14 @@ class HttpProcess:
         ping_interval: float = 5.0,
         ping_timeout: float = 20.0,
         access: HttpAccess | None = None,
+        commands: Iterable[Command] = COMMANDS,
     ) -> None:
         self.config = config
         self.access = access if access is not None else HttpAccess(command_token=config.token)
         self.ping_interval = ping_interval
         self.ping_timeout = ping_timeout
         self.controller = controller
-        self._answers = answers(controller, render_metrics)
+        self._answers = answers(controller, render_metrics, commands)
         self._snapshot_server: SnapshotServer[StateSnapshot] | None = None
         self.backoff = backoff or Backoff(minimum=0.5, maximum=10.0)
         self.port: int | None = None

@@ -1,4 +1,4 @@
-"""`hexapod serve`: builds the parts from the configuration, runs them, and stops them in a safe order.
+"""`hexapod serve`'s lifetime: the `Daemon` starts the parts, runs them, and stops them in a safe order.
 
 Start-up never moves the robot: the controller connects and reports `disabled`; only POST /v1/enable powers the
 drives. Shutdown (SIGTERM, SIGINT) disables the drives first, then stops HTTP, closes Zenoh and the link. A second
@@ -8,9 +8,9 @@ without dropping the link; everything else needs a restart, and the log says whi
 This module is the only one that owns signals and the process's lifetime (uvicorn's own handlers are switched off).
 
 The control core runs on a thread of its own with its own event loop, the GIL switch interval cut to 0.5 ms, and
-optionally SCHED_FIFO for that thread (HEXAPOD_CORE_FIFO_PRIORITY); the REST API runs in a process of its own
-(`service.api.remote`), so that HTTP requests do not hold this process's GIL. Measured in bench/loop.py, reasons
-and figures in docs/performance.md ("Control loop"). Zenoh and signals stay on the main thread's loop.
+optionally SCHED_FIFO for that thread (`service.daemon.knobs`); the REST API runs in a process of its own
+(`service.daemon.http_process`), so that HTTP requests do not hold this process's GIL. Measured in bench/loop.py,
+reasons and figures in docs/performance.md ("Control loop"). Zenoh and signals stay on the main thread's loop.
 """
 
 from __future__ import annotations
@@ -19,7 +19,6 @@ import asyncio
 import contextlib
 import gc
 import logging
-import math
 import os
 import signal
 import sys
@@ -29,96 +28,27 @@ from dataclasses import dataclass, field
 from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any
 
-from kinematics import Geometry
 from service.access import HttpAccess, resolve_access
-from service.api.supervisor import HttpProcess
 from service.api.wire import WorkerConfig
 from service.bus import StateBus, attach, open_session, zenoh_config
-from service.calibration import Calibration
 from service.config import DaemonConfig, load_config
-from service.controller import Controller, ControllerSettings, pin_thread
+from service.controller import Controller, pin_thread
+from service.daemon.http_process import HttpProcess
+from service.daemon.knobs import core_cpu, core_fifo_priority, core_layout, http_in_process
+from service.daemon.parts import build_controller, limits_from_config
 from service.logs import setup_logging
 from service.metrics import Metrics
 from service.model import Event, EventKind, Mode
 from service.sdnotify import Notifier, watchdog_interval
 from service.sim import PtySimulator
-from service.trajectory import MotionLimits
 
 if TYPE_CHECKING:
     # FastAPI and uvicorn load only for HEXAPOD_HTTP=inline: the daemon's REST API runs in a process of its own.
     from service.api.serving import QuietServer
 
-__all__ = ["Daemon", "build_controller", "run_daemon"]
+__all__ = ["Daemon", "run_daemon"]
 
 log = logging.getLogger("hexapod")
-
-
-# Where the control core runs: "thread" (its own thread and event loop, the default) or "loop" (the HTTP server's
-# event loop). A knob for measuring (bench/loop.py compares both), not a setting: docs/performance.md says why.
-CORE_ENV = "HEXAPOD_CONTROL_CORE"
-# How long a thread holding the GIL may keep it while another waits. CPython's 5 ms default would let the HTTP thread
-# hold a STATE for five 1 kHz periods; at 0.5 ms the core's wait is bounded at half a period (docs/performance.md).
-SWITCH_INTERVAL_ENV = "HEXAPOD_SWITCH_INTERVAL_MS"
-DEFAULT_SWITCH_INTERVAL_MS = 0.5
-# SCHED_FIFO priority (1-99) for the core's thread; unset: normal scheduling. Needs CAP_SYS_NICE.
-FIFO_ENV = "HEXAPOD_CORE_FIFO_PRIORITY"
-# CPU for the core's thread and the main thread; unset: the configuration's loop.core_cpu.
-CPU_ENV = "HEXAPOD_CORE_CPU"
-# Where the REST API runs: "process" (its own, the default) or "inline" (this process's main event loop).
-# Like CORE_ENV, a knob for bench/loop.py's comparison.
-HTTP_ENV = "HEXAPOD_HTTP"
-
-
-def core_layout() -> tuple[bool, float | None]:
-    """(own thread?, GIL switch interval in s or None to leave it) from the environment; bad values are errors."""
-    core = os.environ.get(CORE_ENV, "thread")
-    if core not in ("thread", "loop"):
-        raise ValueError(f"{CORE_ENV} must be 'thread' or 'loop', got {core!r}")
-    raw = os.environ.get(SWITCH_INTERVAL_ENV)
-    if raw is None:
-        return core == "thread", DEFAULT_SWITCH_INTERVAL_MS / 1000.0 if core == "thread" else None
-    try:
-        ms = float(raw)
-    except ValueError:
-        raise ValueError(f"{SWITCH_INTERVAL_ENV} must be a number of milliseconds, got {raw!r}") from None
-    if not 0 < ms <= 100:
-        raise ValueError(f"{SWITCH_INTERVAL_ENV} must be in (0, 100] ms, got {ms:g}")
-    return core == "thread", ms / 1000.0
-
-
-def http_in_process() -> bool:
-    """True if the REST API runs in a process of its own (HEXAPOD_HTTP, default "process")."""
-    where = os.environ.get(HTTP_ENV, "process")
-    if where not in ("process", "inline"):
-        raise ValueError(f"{HTTP_ENV} must be 'process' or 'inline', got {where!r}")
-    return where == "process"
-
-
-def core_cpu(configured: int) -> int | None:
-    """The CPU to pin the core's and the main thread to (HEXAPOD_CORE_CPU, else `configured`), None for none."""
-    raw = os.environ.get(CPU_ENV)
-    if raw is None:
-        return configured if configured >= 0 else None
-    try:
-        cpu = int(raw)
-    except ValueError:
-        raise ValueError(f"{CPU_ENV} must be a CPU number, got {raw!r}") from None
-    if cpu < 0:
-        raise ValueError(f"{CPU_ENV} must be a CPU number (0 or more), got {cpu}")
-    return cpu
-
-
-def core_fifo_priority() -> int | None:
-    raw = os.environ.get(FIFO_ENV)
-    if raw is None:
-        return None
-    try:
-        priority = int(raw)
-    except ValueError:
-        raise ValueError(f"{FIFO_ENV} must be an integer 1-99, got {raw!r}") from None
-    if not 1 <= priority <= 99:
-        raise ValueError(f"{FIFO_ENV} must be in 1-99, got {priority}")
-    return priority
 
 
 def _freeze_heap() -> None:
@@ -137,45 +67,6 @@ def _version() -> str:
         return version("hexapod")
     except PackageNotFoundError:
         return "0+unknown"
-
-
-def limits_from_config(cfg: DaemonConfig) -> MotionLimits:
-    return MotionLimits.from_config(cfg.limits.model_dump())
-
-
-def settings_from_config(cfg: DaemonConfig) -> ControllerSettings:
-    return ControllerSettings(
-        robot=cfg.robot,
-        rate_hz=cfg.loop.rate_hz,
-        watchdog_ms=cfg.loop.watchdog_ms,
-        tracking_error=math.radians(cfg.loop.tracking_error_deg),
-        tracking_error_time=cfg.loop.tracking_error_time_s,
-        servo_time_constant=cfg.loop.servo_time_constant_ms / 1000.0,
-        state_rate_hz=cfg.loop.state_rate_hz,
-        idle_read=cfg.loop.idle_read_ms / 1000.0,
-        event_loop=cfg.loop.event_loop,
-        stale_periods=cfg.loop.stale_periods,
-        stale_min=cfg.loop.stale_min_ms / 1000.0,
-        handshake_timeout=cfg.link.handshake_timeout_s,
-        reconnect_min=cfg.link.reconnect_min_s,
-        reconnect_max=cfg.link.reconnect_max_s,
-        baud=cfg.link.baud,
-        codec=cfg.link.codec,
-    )
-
-
-def load_parts(cfg: DaemonConfig) -> tuple[Geometry, Calibration, MotionLimits]:
-    """Geometry, calibration and limits named by the configuration (built-in defaults when no file is named)."""
-    geometry = Geometry.from_toml(cfg.geometry.file) if cfg.geometry.file else Geometry.default()
-    calibration = Calibration.from_toml(cfg.calibration.file) if cfg.calibration.file else Calibration.default()
-    return geometry, calibration, limits_from_config(cfg)
-
-
-def build_controller(cfg: DaemonConfig, url: str) -> Controller:
-    geometry, calibration, limits = load_parts(cfg)
-    return Controller(
-        url, geometry=geometry, calibration=calibration, limits=limits, settings=settings_from_config(cfg)
-    )
 
 
 @dataclass

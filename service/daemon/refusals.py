@@ -7,20 +7,23 @@ cannot do is 422. Anything else is no refusal: it stays what it is, a 500 (`serv
 Runs where the controller is (it imports the classes it maps, and with them numpy): in the daemon, answering its
 HTTP process, and in one-process mode. Every value in a refusal is made plain (`plain`): a numpy number in one
 would be unpickled in the HTTP process, loading numpy there.
+
+`STATUSES` names every code the table gives, with its status: what a command's declared refusals
+(`service.commands.Refusals`) are checked against.
 """
 
 from __future__ import annotations
 
 import numbers
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, get_args
 
 from kinematics import ForwardKinematicsDiverged, UnreachablePose
 from service.api.contract import Refusal
 from service.model import ControllerError, CoreUnavailable, FaultLatched, NotConnected, NotEnabled, Superseded
-from service.trajectory.errors import GoalTooFast, InvalidGoal, PathRefused
+from service.trajectory.errors import GoalTooFast, InvalidGoal, PathRefused, RefusalCause
 
-__all__ = ["plain", "refusal"]
+__all__ = ["STATUSES", "plain", "refusal"]
 
 _DURATION_DIGITS = 6  # durations [s] and fractions of a path rounded to 1e-6
 # Most specific first: a subclass of NotEnabled must not be reported as its parent's code by accident.
@@ -30,6 +33,18 @@ _CONTROLLER_CODES: tuple[tuple[type[ControllerError], str], ...] = (
     (FaultLatched, "fault_latched"),
     (Superseded, "superseded"),
 )
+
+
+STATUSES: dict[str, int] = {
+    **{code: 409 for _, code in _CONTROLLER_CODES},
+    "controller_error": 409,
+    "core_unavailable": 503,
+    **{code: 422 for code in get_args(RefusalCause)},  # PathRefused's
+    "too_fast": 422,
+    "invalid_goal": 422,
+    "fk_diverged": 422,
+}
+"""Every ``error`` code `refusal` gives, and its HTTP status."""
 
 
 def plain(value: Any) -> Any:
