@@ -9,14 +9,24 @@ timeline that never goes back, stale STATE dropped, NAKs matched to what they re
 from __future__ import annotations
 
 import enum
-from collections import deque
 from dataclasses import dataclass
 from typing import TypeAlias
 
 from protocol._codec import codec as make_codec
 from protocol._errors import ChannelMismatch, ConfigRefused, LocalProtocolError, ProtocolError, VersionMismatch
 from protocol._handshake import check_hello_reply
-from protocol._messages import PROTOCOL_VERSION, Config, Frame, Hello, HelloReply, Message, Nak, NakReason, State
+from protocol._messages import (
+    PROTOCOL_VERSION,
+    Config,
+    Frame,
+    Hello,
+    HelloReply,
+    Message,
+    Nak,
+    NakReason,
+    Setpoint,
+    State,
+)
 
 __all__ = [
     "HandshakeFailed", "HostSession", "McuReset", "Prepared", "Refused", "SessionEvent", "SessionState",
@@ -27,6 +37,7 @@ _CLOCK_MOD = 1 << 32  # STATE.mcu_time_us is a u32
 _HALF_CLOCK = 1 << 31  # a delta this large or larger is the clock going back, not 36 minutes passing
 _SEQ_MOD = 1 << 16
 _MCU_TO_HOST = 0x08  # bit 3 of the message code (docs/protocol.md section 3)
+_SETPOINT = Setpoint.TYPE
 
 
 class SessionState(enum.Enum):
@@ -43,6 +54,9 @@ class SessionState(enum.Enum):
     AWAITING_STATE = "awaiting_state"
     RUNNING = "running"
     FAILED = "failed"
+
+
+_SENDABLE = frozenset({SessionState.SYNCED, SessionState.AWAITING_STATE, SessionState.RUNNING})
 
 
 @dataclass(frozen=True, slots=True)
@@ -65,7 +79,9 @@ class StateReceived:
 
     ``time_us`` is the MCU clock on the host's unwrapped timeline (never goes back, even across MCU resets);
     ``step_us`` its advance since the previous accepted STATE (0 for the very first); ``seq`` the frame's
-    sequence number; ``first`` whether this is the first STATE since :meth:`HostSession.configure`.
+    sequence number; ``first`` whether this is the first STATE since :meth:`HostSession.configure`;
+    ``applied`` the tag of the SETPOINT the MCU says it applied at this tick (``state.last_setpoint_seq``), if
+    this session sent it and still remembers it (None otherwise): what the drives are now being driven to.
     """
 
     state: State
@@ -73,6 +89,7 @@ class StateReceived:
     step_us: int
     seq: int
     first: bool
+    applied: object = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,7 +162,7 @@ class HostSession:
         codec: wire mode, ``"binary"`` or ``"text"`` (:func:`protocol.codec`).
         version: the protocol version this host speaks (sent in HELLO, compared with the reply).
         channels: the number of drives the MCU must report.
-        history: how many sent frames are remembered to match NAKs to (a ring; at least 1).
+        history: how many sent frames are remembered to match NAKs and applied SETPOINTs to (a ring; at least 1).
 
     Raises:
         UnknownCodecError: ``codec`` is not a wire mode.
@@ -161,7 +178,9 @@ class HostSession:
         self._decoder, self._encoder = make_codec(codec)
         self._version = (int(version[0]), int(version[1]))
         self._channels = channels
-        self._history: deque[_Sent] = deque(maxlen=history)
+        # Sent frames by seq modulo the ring's size: the lookup of a NAK's frame and of each STATE's applied
+        # SETPOINT is one index, and a slot is only ever taken by a later frame of the same residue.
+        self._history: list[_Sent | None] = [None] * history
         self._state = SessionState.IDLE
         self.reply: HelloReply | None = None  # of the current session: None until Synced, after a reset or hello()
         self.rate_hz: int | None = None  # of the last CONFIG sent
@@ -175,6 +194,11 @@ class HostSession:
     def state(self) -> SessionState:
         """Where the session is."""
         return self._state
+
+    @property
+    def sendable(self) -> bool:
+        """Whether :meth:`send` may be called now: a compatible HELLO reply arrived and the MCU has not reset since."""
+        return self._state in _SENDABLE
 
     @property
     def stats(self) -> SessionStats:
@@ -273,7 +297,7 @@ class HostSession:
             raise LocalProtocolError("HELLO starts a session: call hello(), not send()")
         if message.TYPE & _MCU_TO_HOST:
             raise LocalProtocolError(f"{type(message).__name__} flows MCU → host; the host cannot send it")
-        if self._state not in (SessionState.SYNCED, SessionState.AWAITING_STATE, SessionState.RUNNING):
+        if self._state not in _SENDABLE:
             raise LocalProtocolError(
                 f"cannot send {type(message).__name__} in state {self._state.name}: no HELLO reply in this session"
             )
@@ -281,7 +305,8 @@ class HostSession:
     def _emit(self, message: Message, tag: object, data: bytes) -> bytes:
         """Commit a frame encoded with ``_next_seq``: count it, remember it, apply its effect on the state."""
         seq = self._next_seq
-        self._history.append(_Sent(seq, message.TYPE, message, tag))
+        history = self._history
+        history[seq % len(history)] = _Sent(seq, message.TYPE, message, tag)
         self.last_seq = seq
         self._next_seq = (seq + 1) % _SEQ_MOD
         self._frames_tx += 1
@@ -365,7 +390,11 @@ class HostSession:
         self._last_raw = raw
         self.time_us = time_us
         self._state = SessionState.RUNNING
-        return StateReceived(state, time_us, step, seq, first)
+        history = self._history
+        sent = history[state.last_setpoint_seq % len(history)]
+        applied = (sent.tag if sent is not None and sent.seq == state.last_setpoint_seq
+                   and sent.type_code == _SETPOINT else None)
+        return StateReceived(state, time_us, step, seq, first, applied)
 
     def _on_nak(self, nak: Nak) -> SessionEvent | None:
         sent = self._find(nak)
@@ -392,8 +421,8 @@ class HostSession:
         return Refused(nak, message, sent.tag if sent is not None else None)
 
     def _find(self, nak: Nak) -> _Sent | None:
-        # Newest first: a NAK answers a recent frame, and the ring never holds one seq twice (history ≤ 65536).
-        for sent in reversed(self._history):
-            if sent.seq == nak.refused_seq and sent.type_code == nak.refused_type:
-                return sent
+        # The ring never holds one seq twice (history ≤ 65536): its slot holds that frame, or a later one.
+        sent = self._history[nak.refused_seq % len(self._history)]
+        if sent is not None and sent.seq == nak.refused_seq and sent.type_code == nak.refused_type:
+            return sent
         return None
