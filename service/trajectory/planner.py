@@ -232,7 +232,8 @@ def plan(
     Returns
     -------
     Trajectory
-        A goal equal to the start (at rest) gives a zero-length trajectory, done at once.
+        A goal equal to the start (at rest) gives a trajectory that holds the start for ``duration`` (zero long
+        without one: done at once).
 
     Raises
     ------
@@ -257,7 +258,9 @@ def plan(
 
     shape = _shape(start, goal, limits, v0, w0)
     if not shape.blending and not shape.straight:
-        return shape.trajectory(_Profile(((0.0, 0.0, 0.0, 0.0),), 0.0))
+        # Already there, at rest: nothing to check, and nothing moves. A duration asked for is still honoured
+        # (the goal holds that long), so that a caller timing its steps by the answer gets what it asked for.
+        return shape.trajectory(_Profile(((0.0, 0.0, 0.0, 0.0),), 0.0 if duration is None else duration))
 
     drive_rate_cap = math.inf
     for _ in range(_DRIVE_STRETCH_ATTEMPTS):

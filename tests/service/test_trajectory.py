@@ -109,6 +109,20 @@ def test_goal_equal_to_start_is_done_at_once(geometry: Geometry) -> None:
     assert first.done and first.pose == home and Twist(first.twist.linear, first.twist.angular).is_zero()
 
 
+@pytest.mark.parametrize("duration", [1e-4, 0.0009, 1.0])
+def test_goal_equal_to_start_holds_the_duration_asked_for(geometry: Geometry, duration: float) -> None:
+    """A goal the robot already holds, with a duration: it is honoured (the answer says that long, and the goal
+    ends then), the start held throughout."""
+    home = near_home(geometry)
+    trajectory = plan(geometry, home, home, LIMITS, duration=duration)
+    assert trajectory.duration == duration
+    for t in (0.0, duration / 2):
+        sample = trajectory.sample(t)
+        assert not sample.done and sample.pose.xyzrpy() == pytest.approx(home.xyzrpy(), abs=1e-15)
+        assert Twist(sample.twist.linear, sample.twist.angular).is_zero()
+    assert trajectory.sample(duration).done and trajectory.sample(duration).pose == home
+
+
 # ---------------------------------------------------------------------------------------------- durations
 
 
