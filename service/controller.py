@@ -5,8 +5,8 @@ caller's (`start()`), or with `start(own_thread=True)` a loop of its own on a th
 server's work and its share of the GIL do not sit between a STATE and its SETPOINT (docs/performance.md). The
 public coroutines may be awaited from any loop: they hop over with `run_coroutine_threadsafe`. A goal is planned
 on the caller's thread from the basis the core publishes after every tick and installed in one callback on the
-core's loop if the commander is still at the version planned from; otherwise it is planned again there, on a worker
-thread, under a lock. Listeners are called on the core's thread.
+core's loop if no command came since it was planned (its generation is still the newest); otherwise it is planned
+again there, on a worker thread, under a lock. Listeners are called on the core's thread.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from typing import Any, TypeVar
 
 from kinematics import Geometry, Pose
 from service.calibration import Calibration
+from service.core.commands import Commands
 from service.core.core import ControlCore
 from service.core.listeners import Listeners
 from service.core.planning import Planned, plan_goal, warm_up
@@ -67,6 +68,7 @@ class Controller:
         self._listeners = Listeners()
         self.core = ControlCore(url, geometry=geometry, calibration=calibration, limits=limits, settings=settings,
                                 listeners=self._listeners)
+        self.commands = Commands(self.core)
         self._supervisor = LinkSupervisor(self.core)
         self._runner = CoreRunner(f"hexapod-{self.robot}")
         self._task: asyncio.Task[None] | None = None
@@ -95,7 +97,7 @@ class Controller:
     @property
     def last_goal_latency(self) -> tuple[float, float] | None:
         """(request → first SETPOINT, planning) of the last goal, s."""
-        return self.core.last_goal_latency
+        return self.core.goals.last_latency
 
     def snapshot(self) -> StateSnapshot:
         return self.core.snapshot
@@ -162,9 +164,8 @@ class Controller:
 
     async def _close(self) -> None:
         self._supervisor.closing = True
-        core = self.core
-        if core.link is not None and core.link.is_open:
-            await core.disable()
+        if self.core.outbox.sendable:
+            await self.commands.disable()
             await asyncio.sleep(0.02)  # let the DISABLE reach the wire before the fd goes away
         if self._task is not None:
             self._task.cancel()
@@ -174,22 +175,22 @@ class Controller:
     # ------------------------------------------------------------------ commands
 
     async def enable(self) -> None:
-        await self._on_core(self.core.enable)
+        await self._on_core(self.commands.enable)
 
     async def disable(self) -> None:
-        await self._on_core(self.core.disable)
+        await self._on_core(self.commands.disable)
 
     async def stop(self) -> None:
-        await self._on_core(self.core.stop)
+        await self._on_core(self.commands.stop)
 
     async def reset(self) -> None:
-        await self._on_core(self.core.reset)
+        await self._on_core(self.commands.reset)
 
     async def set_limits(self, limits: MotionLimits) -> None:
         """New motion limits (a reload), applied on the core's loop; plans made under the old ones are refused."""
 
         async def apply() -> None:
-            self.core.set_limits(limits)
+            self.commands.set_limits(limits)
 
         await self._on_core(apply)
 
@@ -233,8 +234,8 @@ class Controller:
                 return
             lock = self._goal_lock
             try:
-                if (lock is not None and not lock.locked()) and self.core.usable(planned):
-                    result.set_result(self.core.install(planned, requested))
+                if (lock is not None and not lock.locked()) and self.commands.usable(planned):
+                    result.set_result(self.commands.install(planned, requested))
                     return
             except BaseException as exc:
                 result.set_exception(exc)
@@ -248,20 +249,20 @@ class Controller:
     async def _submit_goal(
         self, pose: Pose, duration: float | None, relative: bool, requested: float, planned: Planned | None
     ) -> GoalAccepted:
-        core = self.core
+        core, commands = self.core, self.commands
         assert self._goal_lock is not None
         async with self._goal_lock:
             for _attempt in range(_PLAN_ATTEMPTS):
                 if not core.modes.enabled:
-                    raise core.not_enabled_error()
-                if planned is None or planned.version != core.commander.version:
+                    raise commands.refusal()
+                if planned is None or planned.generation != core.decider.generation:
                     assert core.loop is not None
                     planned = await core.loop.run_in_executor(
                         None, plan_goal, self.geometry, core.basis, pose, duration, relative, core.lead.seconds)
                     if planned is None or not core.modes.enabled:
-                        raise core.not_enabled_error()
-                if core.usable(planned):
-                    return core.install(planned, requested)
+                        raise commands.refusal()
+                if commands.usable(planned):
+                    return commands.install(planned, requested)
                 planned = None  # the world moved on while we planned (a stop, or planning overran): plan again
             raise ControllerError("could not plan the goal in time (the control loop kept moving); try again")
 

@@ -1,242 +1,113 @@
-"""The commands of the control core (enable, disable, stop, reset, a goal's install, new limits), with their
-generation numbers. Part of `ControlCore` (a base class of it, kept apart so that each file holds one job): these
-run on the core's event loop, like the tick.
+"""The control core's commands, on its event loop: each asks the decider (`service.core.decider`), has the core
+apply what it decided and, where the decision waits for the MCU, waits for it. A goal's install and new limits
+are commands too: they take a generation, so that work done ahead of them (a SETPOINT, a plan) stops counting.
 
-Every command takes a new generation number. Enable, disable, reset, a fault and the link's coming and going also
-change the *drive* generation; a confirmation (the MCU shows our ENABLE took, or our CLEAR_FAULT) or a timeout acts
-only while the drive generation is the one its command made, so an older command's outcome never changes what a
-newer one did: enable, disable and enable again within one MCU tick, and the first enable's timeout is void.
+This is all there is between a caller and the core: `service.controller.Controller` hops to the core's loop and
+calls these.
 """
 
 from __future__ import annotations
 
-import asyncio
-import uuid
-from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from kinematics import Geometry, Pose, UnreachablePose, inverse
-from protocol import ClearFault, Disable, Enable, HostSession, ProtocolError
-from service.core.commander import Command, Commander
-from service.core.listeners import Listeners
-from service.core.modes import ModeMachine
-from service.core.planning import PlanBasis, Planned, SwitchLead
-from service.core.safety import SafetyMonitor, enable_refusal
-from service.core.settings import ControllerSettings
-from service.link import Link
-from service.model import (
-    ControllerError,
-    EventKind,
-    FaultInfo,
-    FaultLatched,
-    GoalAccepted,
-    Mode,
-    NotConnected,
-    NotEnabled,
-    PoseReading,
-    Superseded,
-)
+from service.core.commander import Advance
+from service.core.effects import Effect, EndGoal, Enter
+from service.core.planning import Planned
+from service.model import ControllerError, GoalAccepted, Mode
 from service.trajectory import MotionLimits
 
-__all__ = ["Commands", "Superseded"]
+if TYPE_CHECKING:
+    from service.core.core import ControlCore
 
-
-@dataclass(slots=True)
-class Waiter:
-    generation: int
-    future: asyncio.Future[None]
-    seq: int = -1  # the ENABLE's frame seq: a STATE applying a SETPOINT sent after it confirms it
+__all__ = ["Commands"]
 
 
 class Commands:
-    """The command half of `ControlCore` (see `service.core.core` for the attributes it has there)."""
+    """The commands of one `ControlCore`."""
 
-    url: str
-    geometry: Geometry
-    settings: ControllerSettings
-    listeners: Listeners
-    modes: ModeMachine
-    commander: Commander
-    safety: SafetyMonitor
-    lead: SwitchLead
-    link: Link | None
-    session: HostSession | None
-    loop: asyncio.AbstractEventLoop | None
-    generation: int
-    drive_generation: int
-    fault: FaultInfo | None
-    goal: tuple[str, Pose] | None
-    measured: PoseReading | None
-    mcu_time: float
-    mcu_step: float
-    basis: PlanBasis
-    _prepared: Command | None
-    _enable_wait: Waiter | None
-    _reset_wait: Waiter | None
-    _confirmed: bool
-    _goal_timing: tuple[object, float, float] | None
-
-    def write(self, data: bytes) -> None: ...
-    def go(self, mode: Mode, reason: str) -> None: ...
-    def drives_off(self) -> None: ...
-    def finish_goal(self, how: str) -> None: ...
-    def prepare_next(self) -> None: ...
-    def command_now(self) -> None: ...
-    def measurement(self) -> PoseReading | None: ...
-
-    def new_generation(self, *, drives: bool) -> int:
-        """A command's generation; `drives`: it changes the drive state, so older confirmations stop counting."""
-        self.generation += 1
-        if self.link is not None:
-            self.link.resume()  # a command is not kept waiting behind a batch (`service.core.pacing`)
-        if drives:
-            self.drive_generation = self.generation
-            for waiter in (self._enable_wait, self._reset_wait):
-                if waiter is not None and not waiter.future.done():
-                    waiter.future.set_exception(Superseded("a later command changed the drives first"))
-        return self.generation
-
-    def require_connected(self) -> HostSession:
-        session = self.session
-        if self.modes.mode is Mode.DISCONNECTED or session is None or self.link is None or not self.link.is_open:
-            raise NotConnected(f"not connected to the MCU at {self.url}")
-        return session
-
-    def not_enabled_error(self) -> ControllerError:
-        mode = self.modes.mode
-        if mode is Mode.FAULT:
-            return FaultLatched(self.fault_text())
-        if mode is Mode.DISCONNECTED:
-            return NotConnected(f"not connected to the MCU at {self.url}")
-        return NotEnabled(f"drives are not enabled (mode {mode.value}); POST /v1/enable first")
-
-    def fault_text(self) -> str:
-        f = self.fault
-        return f"fault latched: {f.code}: {f.message}; POST /v1/reset clears it" if f else "fault latched"
+    def __init__(self, core: ControlCore) -> None:
+        self.core = core
 
     async def enable(self) -> None:
-        session = self.require_connected()
-        if self.modes.mode is Mode.FAULT:
-            raise FaultLatched(self.fault_text())
-        if self.modes.enabled:
-            return
-        measured = self.measurement()
-        if measured is None:
-            raise NotConnected("no measurement from the MCU yet")
-        refusal = enable_refusal(self.geometry, measured.drive_angles)
-        if refusal is not None:
-            raise ControllerError(refusal)
-        try:
-            joints = inverse(self.geometry, measured.pose).joints
-        except UnreachablePose as exc:
-            raise ControllerError(f"cannot enable at the measured pose: {exc}") from exc
-        generation = self.new_generation(drives=True)
-        angles = np.array(measured.drive_angles)
-        # Commanded starts exactly where the robot is, so nothing jumps.
-        self.commander.hold(measured.pose, angles, joints, self.mcu_time)
-        self.safety.start(angles, self.mcu_time)
-        self._confirmed = False
-        self.goal = None
-        self.write(session.send(Enable(), tag=generation))
-        assert self.loop is not None and session.last_seq is not None
-        waiter = self._enable_wait = Waiter(generation, self.loop.create_future(), session.last_seq)
-        self.go(Mode.ENABLED, "enabled by request")
-        try:
-            await asyncio.wait_for(asyncio.shield(waiter.future), self.settings.handshake_timeout)
-        except TimeoutError as exc:
-            if self.drive_generation == generation and self.modes.enabled:
-                self.drives_off()
-                self.go(Mode.DISABLED, "MCU did not confirm ENABLE")
-                raise ControllerError("the MCU did not confirm ENABLE in time") from exc
-            raise Superseded("a later command changed the drives before the MCU confirmed ENABLE") from exc
-        finally:
-            if self._enable_wait is waiter:
-                self._enable_wait = None
+        """Power the drives holding the measured pose; returns once the MCU has confirmed it."""
+        core = self.core
+        await self._run(core.decider.enable(core.modes.mode, core.outbox.sendable, core.measure.reading(),
+                                            core.fault))
 
     async def disable(self) -> None:
-        self.new_generation(drives=True)
-        self.drives_off()
-        if self.modes.enabled:
-            self.finish_goal("disabled")
-            self.go(Mode.DISABLED, "disabled by request")
+        """Drives off; always allowed, idempotent."""
+        await self._run(self.core.decider.disable(self.core.modes.mode))
 
     async def stop(self) -> None:
-        if not self.modes.enabled:
-            raise self.not_enabled_error()
-        self.new_generation(drives=False)
-        if self.commander.stop():
-            self.finish_goal("stopped")
-            self.prepare_next()
+        """A controlled stop at the acceleration limits, then hold."""
+        core = self.core
+        await self._run(core.decider.stop(core.modes.mode, core.fault, core.commander.moving))
 
     async def reset(self) -> None:
-        if self.modes.mode is not Mode.FAULT:
-            return
-        generation = self.new_generation(drives=True)
-        session = self.session
-        if session is None or self.link is None or not self.link.is_open:
-            self.fault = None
-            self.go(Mode.DISCONNECTED, "fault cleared; link down")
-            return
-        assert self.loop is not None
-        try:
-            disable = session.send(Disable(), tag=generation)
-            clear = session.send(ClearFault(), tag=generation)
-        except ProtocolError as exc:  # the MCU was reset: the session waits for the supervisor's new handshake
-            raise NotConnected(f"the link to the MCU at {self.url} is starting over ({exc}); try again") from exc
-        waiter = self._reset_wait = Waiter(generation, self.loop.create_future())
-        self.write(disable)
-        self.write(clear)
-        try:
-            # STATE frames already on their way still carry the old fault bits: wait for one that does not.
-            await asyncio.wait_for(asyncio.shield(waiter.future), self.settings.handshake_timeout)
-        except TimeoutError as exc:
-            raise ControllerError("the MCU did not clear its fault; is the cause still there?") from exc
-        finally:
-            if self._reset_wait is waiter:
-                self._reset_wait = None
-        if self.drive_generation == generation and self.modes.mode is Mode.FAULT:
-            self.fault = None
-            self.go(Mode.DISABLED, "fault cleared by request")
-
-    def install(self, planned: Planned, requested: float) -> GoalAccepted:
-        """Make a plan made at the current version the current goal, or raise the refusal it is."""
-        if planned.error is not None:
-            raise planned.error
-        trajectory, target = planned.trajectory, planned.target
-        assert trajectory is not None
-        self.new_generation(drives=False)
-        goal_id = uuid.uuid4().hex[:12]
-        if self.goal is not None:
-            self.listeners.emit(EventKind.GOAL_REPLACED, id=self.goal[0], by=goal_id)
-        self._goal_timing = (trajectory, requested, planned.seconds)
-        from_rest = planned.switch_at is None
-        if from_rest:
-            # From rest the path starts a tick back, so that its first step answers the STATE already answered:
-            # written now, it supersedes the hold at the MCU's next tick. The wire first: the events and the
-            # mode change below take a few hundred microseconds.
-            self.commander.start(trajectory, self.mcu_time - self.mcu_step)
-            self._prepared = None
-            self.command_now()
-        else:
-            assert planned.switch_at is not None
-            self.commander.schedule(trajectory, planned.switch_at)
-        self.goal = (goal_id, target)
-        self.listeners.emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=trajectory.duration)
-        self.go(Mode.MOVING, f"goal {goal_id}")
-        self.prepare_next()  # so that the next STATE is answered on the new path with a write alone
-        self.basis = PlanBasis(self.modes.mode, target, self.commander.basis())
-        return GoalAccepted(goal_id, trajectory.duration)
-
-    def usable(self, planned: Planned) -> bool:
-        """Whether `planned` may be installed now: made at the current version, its switch still ahead. Records
-        its age either way (for the lead of the next switch)."""
-        late = planned.switch_at is not None and self.commander.time >= planned.switch_at
-        self.lead.record(self.commander.time - planned.basis_time, late)
-        return self.modes.enabled and planned.version == self.commander.version and not late
+        """Clear a latched fault; returns once the MCU shows it cleared (the drives stay off)."""
+        core = self.core
+        await self._run(core.decider.reset(core.modes.mode, core.outbox.sendable, core.fault))
 
     def set_limits(self, limits: MotionLimits) -> None:
-        self.new_generation(drives=False)
-        self.commander.set_limits(limits)
-        self.basis = PlanBasis(self.modes.mode, self.basis.goal, self.commander.basis())
-        self.prepare_next()
+        """New motion limits (a reload): the clamp follows at once, and plans made under the old ones are stale."""
+        core = self.core
+        core.decider.command()
+        core.commander.set_limits(limits)
+        self._changed()
+
+    def refusal(self) -> ControllerError:
+        """Why a goal cannot be taken now (the drives are not enabled)."""
+        return self.core.decider.refusal(self.core.modes.mode, self.core.fault)
+
+    def usable(self, planned: Planned) -> bool:
+        """Whether `planned` may be installed now: planned at the newest generation, its switch still ahead.
+        Records its age either way (for the lead of the next switch)."""
+        core = self.core
+        now = core.commander.time
+        late = planned.switch_at is not None and now >= planned.switch_at
+        core.lead.record(now - planned.basis_time, late)
+        return core.modes.enabled and planned.generation == core.decider.generation and not late
+
+    def install(self, planned: Planned, requested: float) -> GoalAccepted:
+        """Make a usable plan the goal in force, or raise the refusal it is. `requested`: `perf_counter()` of the
+        request, for the goal's latency."""
+        if planned.error is not None:
+            raise planned.error
+        trajectory = planned.trajectory
+        assert trajectory is not None
+        core = self.core
+        core.outbox.resume()
+        core.decider.command()
+        outcome = None
+        if planned.switch_at is None:
+            # From rest the path starts a tick back, so that its first step answers the STATE already answered:
+            # written now, it supersedes the hold at the MCU's next tick. The wire first: the events and the mode
+            # change below take a few hundred microseconds.
+            core.commander.start(trajectory, core.mcu_time - core.mcu_step)
+            answered = core.answer()
+            if answered is not None:
+                outcome = answered[0]
+                core.goals.first_setpoint(answered[1], requested=requested, planning=planned.seconds)
+        else:
+            core.commander.schedule(trajectory, planned.switch_at)
+            core.goals.expect_switch(requested, planned.seconds)
+        goal_id = core.goals.accept(planned.target, trajectory.duration)
+        effects: list[Effect] = [Enter(Mode.MOVING, f"goal {goal_id}")]
+        if outcome is Advance.ARRIVED:  # already there: a goal shorter than a tick ends with its first step
+            effects += [EndGoal("arrived"), Enter(Mode.ENABLED, "goal reached")]
+        core.apply(effects)
+        self._changed()
+        return GoalAccepted(goal_id, trajectory.duration)
+
+    async def _run(self, effects: list[Effect]) -> None:
+        core = self.core
+        core.outbox.resume()  # a command is not kept waiting behind a batch (`service.core.pacing`)
+        awaited = core.apply(effects)
+        self._changed()
+        if awaited is not None:
+            await awaited
+
+    def _changed(self) -> None:
+        """The command state changed between ticks: the next SETPOINT and the basis of plans, again."""
+        self.core.prepare_next()
+        self.core.publish_basis()

@@ -1,67 +1,47 @@
-"""The control core: one tick per STATE, and the commands, all on the core's event loop.
+"""The control core: one tick per STATE, and the one place its decisions take effect, on the core's event loop.
 
-The MCU's timer paces everything: each STATE the session accepts is answered at once with the commander's SETPOINT
-for that STATE's MCU time (worked out ahead, between ticks, so that answering is a write), and then checked:
-calibration and the safety monitor, on the drive angles, every tick. The measured state — forward kinematics, the
+The MCU's timer paces everything: the newest STATE of each chunk read is answered at once with the commander's
+SETPOINT for its MCU time (worked out ahead, between ticks, so that answering is a write), and every STATE is
+checked: calibration and the safety monitor, on the drive angles. The measured state — forward kinematics, the
 snapshot, its listeners (the Zenoh sample, metrics) — is made at `state_rate_hz` (every n-th tick) and whenever
-the mode changes: it is for people and programs watching, who do not need it at the loop's rate, and it was most of
-a tick's cost. Whatever reads the measured pose (`measurement()`) gets the forward kinematics of the latest angles.
-What the core decides about the wire it learns from `protocol.HostSession` events, never by poking at frames.
+the mode changes. What the core decides about the wire it learns from `protocol.HostSession` events, never by
+poking at frames.
 
-Every command (enable, disable, stop, reset, goal) takes a new generation number. Enable, disable, reset, a fault
-and the link's coming and going also change the *drive* generation; a confirmation (the MCU shows our ENABLE took,
-or our CLEAR_FAULT) or a timeout acts only while the drive generation is the one its command made, so an older
-command's outcome never changes what a newer one did.
+The decisions are the pure deciders' (`commander`, `safety`, `decider`, `modes`, `pacing`); the core feeds them
+and applies what they return in `apply`, and the mode changes and faults latch in `_enter` alone. An exception
+while handling what the MCU sent, or while preparing the next command, is a fault (`internal`) with its cause in
+the journal; the events already decoded are still handled.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import time
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from kinematics import ForwardKinematicsDiverged, Geometry, Pose, forward
-from protocol import (
-    Disable,
-    Enable,
-    FaultCode,
-    HostSession,
-    McuReset,
-    NakReason,
-    Prepared,
-    ProtocolError,
-    Refused,
-    SessionEvent,
-    State,
-    StateReceived,
-)
+from kinematics import Geometry
+from protocol import Disable, HostSession, McuReset, Prepared, Refused, SessionEvent, Setpoint, State, StateReceived
 from service.calibration import Calibration
-from service.core.commander import Advance, Command, Commander
-from service.core.commands import Commands, Waiter
+from service.core import effects as fx
+from service.core.commander import SAME_TICK_S, Advance, Command, Commander
+from service.core.decider import CommandDecider
+from service.core.goals import Goals
 from service.core.listeners import Listeners
-from service.core.liveness import Liveness
+from service.core.measure import Measurer
 from service.core.modes import ModeMachine, is_enabled
-from service.core.pacing import reads_in_batches
+from service.core.outbox import LinkPort, Outbox
+from service.core.pacing import Pacer, reads_in_batches
 from service.core.planning import PlanBasis, SwitchLead
-from service.core.safety import Fault, SafetyMonitor, SafetySettings, mcu_fault
+from service.core.safety import Fault, SafetyMonitor, SafetySettings, commanded_unreachable, mcu_fault
 from service.core.settings import ControllerSettings
-from service.core.snapshots import build_snapshot
-from service.link import Link, LinkError
+from service.core.snapshots import SnapshotBuilder
+from service.core.waits import Waits
+from service.link import LinkError
 from service.loopstats import LoopRecorder
-from service.model import (
-    ControllerError,
-    EventKind,
-    FaultInfo,
-    FaultLatched,
-    FKInfo,
-    Mode,
-    NotConnected,
-    PoseReading,
-    StateSnapshot,
-)
+from service.model import EventKind, FaultInfo, GoalInfo, Mode, StateSnapshot
 from service.trajectory import MotionLimits
 
 __all__ = ["ControlCore"]
@@ -71,23 +51,16 @@ log = logging.getLogger("service.controller")
 # How a goal ends when the drives stop being enabled, by the mode they go to (`goal_finished`'s `result`).
 _GOAL_END = {Mode.DISABLED: "disabled", Mode.FAULT: "fault", Mode.DISCONNECTED: "link lost"}
 
-_SEQ_HALF = 1 << 15
+Lost = Callable[[Exception | None], None]
 
 
-def _seq_after(seq: int, ref: int) -> bool:
-    """u16 serial-number order: `seq` was sent after `ref`."""
-    return 0 < (seq - ref) % (1 << 16) < _SEQ_HALF
-
-
-class ControlCore(Commands):
-    """The mode machine, the commander, the safety monitor and the link's session, driven by STATE frames."""
+class ControlCore:
+    """The mode, the fault, the commander, the safety monitor and the decider, driven by the MCU's STATE frames."""
 
     def __init__(self, url: str, *, geometry: Geometry, calibration: Calibration, limits: MotionLimits,
                  settings: ControllerSettings, listeners: Listeners) -> None:
-        self.url = url
         self.robot = settings.robot
         self.geometry = geometry
-        self.calibration = calibration
         self.settings = settings
         self.listeners = listeners
         self.period = 1.0 / settings.rate_hz
@@ -95,131 +68,120 @@ class ControlCore(Commands):
         self.commander = Commander(geometry, limits, self.period)
         self.safety = SafetyMonitor(SafetySettings(settings.tracking_error, settings.tracking_error_time,
                                                    settings.servo_time_constant))
+        self.decider = CommandDecider(url, geometry, settings.handshake_timeout)
         self.lead = SwitchLead(self.period)
         self.recorder = LoopRecorder(settings.rate_hz)
-        self.liveness = Liveness(self)
-        self.link: Link | None = None
-        self.session: HostSession | None = None
+        self.measure = Measurer(geometry, calibration)
+        self.outbox = Outbox()
+        self.goals = Goals(listeners)
+        self.waits = Waits(self._timed_out)
+        self._snapshots = SnapshotBuilder(self.robot, url)
         self.loop: asyncio.AbstractEventLoop | None = None
-        self.generation = 0
-        self.drive_generation = 0
         self.fault: FaultInfo | None = None
-        self.goal: tuple[str, Pose] | None = None
-        self.measured: PoseReading | None = None
-        self.fk: FKInfo | None = None
-        self.measured_angles: tuple[float, ...] | None = None  # rad, calibrated, even when FK fails
-        self._pose_stale = False  # measured_angles are newer than measured (FK is solved when it is asked for)
-        self.state_every = settings.state_every
-        self.batch_ticks = settings.batch_ticks
-        self.batch_period = self.batch_ticks * self.period
-        self._next_read = 0.0  # loop time of the next batch's read
-        self._refresh_due = False
         self.mcu_time = 0.0  # s, the session's unwrapped timeline
         self.mcu_time_us: int | None = None
         self.mcu_step = self.period
         self.sequence = 0
         self.reconnects = 0
+        self._connections = 0
         self.last_state = 0.0  # monotonic, host
-        self.last_goal_latency: tuple[float, float] | None = None
-        # What the supervisor waits for during the handshake (a HELLO reply, the first STATE), if it does.
-        self.supervisor_waiter: asyncio.Future[SessionEvent] | None = None
-        self._measured_pose = geometry.home
-        self._prepared: Command | None = None
-        self._enable_wait: Waiter | None = None
-        self._reset_wait: Waiter | None = None
-        self._confirmed = False
-        self._clearing_since: float | None = None  # MCU time a watchdog latch left from a lost link was cleared
-        self._goal_timing: tuple[object, float, float] | None = None
-        self.snapshot: StateSnapshot = build_snapshot(self)
-        self.basis = PlanBasis(self.modes.mode, None, self.commander.basis())
+        self.state_every = settings.state_every
+        self.pacer = Pacer(settings.batch_ticks, self.period)
+        self._refresh_due = False
+        self._prepared: tuple[int, Command, Prepared | None] | None = None  # (generation, command, its frame)
+        self._setpoint: Setpoint | None = None  # the last one sent
+        self._written_at = -1e9  # monotonic, host: when the last SETPOINT went
+        self._lost: Lost | None = None  # the supervisor's: start the connection over
+        self.snapshot: StateSnapshot = self._build()
+        self.basis = self._basis()
+
+    @property
+    def url(self) -> str:
+        return self.decider.url
+
+    @url.setter
+    def url(self, value: str) -> None:
+        self.decider.url = self._snapshots.url = value
 
     @property
     def limits(self) -> MotionLimits:
         return self.commander.limits
 
-    # ------------------------------------------------------------------ the wire
+    # ------------------------------------------------------------------ the link (the supervisor's side)
 
-    def write(self, data: bytes) -> None:
-        link = self.link
-        if link is None or not link.is_open:
-            raise NotConnected(f"not connected to the MCU at {self.url}")
-        link.write(data)
+    def connected(self, link: LinkPort, session: HostSession, firmware: str, events: Sequence[SessionEvent],
+                  t_rx: float, lost: Lost) -> None:
+        """The supervisor finished the handshake on `link`; `events` are the session's, from the first STATE on.
+        `lost` starts the connection over (an MCU reset)."""
+        first = events[0]
+        assert isinstance(first, StateReceived)
+        self.outbox.attach(link, session)
+        self._lost = lost
+        self.reconnects += 1 if self._connections else 0
+        self._connections += 1
+        self.last_state = time.monotonic()
+        self.recorder.reset_link()
+        self.apply(self.decider.connected(self.fault, first.state, firmware))
+        self._events(events, t_rx)
 
     def on_data(self, data: bytes, t_rx: float) -> None:
-        session = self.session
-        if session is None:
-            return
-        events = session.receive(data)
-        # Read in a batch (`service.core.pacing`): each STATE is checked, only the newest is answered.
-        batched = self._still()
-        newest = -1
-        if batched:
-            for i, event in enumerate(events):
-                if type(event) is StateReceived:
-                    newest = i
-        for i, event in enumerate(events):
-            if type(event) is StateReceived:
-                self._tick(event, t_rx, answer=not batched or i == newest, batched=batched)
-            else:
-                self._on_event(event)
-        if self._refresh_due:
-            self._refresh_due = False
+        """Bytes from the link, read at `perf_counter()` `t_rx`."""
+        session = self.outbox.session
+        if session is not None:
+            self._events(session.receive(data), t_rx)
+
+    def link_lost(self, reason: str) -> None:
+        """The connection is gone (the supervisor closes it): drives released, a latched fault kept."""
+        self.apply(self.decider.drives_changed("the link was lost"))
+        self.outbox.detach()
+        self._lost = None
+        self.measure.clear()
+        self._prepared = None
+        if self.modes.mode is Mode.DISCONNECTED:
             self.refresh()
-        if self._still():
-            self._pause_reading()
-
-    def _still(self) -> bool:
-        return self.batch_ticks > 1 and reads_in_batches(
-            self.modes.mode, moving=self.commander.moving,
-            awaiting=(self.supervisor_waiter is not None and not self.supervisor_waiter.done())
-            or any(w is not None and not w.future.done() for w in (self._enable_wait, self._reset_wait)))
-
-    def _pause_reading(self) -> None:
-        link, loop = self.link, self.loop
-        if link is None or loop is None:
-            return
-        # Phase-locked: one read every batch, whatever each read took (a batch that ends early only moves it on).
-        now = loop.time()
-        due = self._next_read + self.batch_period
-        self._next_read = due if due > now else now + self.batch_period
-        link.pause_until(self._next_read)
-
-    def _on_event(self, event: SessionEvent) -> None:
-        handshake = self.supervisor_waiter
-        if handshake is not None and not handshake.done() and not isinstance(event, Refused | McuReset):
-            handshake.set_result(event)
-            return
-        if isinstance(event, McuReset):
-            self.enter_fault(Fault("mcu_reset", f"the MCU was reset ({event.reason})"))
-            self.liveness.lost(LinkError("MCU reset"))
-        elif isinstance(event, Refused):
-            self._on_refused(event)
         else:
-            log.warning("unexpected %s from the MCU", type(event).__name__)
+            self._enter(Mode.DISCONNECTED, reason)
 
-    def _on_refused(self, event: Refused) -> None:
-        nak, message = event.nak, event.message
-        if event.tag is not None and event.tag != self.drive_generation:
-            return  # refused under drive state a newer command has replaced (a SETPOINT that crossed a DISABLE)
-        waiter = self._enable_wait
-        if isinstance(message, Enable) and waiter is not None and not waiter.future.done():
-            waiter.future.set_exception(FaultLatched("the MCU has a fault latched; POST /v1/reset")
-                                        if nak.reason is NakReason.FAULT_LATCHED
-                                        else ControllerError(f"the MCU refused ENABLE: {nak.reason.name}"))
-            self.new_generation(drives=True)  # the hold SETPOINTs already sent will be refused too: not news
-            self.drives_off()
-            self.go(Mode.DISABLED, f"the MCU refused ENABLE: {nak.reason.name}")
-            return
-        what = type(message).__name__ if message is not None else f"type 0x{nak.refused_type:02x}"
-        log.warning("MCU refused %s (seq %d): %s", what, nak.refused_seq, nak.reason.name)
+    def latch(self, fault: Fault) -> None:
+        """Latch `fault`, unless there is nothing to latch it on (a fault latched already: the first cause stays;
+        no connection)."""
+        if self.modes.mode not in (Mode.FAULT, Mode.DISCONNECTED):
+            self.apply([*self.decider.drives_changed(f"a fault ({fault.code})"), fx.Latch(fault)])
 
     # ------------------------------------------------------------------ the tick
 
-    def _tick(self, event: StateReceived, t_rx: float, *, answer: bool = True, batched: bool = False) -> None:
+    def _events(self, events: Sequence[SessionEvent], t_rx: float) -> None:
+        now = time.monotonic()
+        batched = self.pacer.batch()
+        # The MCU applies the newest SETPOINT at its next tick: the STATEs before the newest are checked, and
+        # answering them too would only have the MCU skip all but the last answer.
+        newest = -1
+        for i, event in enumerate(events):
+            if type(event) is StateReceived:
+                newest = i
+        for i, event in enumerate(events):
+            try:
+                if type(event) is StateReceived:
+                    self._tick(event, t_rx, now, answer=i == newest, batched=batched)
+                else:
+                    self._on_event(event)
+            except Exception as exc:
+                _internal(self, exc, type(event).__name__)
+        try:
+            if self._refresh_due:
+                self._refresh_due = False
+                self.refresh()
+            if (self.pacer.batch_ticks > 1 and self.loop is not None
+                    and reads_in_batches(self.modes.mode, moving=self.commander.moving, awaiting=self.decider.pending)):
+                self.outbox.pause_until(self.pacer.pause(self.loop.time()))
+        except Exception as exc:
+            _internal(self, exc, "the measured state")
+
+    def _tick(self, event: StateReceived, t_rx: float, now: float, *, answer: bool, batched: bool) -> None:
         # Compute is timed from here, not from t_rx: frames that arrived together share one t_rx, and the time a
         # frame waited behind the others is response latency, not its own compute.
         started = time.perf_counter()
-        self.last_state = time.monotonic()
+        self.last_state = now
         state = event.state
         t = event.time_us * 1e-6
         step = event.step_us * 1e-6
@@ -228,218 +190,205 @@ class ControlCore(Commands):
         self.mcu_time, self.mcu_time_us = t, event.time_us
         if event.first:
             self.recorder.reset_link()
-        waiter = self.supervisor_waiter
-        if waiter is not None and not waiter.done():
-            waiter.set_result(event)
+        if self.decider.pending:
+            self.apply(self.decider.on_state(state, event.applied))
         enabled = self.modes.enabled
-        applied = self.commander.angles
-        if enabled:
-            self._confirm_enable(state)
-            if answer:
-                sent = self._command_tick(t)
-                if sent is not None:
-                    latency = sent - t_rx
-                    self.recorder.response(latency)
-                    self.listeners.latency_observed(latency)
+        applied = self.commander.angles  # what the MCU applies from this tick on: the last SETPOINT sent
+        if enabled and answer:
+            answered = self.answer(t, now, t_rx)
+            if answered is not None and answered[0] is Advance.ARRIVED:
+                self.apply([fx.EndGoal("arrived"), fx.Enter(Mode.ENABLED, "goal reached")])
+            elif answered is not None and answered[0] is Advance.STOPPED:
+                self.apply([fx.Enter(Mode.ENABLED, "stopped")])
         self.recorder.tick(t_rx, t, arrival=not batched)
-        self._measure(state)
-        self._check(state, t, applied, enabled)
+        self._check(state, t, applied, enabled and self.modes.enabled, self.measure.update(state.adc))
         self.sequence += 1
         # The next SETPOINT before the snapshot and its listeners, whose work (the Zenoh sample above all) would leave
-        # the commander's and the codec's code cold for it; neither depends on the other. The snapshot is made
-        # after the chunk's last STATE (`on_data`), so a batch's is made from its newest.
+        # the commander's and the codec's code cold for it; neither depends on the other.
         if answer:
             self.prepare_next()
         if self.sequence % self.state_every == 0:
             self._refresh_due = True
-        self.basis = PlanBasis(self.modes.mode, None if self.goal is None else self.goal[1], self.commander.basis())
+        self.basis = self._basis()
         self.recorder.computed(time.perf_counter() - started)
 
-    def _confirm_enable(self, state: State) -> None:
-        waiter = self._enable_wait
-        if (waiter is not None and state.enabled and not waiter.future.done()
-                and _seq_after(state.last_setpoint_seq, waiter.seq)):
-            # The MCU applied a SETPOINT we sent after this ENABLE: the ENABLE took (a STATE that merely shows
-            # the drives on may predate a DISABLE and this ENABLE, both still on the wire).
-            self._confirmed = True
-            waiter.future.set_result(None)
-
-    def _check(self, state: State, t: float, applied: np.ndarray, enabled: bool) -> None:
+    def _check(self, state: State, t: float, applied: np.ndarray, enabled: bool, angles: tuple[float, ...]) -> None:
         if self.modes.mode is Mode.FAULT:
-            waiter = self._reset_wait
-            if (waiter is not None and not waiter.future.done() and not state.watchdog_tripped
-                    and state.fault is FaultCode.NONE):
-                waiter.future.set_result(None)
             return
-        if self._clearing_since is not None:
-            if not state.watchdog_tripped and state.fault is FaultCode.NONE:
-                self._clearing_since = None
-            elif state.fault in (FaultCode.WATCHDOG, FaultCode.NONE) and t - self._clearing_since < 1.0:
-                return  # the latch of our own absence, cleared at connect: STATEs in flight still show it
-        if enabled and self.modes.enabled:
-            fault = self.safety.check(t, applied=applied, measured=self.measured_angles, mcu_enabled=state.enabled,
-                                      confirmed=self._confirmed, watchdog_tripped=state.watchdog_tripped,
-                                      fault=state.fault)
+        if enabled:
+            fault = self.safety.check(t, applied=applied, measured=angles, mcu_enabled=state.enabled,
+                                      confirmed=self.decider.confirmed, watchdog_tripped=state.watchdog_tripped,
+                                      fault=state.fault, adc_stale=state.adc_stale)
         else:
             fault = mcu_fault(state.watchdog_tripped, state.fault)
         if fault is not None:
-            self.enter_fault(fault)
+            self.latch(fault)
+
+    def _on_event(self, event: SessionEvent) -> None:
+        if isinstance(event, McuReset):
+            self.latch(Fault("mcu_reset", f"the MCU was reset ({event.reason})"))
+            if self._lost is not None:
+                self._lost(LinkError("MCU reset"))
+        elif isinstance(event, Refused):
+            self.apply(self.decider.on_refused(event.message, event.tag, event.nak.reason))
+        else:
+            log.warning("unexpected %s from the MCU", type(event).__name__)
+
+    def answer(self, t: float | None = None, now: float | None = None, t_rx: float | None = None
+               ) -> tuple[Advance, float] | None:
+        """Send the SETPOINT for MCU time `t` and move the command state on to it: the commander's outcome and the
+        `perf_counter()` it was written at; None if nothing was written (what it ended is then the caller's).
+
+        Without arguments: answer the last STATE again, with the command for its tick (a goal from rest leaves a
+        tick earlier: the MCU applies the newest SETPOINT at its next tick). `now`: the host's monotonic time;
+        `t_rx`: when the STATE being answered was read, for the response latency."""
+        t = self.mcu_time if t is None else t
+        now = time.monotonic() if now is None else now
+        prepared, self._prepared = self._prepared, None
+        hurried = now - self._written_at < 0.5 * self.period  # the last SETPOINT may reach the MCU in this tick
+        commander = self.commander
+        frame = None
+        if (prepared is not None and prepared[0] == self.decider.generation and abs(prepared[1].t - t) <= SAME_TICK_S
+                and not (hurried and prepared[1].clock > commander.time + SAME_TICK_S)):
+            _, cmd, frame = prepared
+        else:
+            cmd = commander.compute(t, hold_path=hurried)
+        if cmd.error is not None:
+            self.latch(commanded_unreachable(cmd.error))
+            return None
+        setpoint = frame.message if frame is not None else _setpoint_for(cmd, self._setpoint)
+        tag = self.decider.drives
+        if not (self.outbox.commit(frame) if frame is not None else self.outbox.send(setpoint, tag)):
+            return None
+        sent = time.perf_counter()
+        self._written_at = now
+        assert isinstance(setpoint, Setpoint)
+        self._setpoint = setpoint
+        if t_rx is not None:
+            self.recorder.response(sent - t_rx)
+            self.listeners.latency_observed(sent - t_rx)
+        if cmd.took_over:
+            self.goals.first_setpoint(sent)
+        return commander.advance(cmd), sent
 
     def prepare_next(self) -> None:
         """Work out the next tick's SETPOINT now, while the MCU is between ticks, so that the next STATE is answered
         with a write alone (the trajectory sample and IK are most of a tick's response time otherwise)."""
-        session = self.session
-        if self.modes.enabled and self.commander.active and session is not None:
-            self._prepared = cmd = self.commander.compute(self.mcu_time + self.mcu_step)
-            if cmd.setpoint is not None:
-                cmd.prepared = session.prepare(cmd.setpoint, tag=self.drive_generation)
-
-    def command_now(self) -> None:
-        """Answer the last STATE again, with the command for its tick (a goal from rest leaves a tick earlier:
-        the MCU applies the newest SETPOINT at its next tick)."""
-        self._command_tick(self.mcu_time)
-
-    def _command_tick(self, t: float) -> float | None:
-        """Send the SETPOINT for MCU time `t` and move the command state on to it; returns the `perf_counter()`
-        just after it was written, None if none was."""
-        cmd, self._prepared = self._prepared, None
-        if not self.commander.is_current(cmd, t):
-            cmd = self.commander.compute(t)
-        assert cmd is not None
-        sent = None
-        session = self.session
-        if cmd.setpoint is not None and session is not None:
-            try:
-                self.write(session.commit(cmd.prepared) if isinstance(cmd.prepared, Prepared)
-                           else session.send(cmd.setpoint, tag=self.drive_generation))
-            except (LinkError, NotConnected, ProtocolError):
-                return None
-            sent = time.perf_counter()
-        self._advance(cmd, sent)
-        return sent
-
-    def _advance(self, cmd: Command, sent: float | None) -> None:
-        outcome = self.commander.advance(cmd)
-        if outcome is Advance.FAILED:
-            # The whole path was checked before it was accepted; reaching here means it was not enough.
-            self.enter_fault(Fault("ik_failed", f"commanded pose became unreachable: {cmd.error}"))
+        if not (self.modes.enabled and self.commander.active):
             return
-        if outcome is Advance.ARRIVED:
-            self.finish_goal("arrived")
-            self.go(Mode.ENABLED, "goal reached")
-        timing = self._goal_timing
-        if timing is not None and sent is not None and cmd.trajectory is timing[0]:
-            self._goal_timing = None
-            self.last_goal_latency = (sent - timing[1], timing[2])
-            # The benchmark reads this line: goal latency is request → first SETPOINT of the new path; for a goal
-            # that replaced a moving one, that SETPOINT comes at the switch planned ahead.
-            log.info("goal: first SETPOINT %.2f ms after the request (planning %.2f ms%s)",
-                     self.last_goal_latency[0] * 1e3, timing[2] * 1e3,
-                     ", replacing a moving goal" if cmd.took_over else "")
+        cmd = self.commander.compute(self.mcu_time + self.mcu_step)
+        frame = (None if cmd.error is not None
+                 else self.outbox.prepare(_setpoint_for(cmd, self._setpoint), self.decider.drives))
+        self._prepared = (self.decider.generation, cmd, frame)
 
-    def _measure(self, state: State) -> None:
-        # The drive angles are known whatever FK makes of them: the tracking check goes on without a pose.
-        self.measured_angles = self.calibration.angles_from_reading(state.adc)
-        self._pose_stale = True
-
-    def measurement(self) -> PoseReading | None:
-        """The measured pose and drive angles: the forward kinematics of the latest calibrated angles, solved here
-        the first time they are asked for (None: no angles yet, or FK found no pose for them)."""
-        if self._pose_stale:
-            self._pose_stale = False
-            self._solve_pose()
-        return self.measured
-
-    def _solve_pose(self) -> None:
-        angles = self.measured_angles
-        if angles is None:
-            return
-        try:
-            fk = forward(self.geometry, angles, seed=self._measured_pose)
-        except ForwardKinematicsDiverged:
-            try:
-                fk = forward(self.geometry, angles, seed=self.geometry.home)
-            except ForwardKinematicsDiverged as exc:
-                if self.measured is not None:  # once per lapse, not every tick
-                    log.warning("forward kinematics failed for the measured drive angles: %s", exc)
-                self.measured = self.fk = None
-                return
-        self._measured_pose = fk.pose
-        self.measured = PoseReading(fk.pose, angles)
-        self.fk = FKInfo(fk.iterations, fk.residual)
+    # ------------------------------------------------------------------ what is measured and shown
 
     def refresh(self) -> None:
-        self.measurement()
-        self.snapshot = snap = build_snapshot(self)
-        self.listeners.publish(snap)
+        self.measure.reading()
+        self.snapshot = snapshot = self._build()
+        self.listeners.publish(snapshot)
 
-    # ------------------------------------------------------------------ modes
+    def _build(self) -> StateSnapshot:
+        enabled = self.modes.enabled
+        commander = self.commander
+        goal = self.goals.current
+        trajectory = commander.trajectory
+        return self._snapshots.build(
+            mode=self.modes.mode, sequence=self.sequence, mcu_time_us=self.mcu_time_us,
+            measured=self.measure.reading(), fk=self.measure.fk,
+            commanded=(commander.pose, commander.angles) if enabled and commander.active else None,
+            goal=None if goal is None or trajectory is None else GoalInfo(goal[0], goal[1], trajectory.duration,
+                                                                          commander.progress()),
+            tracking_error=self.safety.error if enabled else None, fault=self.fault, session=self.outbox.session,
+            link_open=self.outbox.link is not None and self.outbox.link.is_open, reconnects=self.reconnects,
+            loop=self.recorder.stats(time.monotonic()))
 
-    def drives_off(self) -> None:
-        session, link = self.session, self.link
-        if session is not None and link is not None and link.is_open:
-            # A reset session cannot send: the MCU that forgot us has its drives off already.
-            with contextlib.suppress(LinkError, ProtocolError):
-                link.write(session.send(Disable(), tag=self.drive_generation))
-        self.commander.release()
-        self.safety.stop()
-        self._prepared = None
+    def publish_basis(self) -> None:
+        """Publish the basis of plans again now: a command changed it between ticks."""
+        self.basis = self._basis()
 
-    def enter_fault(self, fault: Fault) -> None:
-        if self.modes.mode in (Mode.FAULT, Mode.DISCONNECTED):
-            return
-        log.error("fault %s: %s", fault.code, fault.message)
-        self.new_generation(drives=True)
-        self.drives_off()
-        self.finish_goal("fault")
-        self.fault = FaultInfo(fault.code, fault.message, time.time())
-        self.go(Mode.FAULT, fault.message)
-        self.listeners.emit(EventKind.FAULT, code=fault.code, message=fault.message)
+    def _basis(self) -> PlanBasis:
+        """What goals are planned from (`service.core.planning`), published after every tick and every change
+        a command makes between ticks."""
+        return PlanBasis(self.decider.generation, self.modes.mode, self.goals.target, self.commander.basis())
 
-    def finish_goal(self, how: str) -> None:
-        if self.goal is not None:
-            goal_id, _ = self.goal
-            self.goal = None
-            self.listeners.emit(EventKind.GOAL_FINISHED, id=goal_id, result=how)
+    # ------------------------------------------------------------------ the decisions' effects
 
-    def go(self, mode: Mode, reason: str) -> None:
-        """Change mode (along the table: `modes.TRANSITIONS`). Leaving the enabled modes ends the goal in force,
-        whichever way they are left: a disable, a fault, an unconfirmed or refused ENABLE, the link lost."""
-        if self.goal is not None and self.modes.enabled and not is_enabled(mode) and self.modes.allows(mode):
-            self.finish_goal(_GOAL_END.get(mode, mode.value))
+    def apply(self, effects: Sequence[fx.Effect]) -> asyncio.Future[None] | None:
+        """Carry out what a decider decided, in order; the future of the confirmation it awaits, if it does."""
+        awaited = None
+        for effect in effects:
+            match effect:
+                case fx.Send(message=message):
+                    self.outbox.send(message, self.decider.drives)
+                case fx.Hold(pose=pose, angles=values, joints=joints):
+                    angles = np.array(values, dtype=float)
+                    self.commander.hold(pose, angles, joints, self.mcu_time)
+                    self.safety.start(angles, self.mcu_time)
+                    self._prepared = None
+                case fx.Enter(mode=mode, reason=reason):
+                    self._enter(mode, reason)
+                case fx.Latch(fault=fault, predates=predates):
+                    self._enter(Mode.FAULT, fault.message, fault=fault, predates=predates)
+                case fx.Unlatch(reason=reason):
+                    self.fault = None
+                    if self.modes.mode is Mode.FAULT:
+                        self._enter(Mode.DISABLED, reason)
+                    else:
+                        self.refresh()
+                case fx.Await(generation=generation, timeout=timeout):
+                    assert self.loop is not None
+                    awaited = self.waits.add(self.loop, generation, timeout)
+                case fx.Settle(generation=generation, error=error):
+                    self.waits.settle(generation, error)
+                case fx.StopMotion():
+                    self.commander.stop()
+                    self._prepared = None
+                case fx.EndGoal(result=result):
+                    self.goals.finish(result)
+                case fx.Warn(message=message):
+                    log.warning("%s", message)
+        return awaited
+
+    def _timed_out(self, generation: int) -> None:
+        self.apply(self.decider.timed_out(generation))
+
+    def _enter(self, mode: Mode, reason: str, *, fault: Fault | None = None, predates: bool = False) -> None:
+        """The one place the mode changes (along `modes.TRANSITIONS`) and a fault latches. Leaving the enabled
+        modes ends the goal in force and releases the drives, whichever way they are left."""
+        if fault is not None:
+            if self.modes.mode is Mode.FAULT:
+                return  # the first cause stays
+            log.error("fault %s: %s", fault.code, fault.message)
+            self.outbox.send(Disable(), self.decider.drives)
+            self.fault = FaultInfo(fault.code, fault.message, time.time())
+        if self.modes.enabled and not is_enabled(mode) and self.modes.allows(mode):
+            self.goals.finish(_GOAL_END.get(mode, mode.value))
         change = self.modes.go(mode, reason)
-        if change is None:
-            return
-        if not self.modes.enabled and self.commander.active:
-            self.commander.release()
-            self.safety.stop()
-            self._prepared = None
-        log.info("mode %s -> %s (%s)", change.previous.value, mode.value, reason)
-        self.listeners.emit(EventKind.MODE, mode=mode.value, previous=change.previous.value, reason=reason)
-        self.basis = PlanBasis(self.modes.mode, None if self.goal is None else self.goal[1], self.commander.basis())
-        self.refresh()
-
-    def connected(self, firmware: str, clear_watchdog: bool) -> None:
-        """The supervisor finished the handshake: drives off, whatever the MCU was doing before we came."""
-        self.new_generation(drives=True)
-        self._clearing_since = self.mcu_time if clear_watchdog else None
-        self.fault = None
-        self.go(Mode.DISABLED, f"connected to {self.url} (firmware {firmware})")
-
-    def link_down(self, reason: str) -> None:
-        self.new_generation(drives=True)
-        self.liveness.cancel()
-        if self.link is not None:
-            self.link.close()
-        self.link = None
-        self.session = None
-        self.measured = self.measured_angles = None
-        self._pose_stale = False
-        self.commander.release()
-        self.safety.stop()
-        self._prepared = None
-        self.finish_goal("link lost")
-        if self.modes.mode is not Mode.DISCONNECTED:
-            self.go(Mode.DISCONNECTED, reason)
-        else:
+        if change is not None:
+            if not self.modes.enabled and self.commander.active:
+                self.commander.release()
+                self.safety.stop()
+                self._prepared = None
+            log.info("mode %s -> %s (%s)", change.previous.value, mode.value, reason)
+            self.listeners.emit(EventKind.MODE, mode=mode.value, previous=change.previous.value, reason=reason)
+            self.basis = self._basis()
             self.refresh()
+        if fault is not None:
+            extra = {"predates_session": True} if predates else {}
+            self.listeners.emit(EventKind.FAULT, code=fault.code, message=fault.message, **extra)
+
+
+def _setpoint_for(command: Command, last: Setpoint | None) -> Setpoint:
+    """The SETPOINT of `command`; holding, its angles are the last command's own, and `last` (the last one sent)
+    serves again."""
+    return last if last is not None and not command.fresh else Setpoint(tuple(command.angles.tolist()))
+
+
+def _internal(core: ControlCore, exc: Exception, what: str) -> None:
+    """A bug met while handling `what`: the robot stops (an `internal` fault) and the journal gets the traceback."""
+    log.error("internal error handling %s from the MCU", what, exc_info=exc)
+    try:
+        core.latch(Fault("internal", f"{type(exc).__name__} while handling {what}: {exc}"))
+    except Exception:
+        log.exception("and again while latching the fault for it")

@@ -18,6 +18,7 @@ _D, _OFF, _ON, _MOV, _F = Mode.DISCONNECTED, Mode.DISABLED, Mode.ENABLED, Mode.M
 
 TRANSITIONS: frozenset[tuple[Mode, Mode]] = frozenset({
     (_D, _OFF),  # link up and handshake done: drives off whatever the MCU was doing
+    (_D, _F),  # link up with a fault latched: from before the link was lost, or by the MCU before the session
     (_OFF, _ON),  # enable
     (_ON, _MOV),  # a goal (one replacing a moving goal stays moving: no change)
     (_MOV, _ON),  # arrived, or stopped

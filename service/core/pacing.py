@@ -20,7 +20,7 @@ import math
 
 from service.model import Mode
 
-__all__ = ["batch_ticks", "reads_in_batches"]
+__all__ = ["Pacer", "batch_ticks", "reads_in_batches"]
 
 # The modes whose SETPOINT, if any, is the same from tick to tick. MOVING answers every STATE with a new one, and
 # DISCONNECTED has no link to read.
@@ -47,3 +47,32 @@ def reads_in_batches(mode: Mode, *, moving: bool, awaiting: bool) -> bool:
     (`moving`) and nothing awaited from the MCU (`awaiting`: a handshake, an ENABLE's or a CLEAR_FAULT's
     confirmation)."""
     return mode in _STILL and not moving and not awaiting
+
+
+class Pacer:
+    """When the core reads again after it paused: one read every batch, phase-locked, whatever each read took (a
+    batch that ends early, a command resuming the reading, only moves it on).
+
+    Args:
+        batch_ticks: STATE periods per read while nothing moves (`batch_ticks`; 1: never paused).
+        period: s, the control period.
+    """
+
+    def __init__(self, batch_ticks: int, period: float) -> None:
+        self.batch_ticks = batch_ticks
+        self.interval = batch_ticks * period
+        self._next_read = 0.0
+        self._paused = False
+
+    def pause(self, now: float) -> float:
+        """Reading pauses at `now` (the loop's clock, s): when to read again."""
+        due = self._next_read + self.interval
+        self._next_read = due if due > now else now + self.interval
+        self._paused = True
+        return self._next_read
+
+    def batch(self) -> bool:
+        """Whether the chunk being read now was held back by a pause (its arrival time says nothing of the
+        link's jitter); the next one is not, unless reading pauses again."""
+        paused, self._paused = self._paused, False
+        return paused

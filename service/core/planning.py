@@ -2,7 +2,9 @@
 
 Checking a whole path takes a millisecond or more, longer than a tick, and must not hold up the SETPOINTs. So a
 goal is planned off the core's thread from the command state the core publishes after every tick (`PlanBasis`),
-and the core only installs the result if its commander is still at the version planned from. A goal that replaces
+and the core only installs the result while the generation planned at is the newest (no command since: the
+generation rule of `service.core.decider`); ticks alone keep a plan valid, since its times are on the commander's
+path clock and a switch still ahead is taken at that point of the old path whatever the ticks did. A goal that replaces
 a moving one takes over at a switch time a little ahead: the old trajectory runs on until then and the new one
 starts at exactly that pose and velocity. `SwitchLead` picks how far ahead, from how long recent plans took to
 reach the core. Pure: no asyncio; the planning time is measured with `perf_counter` only to be reported.
@@ -37,8 +39,10 @@ _LEAD_MAX_S = 0.25
 
 
 class PlanBasis(NamedTuple):
-    """What a goal is planned from: the mode, the goal in force (its target) and the commander's state."""
+    """What a goal is planned from: the generation it is valid for, the mode, the goal in force (its target) and
+    the commander's state."""
 
+    generation: int
     mode: Mode
     goal: Pose | None
     command: CommandBasis
@@ -46,13 +50,13 @@ class PlanBasis(NamedTuple):
 
 @dataclass(frozen=True, slots=True)
 class Planned:
-    """A goal planned at commander version `version`: its trajectory, or the refusal (raised only while that
-    version is current: a refusal from a stale state is planned again)."""
+    """A goal planned at `generation`: its trajectory, or the refusal (raised only while that generation is the
+    newest: a refusal from a stale state is planned again)."""
 
-    version: int
-    basis_time: float  # MCU time of the tick planned from
+    generation: int
+    basis_time: float  # path clock of the tick planned from
     target: Pose
-    switch_at: float | None  # MCU time the new trajectory takes over; None from rest
+    switch_at: float | None  # path clock the new trajectory takes over at; None from rest
     trajectory: Trajectory | None
     error: TrajectoryError | None
     seconds: float  # planning time, host
@@ -88,7 +92,7 @@ def plan_goal(
         # A pose the kinematics cannot hold (numbers past what its arithmetic keeps finite) is the goal's fault,
         # refused as such (422), not a bug in the daemon (500).
         error = InvalidGoal("goal", [float(v) for v in pose.xyzrpy()], str(exc))
-    return Planned(command.version, command.time, target, switch_at, trajectory, error,
+    return Planned(basis.generation, command.time, target, switch_at, trajectory, error,
                    time.perf_counter() - started)
 
 

@@ -9,6 +9,12 @@ Three judgements, each a small function or class with no asyncio and no clock of
   monitor runs the SETPOINTs the MCU applied through a first-order lag of the servo's time constant and compares
   the measured angles with that. What is left is a drive that does not follow (stalled, overloaded, unplugged).
 - `judge_silence`: whether a gap in the STATE frames is the MCU's silence or the host's own stall.
+- `commanded_unreachable`: the fault for a trajectory pose IK could not solve (the path was checked whole before
+  it was accepted: reaching it means the check was not enough).
+
+`SafetyMonitor.check` also judges the readings themselves: an MCU whose ADC stopped converting repeats its last
+readings and says so (STATE's `adc_stale`, protocol 1.1); readings stale for longer than the tracking error may
+last are a fault, since the tracking check is blind while they are.
 """
 
 from __future__ import annotations
@@ -23,7 +29,16 @@ import numpy as np
 from kinematics import Geometry
 from protocol import FaultCode
 
-__all__ = ["Fault", "SafetyMonitor", "SafetySettings", "Silence", "enable_refusal", "judge_silence"]
+__all__ = [
+    "Fault",
+    "SafetyMonitor",
+    "SafetySettings",
+    "Silence",
+    "commanded_unreachable",
+    "enable_refusal",
+    "judge_silence",
+    "mcu_fault",
+]
 
 
 @dataclass(frozen=True, slots=True)
@@ -67,6 +82,11 @@ def mcu_fault(watchdog_tripped: bool, fault: FaultCode) -> Fault | None:
     return None
 
 
+def commanded_unreachable(error: Exception) -> Fault:
+    """The fault for a trajectory's pose that IK could not solve at a tick: nothing was sent for it."""
+    return Fault("ik_failed", f"commanded pose became unreachable: {error}")
+
+
 def _floats(angles: np.ndarray | Sequence[float]) -> list[float]:
     return angles.tolist() if isinstance(angles, np.ndarray) else [float(a) for a in angles]
 
@@ -86,6 +106,7 @@ class SafetyMonitor:
         self._following: list[float] | None = None
         self._t = 0.0
         self._over_since: float | None = None
+        self._stale_since: float | None = None  # MCU time the ADC readings went stale
         self.error: float | None = None  # rad, the largest |expected - measured| at the last check
         self.worst_drive = -1
 
@@ -94,12 +115,12 @@ class SafetyMonitor:
         self._expected = _floats(angles)
         self._following = self._expected
         self._t = t
-        self._over_since = None
+        self._over_since = self._stale_since = None
         self.error = 0.0
 
     def stop(self) -> None:
         self._expected = self._following = None
-        self._over_since = None
+        self._over_since = self._stale_since = None
         self.error = None
 
     def check(
@@ -112,6 +133,7 @@ class SafetyMonitor:
         confirmed: bool,
         watchdog_tripped: bool,
         fault: FaultCode,
+        adc_stale: bool = False,
     ) -> Fault | None:
         """One STATE at MCU time `t`, while enabled.
 
@@ -122,12 +144,20 @@ class SafetyMonitor:
             mcu_enabled: the STATE's enabled bit.
             confirmed: whether the MCU has confirmed our ENABLE (before that, a disabled bit is expected).
             watchdog_tripped, fault: the STATE's fault bits.
+            adc_stale: the STATE's `adc_stale` bit: `measured` repeats the last readings.
         """
         reported = mcu_fault(watchdog_tripped, fault)
         if reported is not None:
             return reported
         if confirmed and not mcu_enabled:
             return Fault("mcu_disabled", "the MCU turned the drives off by itself")
+        if not adc_stale:
+            self._stale_since = None
+        elif self._stale_since is None:
+            self._stale_since = t
+        elif t - self._stale_since >= self.settings.tracking_error_time:
+            return Fault("adc_stale", f"the MCU's ADC readings have been stale for {t - self._stale_since:.3f} s "
+                                      "(no conversion completed): the drives cannot be tracked")
         expected, following = self._expected, self._following
         if expected is None or following is None:
             return None

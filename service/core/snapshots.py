@@ -1,126 +1,95 @@
 """The snapshot of the core after a tick: frozen, so readers on other threads can hold one while the next is built.
 
-One is built every tick, so the parts that did not change since the last one are that one's objects again: the
-commanded reading while the drives hold (the Zenoh sample then reuses its text, `service.views.state_json`), and the
-link's counters, which are read again at most every `LINK_REFRESH_S` while only the frame counts move. A change of
-mode, of connection, of the reconnect count or of any error counter builds them at once.
+The builder is handed what the snapshot says (it reads nothing of the core itself). Parts that did not change since
+the last snapshot are that one's objects again: the commanded reading while the drives hold (the Zenoh sample then
+reuses its text, `service.views.state_json`), and the link's counters, which are read again at most every
+`LINK_REFRESH_S` while only the frame counts move. A change of mode, of connection, of the reconnect count or of
+any error counter builds them at once.
 """
 
 from __future__ import annotations
 
 import time
-import weakref
 from typing import TYPE_CHECKING
 
-from service.model import GoalInfo, LinkStats, Mode, PoseReading, StateSnapshot
+from service.model import FaultInfo, FKInfo, GoalInfo, LinkStats, LoopStats, Mode, PoseReading, StateSnapshot
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from kinematics import Pose
     from protocol import HostSession
-    from service.core.core import ControlCore
 
-__all__ = ["LINK_REFRESH_S", "build_snapshot"]
+__all__ = ["LINK_REFRESH_S", "SnapshotBuilder"]
 
 # How stale `LinkStats.frames_rx` / `frames_tx` may be (s): a LinkStats and the session's stats cost a tick more
 # than the rest of its snapshot, and the frame counts are only read by people and scrapes.
 LINK_REFRESH_S = 0.05
 
 
-class _Parts:
-    """What one core's last snapshot was built from."""
+class SnapshotBuilder:
+    """Builds one robot's snapshots, reusing the last one's unchanged parts.
 
-    __slots__ = ("commanded", "commanded_pose", "link", "link_built", "link_key")
+    Args:
+        robot: its name.
+        url: the link's URL (`LinkStats.port`).
+    """
 
-    def __init__(self) -> None:
-        self.link: LinkStats | None = None
-        self.link_key: tuple[object, ...] = ()
-        self.link_built = 0.0
-        self.commanded: PoseReading | None = None
-        self.commanded_pose: Pose | None = None
+    def __init__(self, robot: str, url: str) -> None:
+        self.robot = robot
+        self.url = url
+        self._link: LinkStats | None = None
+        self._link_key: tuple[object, ...] = ()
+        self._link_built = 0.0
+        self._commanded: PoseReading | None = None
 
-
-# The parts of the core built for last (a process has one; another core just starts over): a weak reference, so
-# that a closed core is not kept alive, and cheaper to look up every tick than a WeakKeyDictionary.
-_last: tuple[weakref.ref[ControlCore], _Parts] | None = None
-
-
-def _parts_of(core: ControlCore) -> _Parts:
-    global _last
-    last = _last
-    if last is not None and last[0]() is core:
-        return last[1]
-    parts = _Parts()
-    _last = (weakref.ref(core), parts)
-    return parts
-
-
-def _link_stats(core: ControlCore, parts: _Parts, mode: Mode, now: float) -> LinkStats:
-    session: HostSession | None = core.session
-    link = core.link
-    if session is None or link is None:
-        key: tuple[object, ...] = (None, core.url, core.reconnects)
-        if parts.link is not None and parts.link_key == key:
-            return parts.link
-        link_stats = LinkStats(connected=False, port=core.url, reconnects=core.reconnects)
-    else:
-        connected = link.is_open and mode is not Mode.DISCONNECTED
-        key = (session, connected, core.url, core.reconnects, session.mishaps)
-        if parts.link is not None and parts.link_key == key and now - parts.link_built < LINK_REFRESH_S:
-            return parts.link
-        st = session.stats
-        link_stats = LinkStats(
-            connected=connected,
-            port=core.url,
-            frames_rx=st.frames_rx,
-            frames_tx=st.frames_tx,
-            crc_errors=st.crc_errors,
-            framing_errors=st.framing_errors,
-            dropped_bytes=st.dropped_bytes,
-            naks=st.naks,
-            reconnects=core.reconnects,
-            stale_frames=st.stale_frames,
+    def build(self, *, mode: Mode, sequence: int, mcu_time_us: int | None, measured: PoseReading | None,
+              fk: FKInfo | None, commanded: tuple[Pose, np.ndarray] | None, goal: GoalInfo | None,
+              tracking_error: float | None, fault: FaultInfo | None, session: HostSession | None,
+              link_open: bool, reconnects: int, loop: LoopStats) -> StateSnapshot:
+        """The snapshot of these facts. `commanded`: the commander's pose and drive angles (rad), None unless the
+        drives are commanded; `session`, `link_open`: the current connection's, if any."""
+        now = time.monotonic()
+        return StateSnapshot(
+            robot=self.robot,
+            stamp=time.time(),
+            sequence=sequence,
+            mode=mode,
+            link=self._link_stats(session, link_open and mode is not Mode.DISCONNECTED, reconnects, now),
+            loop=loop,
+            mcu_time_us=mcu_time_us,
+            measured=measured,
+            fk=fk,
+            commanded=None if commanded is None else self._commanded_reading(*commanded),
+            goal=goal,
+            tracking_error=tracking_error,
+            fault=fault,
         )
-    parts.link, parts.link_key, parts.link_built = link_stats, key, now
-    return link_stats
 
+    def _link_stats(self, session: HostSession | None, connected: bool, reconnects: int, now: float) -> LinkStats:
+        if session is None:
+            key: tuple[object, ...] = (None, self.url, reconnects)
+            if self._link is not None and self._link_key == key:
+                return self._link
+            stats = LinkStats(connected=False, port=self.url, reconnects=reconnects)
+        else:
+            key = (session, connected, self.url, reconnects, session.mishaps)
+            if self._link is not None and self._link_key == key and now - self._link_built < LINK_REFRESH_S:
+                return self._link
+            st = session.stats
+            stats = LinkStats(connected=connected, port=self.url, frames_rx=st.frames_rx, frames_tx=st.frames_tx,
+                              crc_errors=st.crc_errors, framing_errors=st.framing_errors,
+                              dropped_bytes=st.dropped_bytes, naks=st.naks, reconnects=reconnects,
+                              stale_frames=st.stale_frames)
+        self._link, self._link_key, self._link_built = stats, key, now
+        return stats
 
-def _commanded(core: ControlCore, parts: _Parts) -> PoseReading:
-    commander = core.commander
-    pose = commander.pose
-    angles = tuple(commander.angles.tolist())
-    last = parts.commanded
-    # Holding, the commander keeps its pose object and sends the same angles again.
-    if last is not None and parts.commanded_pose is pose and last.drive_angles == angles:
-        return last
-    reading = PoseReading(pose, angles)
-    parts.commanded, parts.commanded_pose = reading, pose
-    return reading
-
-
-def build_snapshot(core: ControlCore) -> StateSnapshot:
-    """The core's state now, reusing the previous snapshot's parts that have not changed (see the module)."""
-    parts = _parts_of(core)
-    now = time.monotonic()
-    mode = core.modes.mode
-    enabled = core.modes.enabled
-    commander = core.commander
-    commanded = goal = None
-    if enabled and commander.active:
-        commanded = _commanded(core, parts)
-    if core.goal is not None and commander.trajectory is not None:
-        goal = GoalInfo(core.goal[0], core.goal[1], commander.trajectory.duration, commander.progress())
-    return StateSnapshot(
-        robot=core.robot,
-        stamp=time.time(),
-        sequence=core.sequence,
-        mode=mode,
-        link=_link_stats(core, parts, mode, now),
-        loop=core.recorder.stats(now),
-        mcu_time_us=core.mcu_time_us,
-        measured=core.measured,
-        fk=core.fk,
-        commanded=commanded,
-        goal=goal,
-        tracking_error=core.safety.error if enabled else None,
-        fault=core.fault,
-    )
+    def _commanded_reading(self, pose: Pose, angles: np.ndarray) -> PoseReading:
+        values = tuple(angles.tolist())
+        last = self._commanded
+        # Holding, the commander sends the same angles again, for the same pose: the same reading serves.
+        if last is not None and last.drive_angles == values:
+            return last
+        reading = PoseReading(pose, values)
+        self._commanded = reading
+        return reading

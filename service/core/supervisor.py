@@ -1,124 +1,196 @@
 """The link supervisor: connect, handshake, run until the link is lost, back off, connect again.
 
-The handshake is `protocol.HostSession`'s (HELLO → reply → CONFIG → first STATE); this waits for its events with
-timeouts and turns every way it can fail into a logged reason and a retry with backoff (`service.reconnect`).
+The handshake is `protocol.HostSession`'s (HELLO → reply → CONFIG → first STATE), and the supervisor reads the
+link itself until it is done: the core only hears of a connection once it is up (`ControlCore.connected`, with
+the first STATE and whatever came with it), and of its end (`ControlCore.link_lost`). Every way a connection can
+fail becomes a logged reason and a retry with backoff (`service.reconnect`). While it runs, its stale-MCU and
+dead-link timers (`service.core.liveness`) watch it.
+
+It tells the core things through those calls and writes nothing of the core's.
 """
 
 from __future__ import annotations
 
 import asyncio
+import enum
 import logging
-from typing import Any, TypeVar
+from collections.abc import Callable
+from typing import Protocol
 
 from protocol import (
-    ClearFault,
     Disable,
-    FaultCode,
     HandshakeFailed,
     HostSession,
+    McuReset,
     ProtocolError,
     SessionEvent,
     StateReceived,
     Synced,
 )
 from service.core.core import ControlCore
+from service.core.liveness import Liveness, Watched
+from service.core.outbox import LinkPort
 from service.link import Link, LinkError
 from service.reconnect import Backoff
 
-__all__ = ["HandshakeError", "LinkSupervisor"]
+__all__ = ["HandshakeError", "LinkOpener", "LinkSupervisor", "SupervisedLink"]
 
 log = logging.getLogger("service.controller")
-
-E = TypeVar("E")
 
 
 class HandshakeError(ConnectionError):
     """The MCU did not answer HELLO/CONFIG as the protocol says."""
 
 
+class SupervisedLink(LinkPort, Protocol):
+    """A link as the supervisor opens and closes it (`service.link.Link`; tests give it an in-memory one)."""
+
+    async def open(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    async def wait_closed(self) -> None: ...
+
+
+LinkOpener = Callable[[str, int, Callable[[bytes, float], None], Callable[[Exception | None], None]], SupervisedLink]
+"""(url, baud, on_data, on_lost) → a link, not yet open."""
+
+
+def _open_link(url: str, baud: int, on_data: Callable[[bytes, float], None],
+               on_lost: Callable[[Exception | None], None]) -> SupervisedLink:
+    return Link(url, baud=baud, on_data=on_data, on_lost=on_lost)
+
+
+class _Phase(enum.Enum):
+    REPLY = "reply"  # HELLO sent
+    STATE = "state"  # CONFIG sent, waiting for the first STATE
+    RUNNING = "running"  # the core has the connection
+
+
 class LinkSupervisor:
-    def __init__(self, core: ControlCore) -> None:
+    """Keeps one core connected.
+
+    Args:
+        core: what it connects.
+        open_link: makes the link for a URL (default: `service.link.Link`).
+        backoff: the delays between attempts (default: the settings' reconnect bounds, with jitter).
+    """
+
+    def __init__(self, core: ControlCore, *, open_link: LinkOpener = _open_link, backoff: Backoff | None = None
+                 ) -> None:
         self.core = core
+        settings = core.settings
+        self.settings = settings
+        self._open = open_link
+        self.backoff = backoff or Backoff(settings.reconnect_min, settings.reconnect_max)
         self.closing = False
-        self._connected_once = False
+        self._session: HostSession | None = None
+        self._link: SupervisedLink | None = None
+        self._phase = _Phase.REPLY
+        self._firmware = ""
+        self._waiter: asyncio.Future[SessionEvent] | None = None
+        self._lost: asyncio.Future[Exception | None] | None = None
 
     async def run(self) -> None:
-        core, settings = self.core, self.core.settings
-        backoff = Backoff(settings.reconnect_min, settings.reconnect_max)
         while not self.closing:
             try:
-                await self._connect_once(backoff)
+                await self._connect_once()
             except asyncio.CancelledError:
                 await self._drop("closing")
                 raise
             except (LinkError, HandshakeError, ProtocolError, OSError) as exc:
-                log.warning("link %s: %s", core.url, exc)
+                log.warning("link %s: %s", self.core.url, exc)
             except Exception:
-                log.exception("link %s: unexpected error", core.url)
+                log.exception("link %s: unexpected error", self.core.url)
             await self._drop("link lost")
             if self.closing:
                 break
-            await asyncio.sleep(backoff.next_delay())
+            await asyncio.sleep(self.backoff.next_delay())
 
     async def _drop(self, reason: str) -> None:
-        link = self.core.link
-        self.core.link_down(reason)
+        link, self._link = self._link, None
+        self._session = None
+        self.core.link_lost(reason)
         if link is not None:
+            link.close()
             await link.wait_closed()
 
-    async def _connect_once(self, backoff: Backoff) -> None:
-        core, settings = self.core, self.core.settings
+    def _on_lost(self, exc: Exception | None) -> None:
+        lost = self._lost
+        if lost is not None and not lost.done():
+            lost.set_result(exc)
+
+    async def _connect_once(self) -> None:
+        core, settings = self.core, self.settings
         loop = asyncio.get_running_loop()
-        lost: asyncio.Future[Exception | None] = loop.create_future()
-        core.liveness.lost_future = lost
-        link = Link(core.url, baud=settings.baud, on_data=core.on_data, on_lost=core.liveness.lost)
+        self._lost = lost = loop.create_future()
+        self._phase = _Phase.REPLY
+        self._link = link = self._open(core.url, settings.baud, self._on_data, self._on_lost)
         await link.open()
-        session = HostSession(settings.codec, channels=6)
-        core.link, core.session = link, session
+        self._session = session = HostSession(settings.codec, channels=6)
         link.write(session.hello())
-        synced = await self._expect(lost, Synced, "HELLO reply")
+        synced = await self._expect(lost, "HELLO reply")
+        assert isinstance(synced, Synced)
+        self._firmware = ".".join(map(str, synced.reply.firmware))
+        self._phase = _Phase.STATE
         link.write(session.configure(settings.rate_hz, settings.watchdog_ms))
         # Whatever the MCU was doing before we came, the drives are off until someone enables them.
         link.write(session.send(Disable()))
-        first = await self._expect(lost, StateReceived, "first STATE")
-        state = first.state
-        clear = state.watchdog_tripped and state.fault in (FaultCode.WATCHDOG, FaultCode.NONE)
-        if clear:
-            # Latched by our own absence while the link was down: that loss is already reported as such.
-            log.warning("clearing the watchdog fault the MCU latched while the link was down")
-            link.write(session.send(ClearFault()))
-        backoff.reset()
-        if self._connected_once:
-            core.reconnects += 1
-        self._connected_once = True
-        core.connected(".".join(map(str, synced.reply.firmware)), clear)
-        core.liveness.start(lost)
-        exc = await lost
+        await self._expect(lost, "first STATE")  # the core has the connection from that STATE on (`_on_data`)
+        self.backoff.reset()
+        liveness = Liveness(loop, Watched(last_state=lambda: core.last_state, unread=link.unread, stale=core.latch,
+                                          host_stall=core.recorder.host_stall,
+                                          dead=lambda: self._on_lost(LinkError("MCU stopped sending STATE"))),
+                            bound=settings.stale_bound, period=1.0 / settings.rate_hz,
+                            dead_after=settings.handshake_timeout)
+        liveness.start()
+        try:
+            exc = await lost
+        finally:
+            liveness.cancel()
         raise LinkError(f"{core.url}: {exc}" if exc is not None else f"{core.url}: link closed")
 
-    async def _expect(self, lost: asyncio.Future[Exception | None], kind: type[E], what: str) -> E:
-        core = self.core
-        timeout = core.settings.handshake_timeout
-        loop = asyncio.get_running_loop()
-        deadline = loop.time() + timeout
-        while True:
-            waiter: asyncio.Future[SessionEvent] = loop.create_future()
-            core.supervisor_waiter = waiter
-            try:
-                pending: set[asyncio.Future[Any]] = {waiter, lost}
-                done, _ = await asyncio.wait(pending, timeout=max(0.0, deadline - loop.time()),
-                                            return_when=asyncio.FIRST_COMPLETED)
-            finally:
-                core.supervisor_waiter = None
-                if not waiter.done():
-                    waiter.cancel()
-            if waiter in done:
-                event = waiter.result()
-                if isinstance(event, HandshakeFailed):
-                    raise HandshakeError(f"{core.url}: {event.error}")
-                if isinstance(event, kind):
-                    return event
-                continue  # e.g. a STATE of the old session while waiting for the reply
-            if lost in done:
-                raise LinkError(f"{core.url}: link closed while waiting for {what}")
-            raise HandshakeError(f"{core.url}: no {what} within {timeout:.1f} s")
+    def _on_data(self, data: bytes, t_rx: float) -> None:
+        if self._phase is _Phase.RUNNING:
+            self.core.on_data(data, t_rx)
+            return
+        session, link = self._session, self._link
+        if session is None or link is None:
+            return
+        events = session.receive(data)
+        for i, event in enumerate(events):
+            if isinstance(event, HandshakeFailed | McuReset) or (
+                    self._phase is _Phase.REPLY and isinstance(event, Synced)):
+                self._answer(event)
+            elif self._phase is _Phase.STATE and isinstance(event, StateReceived):
+                self._phase = _Phase.RUNNING
+                self._answer(event)
+                self.core.connected(link, session, self._firmware, events[i:], t_rx, self._on_lost)
+                return
+            # Anything else is of the old session (its STATEs, its refusals) or a duplicate: not this handshake's.
+
+    def _answer(self, event: SessionEvent) -> None:
+        waiter = self._waiter
+        if waiter is not None and not waiter.done():
+            waiter.set_result(event)
+
+    async def _expect(self, lost: asyncio.Future[Exception | None], what: str) -> SessionEvent:
+        timeout = self.settings.handshake_timeout
+        self._waiter = waiter = asyncio.get_running_loop().create_future()
+        try:
+            done, _ = await asyncio.wait({waiter, lost}, timeout=timeout, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            self._waiter = None
+            if not waiter.done():
+                waiter.cancel()
+        url = self.core.url
+        if waiter in done:
+            event: SessionEvent = waiter.result()
+            if isinstance(event, HandshakeFailed):
+                raise HandshakeError(f"{url}: {event.error}")
+            if isinstance(event, McuReset):
+                raise HandshakeError(f"{url}: the MCU was reset during the handshake ({event.reason})")
+            return event
+        if lost in done:
+            raise LinkError(f"{url}: link closed while waiting for {what}")
+        raise HandshakeError(f"{url}: no {what} within {timeout:.1f} s")

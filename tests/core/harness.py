@@ -7,9 +7,9 @@ timeouts (`enable`'s and `reset`'s confirmations, the stale-MCU and dead-link ti
 ticks. The core's modules (`service.core.*`) read `time.monotonic()` for those timers: for the harness's life they
 read the loop's clock instead, so a silent MCU is noticed in virtual time too.
 
-A task mirrors `service.core.supervisor.LinkSupervisor.run` (HELLO → reply → CONFIG + DISABLE → first STATE →
-`core.connected` → `core.liveness.start`, then wait for the link to be lost, `link_down`, a pause, again), with a
-fixed pause instead of the jittered backoff so that runs repeat exactly.
+The link is the real `service.core.supervisor.LinkSupervisor`'s (HELLO → reply → CONFIG + DISABLE → first STATE
+→ `core.connected`, its liveness timers, then wait for the link to be lost, `link_lost`, a pause, again), over
+an in-memory link, with a fixed pause instead of the jittered backoff so that runs repeat exactly.
 
 `wire` (tests/core/wire.py) is the MCU's end, with the wire faults. Every frame the host writes is decoded again
 and recorded (`Written`) with the core's mode at that moment; the events, the command tasks and, tick by tick, the
@@ -31,29 +31,17 @@ from unittest import mock
 import numpy as np
 
 from kinematics import Geometry, Pose
-from protocol import (
-    ANGLE_RESOLUTION_DEG,
-    ClearFault,
-    Disable,
-    Enable,
-    FaultCode,
-    Frame,
-    HandshakeFailed,
-    HostSession,
-    Message,
-    SessionEvent,
-    Setpoint,
-    StateReceived,
-    Synced,
-    codec,
-)
+from protocol import ANGLE_RESOLUTION_DEG, Enable, Frame, Message, Setpoint, codec
 from service.calibration import Calibration
+from service.core.commands import Commands
 from service.core.core import ControlCore
 from service.core.listeners import Listeners
 from service.core.planning import Planned, plan_goal
 from service.core.settings import ControllerSettings
+from service.core.supervisor import LinkSupervisor
 from service.link import LinkError
 from service.model import Event, GoalAccepted, Mode
+from service.reconnect import Backoff
 from service.sim import SimulatedMCU
 from service.trajectory import MotionLimits
 from tests.core.wire import McuWire
@@ -114,7 +102,7 @@ class Written:
 
 @dataclass(slots=True)
 class CommandRun:
-    """A command run as a task; `generation`: the first one `core.new_generation` gave it (None: none yet)."""
+    """A command run as a task; `generation`: the first one the core's decider gave it (None: none yet)."""
 
     name: str
     task: asyncio.Task[Any]
@@ -124,25 +112,42 @@ class CommandRun:
 
 @dataclass(frozen=True, slots=True)
 class EventRecord:
-    """An event the core emitted, the command whose task emitted it (None: a tick), and the drive generation and
-    the commanded pose (None unless the commander was active) then."""
+    """An event the core emitted, the command whose task (or whose timeout) emitted it (None: a tick), the drive
+    generation then and the one before the last change of the drives (a timeout or a refusal that turns the
+    drives off changes them: this is the generation it acted under), and the commanded pose (None unless the
+    commander was active) then."""
 
     tick: int
     event: Event
     cause: CommandRun | None
     drive_generation: int
+    drives_before: int
     commanded: Pose | None
 
 
-class FakeLink:
-    """What the core and the supervisor need of `service.link.Link` (`is_open`, `write`, `unread`, `close`,
-    `wait_closed`); writes go to the harness."""
+class FixedBackoff(Backoff):
+    """The same pause before every reconnect: runs repeat exactly."""
 
-    def __init__(self, harness: CoreHarness) -> None:
+    def next_delay(self) -> float:
+        return self.minimum
+
+
+class FakeLink:
+    """What the core and the supervisor need of `service.link.Link` (`open`, `is_open`, `write`, `unread`,
+    `pause_until`, `resume`, `close`, `wait_closed`); writes go to the harness, and what the harness delivers goes
+    to `on_data` as the link would hand it over."""
+
+    def __init__(self, harness: CoreHarness, on_data: Callable[[bytes, float], None],
+                 on_lost: Callable[[Exception | None], None]) -> None:
         self._harness = harness
+        self.on_data = on_data
+        self.on_lost = on_lost
         self._open = True
         self.paused_until: float | None = None  # loop time, while the core has reading paused
         self.held: list[bytes] = []  # what arrived meanwhile
+
+    async def open(self) -> None:
+        """Open at once: an in-memory link cannot fail to."""
 
     @property
     def is_open(self) -> bool:
@@ -215,6 +220,10 @@ class CoreHarness:
             self.loop.close()
             raise
         core.loop = self.loop
+        self.core_commands = Commands(core)
+        self.supervisor = LinkSupervisor(core, open_link=self._open_link,
+                                         backoff=FixedBackoff(settings.reconnect_min, settings.reconnect_max))
+        self.link: FakeLink | None = None
         self.mcu = mcu if mcu is not None else SimulatedMCU(noise_counts=0.0)
         self.wire = McuWire(self.mcu, settings.codec)
         self._tap = codec(settings.codec)[0]
@@ -225,22 +234,50 @@ class CoreHarness:
         self.timeline: list[tuple[int, Mode, bool]] = []  # after each tick: (tick, the core's mode, MCU enabled)
         # After each frame, from a session's first STATE on: (session number, its timeline, core.mcu_time_us).
         self.mcu_times: list[tuple[int, int, int | None]] = []
-        self.sessions = 0  # HostSessions made so far: the number of the current one
-        self.connections = 0  # handshakes completed
+        self.sessions = 0  # links opened so far (each with a HostSession of its own): the number of the current one
         self._runs: dict[asyncio.Task[Any], CommandRun] = {}
+        self._drives_before = 0
+        self._timing_out: int | None = None  # the generation whose timeout is being handled
         self._landing: list[str] = []  # commands to start with the next tick's frames
         self._supervisor: asyncio.Task[None] | None = None
         core.listeners.add(on_event=self._on_event)
-        new_generation = core.new_generation
+        decider = core.decider
+        drives_changed, command = decider.drives_changed, decider.command
 
-        def tracked(*, drives: bool) -> int:  # which command took which generation, seen from inside the core
-            generation = new_generation(drives=drives)
+        def track() -> None:  # which command took which generation, seen from inside the core
             run = self._current_run()
             if run is not None and run.generation is None:
-                run.generation = generation
+                run.generation = decider.generation
+
+        def tracked_drives(why: str) -> list[Any]:
+            self._drives_before = decider.drives
+            effects = drives_changed(why)
+            track()
+            return effects
+
+        on_timeout = core.waits._on_timeout
+
+        def timing_out(generation: int) -> None:  # a timeout's effects are its command's, though no task runs
+            self._timing_out = generation
+            try:
+                on_timeout(generation)
+            finally:
+                self._timing_out = None
+
+        def tracked_command() -> int:
+            generation = command()
+            track()
             return generation
 
-        core.new_generation = tracked  # type: ignore[method-assign]
+        decider.drives_changed = tracked_drives  # type: ignore[method-assign]
+        decider.command = tracked_command  # type: ignore[method-assign]
+        core.waits._on_timeout = timing_out
+
+    def _open_link(self, url: str, baud: int, on_data: Callable[[bytes, float], None],
+                   on_lost: Callable[[Exception | None], None]) -> FakeLink:
+        self.sessions += 1
+        self.link = FakeLink(self, on_data, on_lost)
+        return self.link
 
     # ------------------------------------------------------------------ the link
 
@@ -250,7 +287,7 @@ class CoreHarness:
         self._tap.feed(data)
         core = self.core
         for frame in self._tap:
-            self.written.append(Written(self.tick, frame, core.modes.mode, core.drive_generation,
+            self.written.append(Written(self.tick, frame, core.modes.mode, core.decider.drives,
                                         tuple(core.commander.angles.tolist()), core.limits.drive_speed))
 
     def sent(self, kind: type[Message], since: int = 0) -> list[Written]:
@@ -264,73 +301,13 @@ class CoreHarness:
 
     def connect(self, max_ticks: int = 100) -> None:
         """Start the supervisor and pump until the core is connected and DISABLED (AssertionError if it is not)."""
-        self._supervisor = self.loop.create_task(self._supervise(), name="supervisor")
+        self._supervisor = self.loop.create_task(self.supervisor.run(), name="supervisor")
         self.pump_until(lambda: self.core.modes.mode is Mode.DISABLED, max_ticks, "connected")
 
-    async def _supervise(self) -> None:
-        try:
-            while True:
-                lost = await self._connect_once()
-                if lost is not None:
-                    await lost
-                await self._drop("link lost")
-                await asyncio.sleep(self.settings.reconnect_min)
-        except asyncio.CancelledError:
-            await self._drop("closing")
-            raise
-
-    async def _drop(self, reason: str) -> None:
-        link = self.core.link
-        self.core.link_down(reason)
-        if isinstance(link, FakeLink):
-            await link.wait_closed()
-
-    async def _connect_once(self) -> asyncio.Future[Exception | None] | None:
-        """The handshake; the future the link's loss will set, or None if the handshake failed."""
-        core, settings = self.core, self.settings
-        lost: asyncio.Future[Exception | None] = self.loop.create_future()
-        core.liveness.lost_future = lost
-        link, session = FakeLink(self), HostSession(settings.codec, channels=6)
-        self.sessions += 1
-        core.link, core.session = link, session  # type: ignore[assignment]
-        link.write(session.hello())
-        synced = await self._expect(lost, Synced)
-        if not isinstance(synced, Synced):
-            return None
-        link.write(session.configure(settings.rate_hz, settings.watchdog_ms))
-        link.write(session.send(Disable()))
-        first = await self._expect(lost, StateReceived)
-        if not isinstance(first, StateReceived):
-            return None
-        clear = first.state.watchdog_tripped and first.state.fault in (FaultCode.WATCHDOG, FaultCode.NONE)
-        if clear:
-            link.write(session.send(ClearFault()))
-        if self.connections:
-            core.reconnects += 1
-        self.connections += 1
-        core.connected(".".join(map(str, synced.reply.firmware)), clear)
-        core.liveness.start(lost)
-        return lost
-
-    async def _expect(self, lost: asyncio.Future[Exception | None], kind: type) -> SessionEvent | None:
-        """The next session event of `kind`, others skipped (`LinkSupervisor._expect`); None on a timeout, a lost
-        link or a failed handshake."""
-        deadline = self.loop.time() + self.settings.handshake_timeout
-        while True:
-            waiter: asyncio.Future[SessionEvent] = self.loop.create_future()
-            self.core.supervisor_waiter = waiter
-            try:
-                either: set[asyncio.Future[Any]] = {waiter, lost}
-                done, _ = await asyncio.wait(either, timeout=max(0.0, deadline - self.loop.time()),
-                                            return_when=asyncio.FIRST_COMPLETED)
-            finally:
-                self.core.supervisor_waiter = None
-                if not waiter.done():
-                    waiter.cancel()
-            if waiter not in done or isinstance(event := waiter.result(), HandshakeFailed):
-                return None
-            if isinstance(event, kind):
-                return event
+    @property
+    def connections(self) -> int:
+        """Handshakes completed."""
+        return self.core.reconnects + (1 if self.core.mcu_time_us is not None else 0)
 
     # ------------------------------------------------------------------ time
 
@@ -369,16 +346,15 @@ class CoreHarness:
         self.deliver(arrived)
 
     def deliver(self, arrived: list[bytes]) -> None:
-        """Hand `arrived` to the core as its link would: held back while the core has reading paused."""
-        core = self.core
-        link = core.link
-        if isinstance(link, FakeLink):
-            arrived = link.take(arrived)
-        for data in arrived:
-            core.on_data(data, time.perf_counter())
-            session = core.session
+        """Hand `arrived` to the link's reader as the link would: held back while the core has reading paused."""
+        link = self.link
+        if link is None or not link.is_open:
+            return
+        for data in link.take(arrived):
+            link.on_data(data, time.perf_counter())
+            session = self.core.outbox.session
             if session is not None and session.time_us is not None:
-                self.mcu_times.append((self.sessions, session.time_us, core.mcu_time_us))
+                self.mcu_times.append((self.sessions, session.time_us, self.core.mcu_time_us))
 
     # ------------------------------------------------------------------ commands and goals
 
@@ -395,7 +371,7 @@ class CoreHarness:
         return run
 
     def _create(self, name: str) -> CommandRun:
-        task = self.loop.create_task(getattr(self.core, name)(), name=f"core.{name}")
+        task = self.loop.create_task(getattr(self.core_commands, name)(), name=f"core.{name}")
         run = self._runs[task] = CommandRun(name, task, self.tick)
         self.commands.append(run)
         return run
@@ -411,26 +387,29 @@ class CoreHarness:
         return plan_goal(core.geometry, core.basis, pose, duration, relative, core.lead.seconds)
 
     def submit(self, planned: Planned | None) -> GoalAccepted | None:
-        """Install `planned` as `Controller`'s install callback does, if `core.usable`. Raises its refusal."""
-        if planned is None or not self.core.usable(planned):
+        """Install `planned` as `Controller`'s install callback does, if `core_commands.usable`. Raises its refusal."""
+        if planned is None or not self.core_commands.usable(planned):
             return None
-        return self.core.install(planned, time.perf_counter())
+        return self.core_commands.install(planned, time.perf_counter())
 
     def install_trajectory(self, trajectory: Any) -> GoalAccepted:
         """Install `trajectory` (anything with `sample`, `duration`, `goal`) from rest, bypassing the planner."""
-        commander = self.core.commander
-        planned = Planned(commander.version, commander.time, trajectory.goal, None, trajectory, None, 0.0)
-        assert self.core.usable(planned), "not enabled, or the commander moved on"
-        return self.core.install(planned, time.perf_counter())
+        core = self.core
+        planned = Planned(core.decider.generation, core.commander.time, trajectory.goal, None, trajectory, None, 0.0)
+        assert self.core_commands.usable(planned), "not enabled, or a command came since"
+        return self.core_commands.install(planned, time.perf_counter())
 
     def _current_run(self) -> CommandRun | None:
+        if self._timing_out is not None:
+            return next((r for r in self.commands if r.generation == self._timing_out), None)
         task = asyncio.current_task(self.loop)
         return None if task is None else self._runs.get(task)
 
     def _on_event(self, event: Event) -> None:
         core = self.core
         commanded = core.commander.pose if core.commander.active else None
-        self.events.append(EventRecord(self.tick, event, self._current_run(), core.drive_generation, commanded))
+        self.events.append(EventRecord(self.tick, event, self._current_run(), core.decider.drives,
+                                       self._drives_before, commanded))
 
     def mode_reasons(self) -> list[str]:
         return [str(r.event.data["reason"]) for r in self.events if r.event.kind.value == "mode"]
@@ -448,7 +427,6 @@ class CoreHarness:
                 task.cancel()
             if pending:
                 self.loop.run_until_complete(asyncio.gather(*pending, return_exceptions=True))
-            self.core.liveness.cancel()
             for run in self.commands:  # retrieved, so that none is logged as "never retrieved"
                 if run.task.done() and not run.task.cancelled():
                     run.task.exception()

@@ -1,5 +1,6 @@
 """The commander's last line of safety, tick by tick: drive limits, the per-tick drive-speed clamp, the commanded
-pose as the forward kinematics of the commanded angles, arrival only at the end pose, and the version counter.
+pose as the forward kinematics of the commanded angles, arrival only at the end pose, and the path clock that
+advances at most one period per command (a stalled host is not a jump).
 
 Trajectories come from `plan` (goals near home, replaced, stopped and re-limited at random points) and are also
 built by hand (`_Jump`, `_Unreachable`) to bypass the planner's whole-path check: the clamp must hold whatever a
@@ -9,7 +10,6 @@ trajectory says.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,24 +96,23 @@ class Ticks:
         commander = self.commander
         step = commander.limits.drive_speed * commander.period
         previous = commander.angles.copy()
-        cmd = commander.compute(commander.time + commander.period)
-        assert cmd.setpoint is not None, f"no SETPOINT: {cmd.error}"
-        angles = np.array(cmd.setpoint.angles)
-        np.testing.assert_array_equal(angles, cmd.angles)
+        cmd = commander.compute(commander.time + commander.delay + commander.period)
+        assert cmd.sendable, f"no SETPOINT: {cmd.error}"
+        angles = np.array(cmd.angles)
         assert np.all(angles >= self.lo) and np.all(angles <= self.hi), f"outside the drive limits: {angles}"
         assert np.all(np.abs(angles - previous) <= step * (1 + 1e-12)), (
             f"drive moved {math.degrees(float(np.max(np.abs(angles - previous)))):.4f}° in a tick, "
             f"clamp {math.degrees(step):.4f}°")
-        wire = np.array(Setpoint.unpack(cmd.setpoint.pack()).angles)
+        wire = np.array(Setpoint.unpack(Setpoint(tuple(cmd.angles.tolist())).pack()).angles)
         if self.wire is not None:
             assert np.all(np.abs(wire - self.wire) <= step + WIRE_STEP + 1e-12)
         self.wire = wire
         outcome = commander.advance(cmd)
-        if outcome is Advance.ARRIVED:
+        if outcome in (Advance.ARRIVED, Advance.STOPPED):
             assert cmd.trajectory is not None and not cmd.clamped
             assert cmd.pose == end_pose(cmd.trajectory), "arrived away from the trajectory's end pose"
         if cmd.clamped:
-            assert outcome is not Advance.ARRIVED
+            assert outcome not in (Advance.ARRIVED, Advance.STOPPED)
         self.outcomes.append(outcome)
         self.commands.append(cmd)
         return cmd, outcome
@@ -126,14 +125,15 @@ class Ticks:
             f"from the commanded angles (clamped={cmd.clamped})")
 
     def until_arrived(self, max_ticks: int, *, fk: bool = True) -> int:
-        """Ticks until `Advance.ARRIVED` with nothing scheduled (0 if not moving); returns how many it took."""
+        """Ticks until `Advance.ARRIVED` (or a stop's `STOPPED`) with nothing scheduled (0 if not moving); returns
+        how many it took."""
         if not self.commander.moving:
             return 0
         for n in range(1, max_ticks + 1):
             cmd, outcome = self.tick()
             if fk:
                 self.check_pose_is_fk(cmd)
-            if outcome is Advance.ARRIVED and self.commander.scheduled is None:
+            if outcome in (Advance.ARRIVED, Advance.STOPPED) and self.commander.scheduled is None:
                 return n
         raise AssertionError(f"not arrived within {max_ticks} ticks")
 
@@ -257,9 +257,9 @@ def test_holding_outside_the_drive_limits_commands_inside_them() -> None:
     angles = np.array([hi + math.radians(5.0), lo - math.radians(0.5), 0.0, 0.0, 0.0, 0.0])
     commander.hold(HOME, angles, np.zeros((6, 3)), 0.0)
     cmd = commander.compute(PERIOD)
-    assert cmd.setpoint is not None
+    assert cmd.sendable
     assert cmd.angles[0] == hi and cmd.angles[1] == lo
-    assert all(lo <= a <= hi for a in cmd.setpoint.angles)
+    assert all(lo <= a <= hi for a in cmd.angles)
 
 
 def test_unreachable_trajectory_pose_fails_without_a_setpoint() -> None:
@@ -269,11 +269,11 @@ def test_unreachable_trajectory_pose_fails_without_a_setpoint() -> None:
         inverse(GEOMETRY, unreachable)
     commander = held()
     commander.start(_Jump(HOME, unreachable), 0.0)
-    version, angles, pose, time = commander.version, commander.angles.copy(), commander.pose, commander.time
+    angles, pose, time = commander.angles.copy(), commander.pose, commander.time
     cmd = commander.compute(PERIOD)
-    assert cmd.setpoint is None and isinstance(cmd.error, KinematicsError)
+    assert not cmd.sendable and isinstance(cmd.error, KinematicsError)
     assert commander.advance(cmd) is Advance.FAILED
-    assert commander.version == version and commander.time == time and commander.pose == pose
+    assert commander.time == time and commander.pose == pose and commander.trajectory is not None
     np.testing.assert_array_equal(commander.angles, angles)
 
 
@@ -289,7 +289,7 @@ def test_no_setpoint_after_release() -> None:
         cmd = commander.compute(2 * PERIOD)
     except RuntimeError:
         return
-    assert cmd.setpoint is None
+    assert not cmd.sendable
 
 
 def test_no_setpoint_before_hold() -> None:
@@ -299,7 +299,7 @@ def test_no_setpoint_before_hold() -> None:
         cmd = commander.compute(PERIOD)
     except RuntimeError:
         return
-    assert cmd.setpoint is None
+    assert not cmd.sendable
 
 
 def test_hold_and_release_toggle_active() -> None:
@@ -324,7 +324,7 @@ def test_release_drops_the_motion() -> None:
     np.testing.assert_array_equal(cmd.angles, commander.angles)
 
 
-# ---------------------------------------------------------------------------------------------- version
+# ---------------------------------------------------------------------------------------------- switches
 
 def _moving() -> Commander:
     commander = held()
@@ -340,52 +340,31 @@ def _schedule(c: Commander) -> None:
     c.schedule(plan(GEOMETRY, sample.pose, near_home(-2, 1, 0), LIMITS, start_twist=sample.twist), switch_at)
 
 
-CHANGES: dict[str, Callable[[Commander], object]] = {
-    "start": lambda c: c.start(plan(GEOMETRY, c.pose, near_home(-3, 0, 0), LIMITS), c.time),
-    "schedule": _schedule,
-    "stop": lambda c: c.stop(),
-    "set_limits": lambda c: c.set_limits(MotionLimits(drive_speed=math.radians(200.0))),
-    "release": lambda c: c.release(),
-    "hold": lambda c: c.hold(c.pose, c.angles, c.joints, c.time),
-}
-
-
-@pytest.mark.parametrize("change", list(CHANGES))
-def test_a_command_computed_ahead_is_stale_after_a_change(change: str) -> None:
+def test_computing_ahead_changes_nothing() -> None:
+    """`compute` is pure: a command worked out ahead and thrown away (a command came between ticks) leaves the
+    state as it was, so the one computed after the change is the same as if it had never been."""
     commander = _moving()
     t = commander.time + PERIOD
-    ahead = commander.compute(t)
-    assert commander.is_current(ahead, t)
-    before = commander.version
-    CHANGES[change](commander)
-    assert commander.version > before
-    assert not commander.is_current(ahead, t)
+    first = commander.compute(t)
+    for _ in range(3):
+        commander.compute(t + PERIOD)
+    again = commander.compute(t)
+    np.testing.assert_array_equal(first.angles, again.angles)
+    assert first.clock == again.clock and first.pose == again.pose
 
 
-def test_a_command_computed_ahead_is_stale_after_arrival() -> None:
-    commander = held()
-    commander.start(_Jump(HOME, near_home(0, 0, 0.01)), 0.0)  # one tick's move
-    cmd = commander.compute(PERIOD)
-    before = commander.version
-    assert commander.advance(cmd) is Advance.ARRIVED
-    assert commander.version > before and not commander.is_current(cmd, PERIOD)
-
-
-def test_a_command_computed_ahead_is_stale_after_a_switch() -> None:
+def test_a_switch_takes_over_at_its_time() -> None:
     commander = _moving()
     _schedule(commander)
     assert commander.scheduled is not None
     switch_at = commander.scheduled[1]
     while True:
         t = commander.time + PERIOD
-        cmd = commander.compute(t)
-        before = commander.version
-        outcome = commander.advance(cmd)
+        outcome = commander.advance(commander.compute(t))
         if t >= switch_at:
             break
-        assert outcome is Advance.MOVING and commander.version == before
-    assert outcome is Advance.SWITCHED and commander.version > before
-    assert not commander.is_current(cmd, t) and commander.scheduled is None
+        assert outcome is Advance.MOVING
+    assert outcome is Advance.SWITCHED and commander.scheduled is None
 
 
 def test_no_arrival_while_a_replacement_is_scheduled() -> None:
@@ -405,21 +384,64 @@ def test_no_arrival_while_a_replacement_is_scheduled() -> None:
     assert ticks.outcomes.count(Advance.ARRIVED) == 1
 
 
-def test_a_step_along_the_path_keeps_the_version() -> None:
-    """Sampling is implied by the trajectory: no version change, so a command made ahead stays valid."""
-    commander = _moving()
-    before = commander.version
-    assert commander.advance(commander.compute(commander.time + PERIOD)) is Advance.MOVING
-    assert commander.version == before
+def test_a_switch_after_an_arrival_takes_over_from_the_held_end() -> None:
+    """A replacement planned while the old path moved, installed after it arrived (no command in between: the
+    plan is still good): the commander holds the old end until the switch, then follows the replacement from
+    there, which starts at that end at rest."""
+    commander = held()
+    old = plan(GEOMETRY, HOME, near_home(0, 0, 0.5), LIMITS)
+    commander.start(old, 0.0)
+    ticks = Ticks(commander)
+    switch_at = old.duration + 5 * PERIOD
+    sample = old.sample(switch_at)
+    ticks.until_arrived(1000)
+    commander.schedule(plan(GEOMETRY, sample.pose, near_home(1, 0, 0.5), LIMITS, start_twist=sample.twist),
+                       switch_at)
+    while commander.time + PERIOD < switch_at - 1e-9:
+        cmd, outcome = ticks.tick()
+        assert outcome is Advance.HOLDING and cmd.pose == old.goal
+    assert ticks.tick()[1] is Advance.SWITCHED
+    ticks.until_arrived(1000)
+    assert commander.pose == near_home(1, 0, 0.5)
 
 
-def test_is_current_only_for_the_same_tick() -> None:
+# ---------------------------------------------------------------------------------------------- the path clock
+
+def test_a_stalled_host_resumes_the_path_one_period_on() -> None:
+    """The STATE answered after a stall is 30 ticks later than the last: the command is one period further
+    along the path, not 30 (which the MCU would apply in one tick), and the path is then that late throughout."""
     commander = _moving()
-    t = commander.time + PERIOD
-    cmd = commander.compute(t)
-    assert commander.is_current(cmd, t + 5e-6) and commander.is_current(cmd, t - 5e-6)
-    assert not commander.is_current(cmd, t + PERIOD)
-    assert not commander.is_current(None, t)
+    ticks = Ticks(commander)
+    for _ in range(10):
+        ticks.tick()
+    clock, angles = commander.time, commander.angles.copy()
+    stalled = commander.time + commander.delay + 30 * PERIOD
+    cmd = commander.compute(stalled)
+    assert cmd.clock == pytest.approx(clock + PERIOD, abs=1e-12)
+    assert float(np.max(np.abs(cmd.angles - angles))) <= LIMITS.drive_speed * PERIOD * (1 + 1e-12)
+    commander.advance(cmd)
+    assert commander.delay == pytest.approx(29 * PERIOD, abs=1e-12)
+    after = commander.compute(stalled + PERIOD)
+    assert after.clock == pytest.approx(clock + 2 * PERIOD, abs=1e-12)
+
+
+def test_hold_path_repeats_the_last_point() -> None:
+    """`hold_path`: the last command may reach the MCU within this tick, so this one does not move along."""
+    commander = _moving()
+    Ticks(commander).tick()
+    cmd = commander.compute(commander.time + commander.delay + PERIOD, hold_path=True)
+    assert cmd.clock == commander.time
+    np.testing.assert_allclose(cmd.angles, commander.angles, atol=1e-9)
+
+
+def test_holding_follows_the_mcu_clock() -> None:
+    """Holding, there is no path to hold up: the clock follows MCU time however long since the last command,
+    so that a goal from rest after a batch of unanswered STATEs starts at once."""
+    commander = held(0.0)
+    cmd = commander.compute(50 * PERIOD)
+    assert cmd.clock == 50 * PERIOD
+    commander.advance(cmd)
+    assert commander.delay == 0.0
 
 
 # ---------------------------------------------------------------------------------------------- stop
@@ -435,10 +457,10 @@ def test_stop_decelerates_then_holds() -> None:
     speed = float(np.linalg.norm(commander.twist.linear))
     assert speed > 0.01
     at_stop = commander.pose.position.copy()
-    before = commander.version
     assert commander.stop() is True
-    assert commander.version > before and commander.moving
+    assert commander.moving
     n = ticks.until_arrived(1000)
+    assert ticks.outcomes[-1] is Advance.STOPPED
     travelled = float(np.linalg.norm(commander.pose.position - at_stop))
     # It keeps moving along its velocity, v²/(2a) of it, then holds short of the goal.
     assert n > 1
@@ -453,10 +475,8 @@ def test_stop_decelerates_then_holds() -> None:
 
 def test_stop_when_not_moving_does_nothing() -> None:
     commander = held()
-    before = commander.version
     assert commander.stop() is False
-    assert commander.version == before and not commander.moving
+    assert not commander.moving
     commander = _moving()
     commander.release()
-    before = commander.version
-    assert commander.stop() is False and commander.version == before
+    assert commander.stop() is False and not commander.moving

@@ -134,7 +134,7 @@ class CoreMachine(RuleBasedStateMachine):
     def reload_limits(self, drive_speed: float, after: int) -> None:
         """New limits, as SIGHUP gives the core (deg/s): a slow drive speed mid-move makes the clamp bite on a
         planned path."""
-        self.h.core.set_limits(MotionLimits(drive_speed=math.radians(drive_speed)))
+        self.h.core_commands.set_limits(MotionLimits(drive_speed=math.radians(drive_speed)))
         self.h.pump(after)
 
     @rule(ticks=st.integers(0, 2))
@@ -207,13 +207,13 @@ class CoreMachine(RuleBasedStateMachine):
             elif reason == "MCU did not confirm ENABLE":
                 # Only the newest drive command's own timeout may turn the drives off.
                 assert cause is not None and cause.name == "enable", record
-                assert cause.generation == record.drive_generation, (record, h.commands)
+                assert cause.generation == record.drives_before, (record, h.commands)
                 assert not later, (record, later)
             elif reason.startswith("the MCU refused ENABLE"):
                 newest = [r for r in h.commands if r.generation is not None and r.name in ("enable", "disable",
                                                                                           "reset")]
                 assert newest and newest[-1].name == "enable", (record, h.commands)
-                assert newest[-1].generation == record.drive_generation, (record, h.commands)
+                assert newest[-1].generation == record.drives_before, (record, h.commands)
             else:
                 raise AssertionError(f"drives turned off for no command: {record}")
         self._events_seen = len(h.events)
@@ -224,10 +224,10 @@ class CoreMachine(RuleBasedStateMachine):
         the one in force may still be open, and only while moving."""
         self.events_are_explained()  # reads the events up to now
         core = self.h.core
-        current = {core.goal[0]} if core.goal is not None else set()
+        current = {core.goals.current[0]} if core.goals.current is not None else set()
         assert self._open_goals <= current, (self._open_goals, current, self.h.mode_reasons()[-3:])
-        if core.goal is not None:
-            assert core.modes.mode is Mode.MOVING, (core.goal, core.modes.mode)
+        if core.goals.current is not None:
+            assert core.modes.mode is Mode.MOVING, (core.goals.current, core.modes.mode)
 
     @invariant()
     def commands_end_in_success_or_a_controller_error(self) -> None:
@@ -239,7 +239,7 @@ class CoreMachine(RuleBasedStateMachine):
             if run.name == "enable" and isinstance(exc, Superseded):
                 # Superseded only by a newer drive command, never by nothing (generations only grow: equal now,
                 # it was equal when the enable ended).
-                assert self.h.core.drive_generation != run.generation, run
+                assert self.h.core.decider.drives != run.generation, run
             self._runs_seen += 1
 
     @invariant()

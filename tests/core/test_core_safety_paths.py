@@ -19,15 +19,10 @@ import pytest
 import service.core.commander as commander_module
 from kinematics import Geometry, IKSolution, Pose, forward, inverse
 from protocol import (
-    PROTOCOL_VERSION,
-    ClearFault,
-    Config,
     Disable,
     Enable,
     FaultCode,
     Frame,
-    Hello,
-    Message,
     Setpoint,
 )
 from service.model import ControllerError, EventKind, FaultLatched, Mode, NotConnected, StateSnapshot
@@ -94,7 +89,7 @@ def test_enable_outside_the_drive_limits_is_refused_naming_the_drive_and_sends_n
     try:
         h.connect()
         h.pump(3)
-        assert h.core.measured is not None
+        assert h.core.measure.reading() is not None
         before = len(h.written)
         run = h.start("enable")
         h.pump(3)
@@ -209,7 +204,7 @@ def test_replayed_states_never_move_time_back_nor_end_a_goal_early(harness: Core
     accepted = h.submit(h.plan(goal))
     assert accepted is not None
     start, ticks = h.tick, math.ceil(accepted.duration / h.period)
-    stale_before = h.core.session.stats.stale_frames if h.core.session else 0
+    stale_before = h.core.outbox.session.stats.stale_frames if h.core.outbox.session else 0
     replays = 0
     while h.core.modes.mode is Mode.MOVING and h.tick < start + 2 * ticks:
         # Every tick an older STATE again, from 1 up to 25 ticks back (some from before the goal).
@@ -225,8 +220,8 @@ def test_replayed_states_never_move_time_back_nor_end_a_goal_early(harness: Core
     assert np.allclose(h.core.commander.pose.xyzrpy(), goal.xyzrpy(), atol=1e-9)
     per_tick = [w.tick for w in h.sent(Setpoint, since=start + 1)]
     assert len(per_tick) == len(set(per_tick))  # one SETPOINT per tick: a replay is not answered
-    assert h.core.session is not None
-    assert h.core.session.stats.stale_frames - stale_before == replays  # each one dropped
+    assert h.core.outbox.session is not None
+    assert h.core.outbox.session.stats.stale_frames - stale_before == replays  # each one dropped
     assert violations(h) == [] and h.faults() == []
 
 
@@ -261,8 +256,11 @@ def test_a_reset_landing_between_an_mcu_reset_and_the_reconnect_fails_as_not_con
     assert h.faults() == ["mcu_reset"]
     h.pump_until(run.task.done, 50, "the reset to end")
     assert isinstance(run.task.exception(), NotConnected)
-    assert h.pump_until(lambda: h.core.modes.mode is Mode.DISABLED, 50, "reconnected") > 0
-    assert h.connections == 2 and h.core.fault is None
+    # Reconnected, the fault is still latched, with its cause, until a reset that can reach the MCU clears it.
+    assert h.pump_until(lambda: h.connections == 2, 50, "reconnected") > 0
+    assert h.core.modes.mode is Mode.FAULT and h.core.fault is not None and h.core.fault.code == "mcu_reset"
+    assert h.finish(h.start("reset")) is None
+    assert h.core.modes.mode is Mode.DISABLED and h.core.fault is None
 
 
 def goal_events(h: CoreHarness) -> list[tuple[str, str, str]]:
@@ -272,7 +270,7 @@ def goal_events(h: CoreHarness) -> list[tuple[str, str, str]]:
 
 
 def test_a_goal_accepted_before_an_enable_that_times_out_is_finished(harness: CoreHarness) -> None:
-    """Found by this harness: the goal was left open (no goal_finished, `core.goal` still set)."""
+    """Found by this harness: the goal was left open (no goal_finished, `core.goals.current` still set)."""
     h = harness
     h.wire.block = lambda message: isinstance(message, Enable)
     run = h.start("enable")
@@ -280,38 +278,30 @@ def test_a_goal_accepted_before_an_enable_that_times_out_is_finished(harness: Co
     assert accepted is not None
     assert isinstance(h.finish(run), ControllerError) and h.core.modes.mode is Mode.DISABLED
     assert goal_events(h) == [("goal_accepted", accepted.id, ""), ("goal_finished", accepted.id, "disabled")]
-    assert h.core.goal is None
+    assert h.core.goals.current is None
 
 
-def test_a_goal_accepted_before_an_enable_the_mcu_refuses_is_finished() -> None:
+def test_a_goal_accepted_before_an_enable_the_mcu_refuses_is_finished(harness: CoreHarness) -> None:
     """Found by this harness, as the timeout's case above."""
-    mcu = SimulatedMCU(noise_counts=0.0)
-    # The MCU's watchdog latched before we came (a host that went away with the drives on) ...
-    before_us: list[Message] = [Hello(*PROTOCOL_VERSION), Config(100, 100), Enable()]
-    for seq, message in enumerate(before_us):
-        mcu.handle(Frame(seq, message))
-    mcu.advance_ns(200_000_000)
-    assert mcu.fault is FaultCode.WATCHDOG
-    h = CoreHarness(mcu=mcu)
-    try:
-        h.wire.block = lambda message: isinstance(message, ClearFault)  # ... and the CLEAR_FAULT at connect is lost
-        h.connect()
-        run = h.start("enable")
-        accepted = h.submit(h.plan(near_home(dx=8)))
-        assert accepted is not None
-        assert isinstance(h.finish(run), FaultLatched)  # NAK FAULT_LATCHED
-        assert h.core.modes.mode is Mode.DISABLED
-        assert goal_events(h) == [("goal_accepted", accepted.id, ""), ("goal_finished", accepted.id, "disabled")]
-        assert h.core.goal is None
-    finally:
-        h.close()
+    h = harness
+    # The MCU latches a fault right after its last STATE, before it gets our ENABLE: its NAK (FAULT_LATCHED)
+    # comes before the first STATE that shows the fault. (No public way to make the simulator do that.)
+    h.mcu._fault = FaultCode.OVERCURRENT
+    run = h.start("enable")
+    accepted = h.submit(h.plan(near_home(dx=8)))
+    assert accepted is not None
+    assert isinstance(h.finish(run), FaultLatched)  # NAK FAULT_LATCHED
+    assert "the MCU refused ENABLE: FAULT_LATCHED" in h.mode_reasons()
+    assert goal_events(h) == [("goal_accepted", accepted.id, ""), ("goal_finished", accepted.id, "disabled")]
+    assert h.core.goals.current is None
+    assert h.faults() == ["mcu_overcurrent"]  # then its STATE, while disabled
 
 
 def test_a_stalled_drive_faults_even_while_forward_kinematics_fails(
         harness: CoreHarness, monkeypatch: pytest.MonkeyPatch) -> None:
     # The pots still give the drive angles when FK finds no pose for them (a pot fault can do that): the tracking
     # check must go on from the angles, not lapse with the pose.
-    import service.core.core as core_module
+    import service.core.measure as core_module
     from kinematics import ForwardKinematicsDiverged
 
     h = enabled(harness)
@@ -324,4 +314,4 @@ def test_a_stalled_drive_faults_even_while_forward_kinematics_fails(
     h.submit(h.plan(near_home(dx=12, dz=6)))
     h.pump_until(lambda: h.core.modes.mode is Mode.FAULT, 400, "the tracking fault")
     assert h.faults() == ["tracking_error"]
-    assert h.core.measured is None  # FK gave nothing throughout
+    assert h.core.measure.reading() is None  # FK gave nothing throughout

@@ -16,6 +16,7 @@ PAIRS = list(itertools.permutations(Mode, 2))
 ILLEGAL = [pair for pair in PAIRS if pair not in TRANSITIONS]
 EXPECTED = {
     (Mode.DISCONNECTED, Mode.DISABLED),
+    (Mode.DISCONNECTED, Mode.FAULT),  # connected with a fault latched (before the link was lost, or by the MCU)
     (Mode.DISABLED, Mode.ENABLED),
     (Mode.ENABLED, Mode.MOVING),
     (Mode.MOVING, Mode.ENABLED),

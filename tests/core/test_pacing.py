@@ -61,7 +61,7 @@ def held() -> Iterator[CoreHarness]:
     h = CoreHarness(BATCHED)
     try:
         h.connect()
-        assert h.core.batch_ticks == BATCH
+        assert h.core.pacer.batch_ticks == BATCH
         assert h.finish(h.start("enable")) is None
         h.pump(2 * BATCH)
         yield h
@@ -109,7 +109,7 @@ def test_a_fault_in_a_state_read_in_a_batch_is_latched_within_a_batch_of_the_mcu
 def test_a_goal_reads_and_answers_every_state_again_at_once(held: CoreHarness) -> None:
     h = held
     h.pump(1)  # mid-batch: reading is paused now
-    link = h.core.link
+    link = h.link
     assert link is not None and link.paused_until is not None  # type: ignore[attr-defined]
     x, y, z = h.core.geometry.home.position
     before = h.tick
@@ -148,7 +148,7 @@ def test_with_the_state_every_tick_every_state_is_answered() -> None:
     h = CoreHarness(dataclasses.replace(BATCHED, state_rate_hz=0))
     try:
         h.connect()
-        assert h.core.batch_ticks == 1
+        assert h.core.pacer.batch_ticks == 1
         assert h.finish(h.start("enable")) is None
         start = h.tick
         h.pump(20)

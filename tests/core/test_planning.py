@@ -56,8 +56,11 @@ def moving(goal: Pose, ticks: int) -> Commander:
     return commander
 
 
+GENERATION = 7  # whatever the core's decider gives: a plan carries it back
+
+
 def basis(commander: Commander, mode: Mode = Mode.ENABLED, goal: Pose | None = None) -> PlanBasis:
-    return PlanBasis(mode, goal, commander.basis())
+    return PlanBasis(GENERATION, mode, goal, commander.basis())
 
 
 def accepted(planned: Planned | None) -> Trajectory:
@@ -84,7 +87,7 @@ def test_from_rest_starts_at_the_basis_pose() -> None:
     assert planned is not None
     assert planned.switch_at is None and planned.target == goal and trajectory.goal == goal
     assert trajectory.start == commander.pose and trajectory.sample(0.0).twist.is_zero()
-    assert planned.version == commander.version and planned.basis_time == commander.time
+    assert planned.generation == GENERATION and planned.basis_time == commander.time
     assert planned.seconds >= 0.0
 
 
@@ -195,7 +198,7 @@ def test_refusals_come_back_in_the_result(pose: Pose, duration: float | None, re
     planned = plan_goal(GEOMETRY, basis(commander), pose, duration, relative, 0.02)
     assert planned is not None and planned.trajectory is None
     assert isinstance(planned.error, kind)
-    assert planned.version == commander.version
+    assert planned.generation == GENERATION
     expected = compose_relative(commander.pose, pose.xyzrpy()) if relative else pose
     np.testing.assert_allclose(planned.target.position, expected.position, atol=1e-15)
 

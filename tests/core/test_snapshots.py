@@ -65,12 +65,12 @@ def test_a_crc_error_shows_in_the_next_snapshot_and_frame_counts_within_the_refr
     frames = after.frames_rx
     h.pump(math.ceil(LINK_REFRESH_S * h.settings.rate_hz) + 1)
     assert h.core.snapshot.link.frames_rx > frames
-    assert h.core.snapshot.link.frames_rx == h.core.session.stats.frames_rx  # type: ignore[union-attr]
+    assert h.core.snapshot.link.frames_rx == h.core.outbox.session.stats.frames_rx  # type: ignore[union-attr]
 
 
 def test_the_link_going_down_shows_at_once(enabled: CoreHarness) -> None:
     h = enabled
     assert h.core.snapshot.link.connected
-    h.core.link_down("test")
+    h.core.link_lost("test")
     snap = h.core.snapshot
     assert snap.mode is Mode.DISCONNECTED and not snap.link.connected and snap.commanded is None

@@ -81,14 +81,14 @@ def test_the_measured_pose_between_snapshots_is_the_fk_of_the_latest_angles(
     h, _ = slow
     while h.core.sequence % EVERY != 2:
         h.pump()
-    angles = h.core.measured_angles
+    angles = h.core.measure.angles
     assert angles is not None
-    reading = h.core.measurement()
+    reading = h.core.measure.reading()
     assert reading is not None
     assert reading.drive_angles is angles
     expected = forward(h.core.geometry, angles, seed=h.core.geometry.home).pose
     np.testing.assert_allclose(reading.pose.xyzrpy(), expected.xyzrpy(), atol=1e-9)
-    assert h.core.measurement() is reading  # solved once per new reading
+    assert h.core.measure.reading() is reading  # solved once per new reading
 
 
 def test_enable_between_snapshots_holds_the_latest_measurement(
@@ -102,8 +102,8 @@ def test_enable_between_snapshots_holds_the_latest_measurement(
     while h.core.sequence % EVERY == 0:
         h.pump()
     stale = h.core.snapshot.measured
-    assert stale is not None and h.core.measured_angles is not None
-    assert h.core.measured_angles[0] - stale.drive_angles[0] > math.radians(2.0)
+    assert stale is not None and h.core.measure.angles is not None
+    assert h.core.measure.angles[0] - stale.drive_angles[0] > math.radians(2.0)
     assert h.finish(h.start("enable")) is None
     held = h.core.commander.angles
-    assert abs(held[0] - h.core.measured_angles[0]) < math.radians(0.5), "it holds where the drive is now"
+    assert abs(held[0] - h.core.measure.angles[0]) < math.radians(0.5), "it holds where the drive is now"

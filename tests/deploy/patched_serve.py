@@ -29,10 +29,10 @@ from service.core import core
 def _install_stall(flag: Path) -> None:
     tick = core.ControlCore._tick
 
-    def stalling_tick(self: core.ControlCore, event: Any, t_rx: float, **kw: bool) -> None:
+    def stalling_tick(self: core.ControlCore, event: Any, *args: float, **kw: bool) -> None:
         while flag.exists():
             time.sleep(0.01)
-        tick(self, event, t_rx, **kw)
+        tick(self, event, *args, **kw)
 
     core.ControlCore._tick = stalling_tick  # type: ignore[method-assign]
 

@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 
 from kinematics import Geometry, Pose, inverse
-from protocol import Prepared, Setpoint
 from service.calibration import Calibration
 from service.controller import Controller, ControllerSettings
+from service.core.commander import Advance, Command
 from service.core.planning import plan_goal
 from service.model import ControllerError, Event, EventKind, FaultLatched, Mode, NotConnected, NotEnabled, StateSnapshot
 from service.sim import PtySimulator, TcpSimulator
@@ -121,26 +121,19 @@ async def test_goal_arrives_within_tolerance(sim: PtySimulator, controller: Cont
     assert finished[-1].data["result"] == "arrived" and finished[-1].data["id"] == accepted.id
 
 
-def record_setpoints(controller: Controller) -> list[tuple[float, np.ndarray]]:
+def record_setpoints(controller: Controller) -> list[tuple[float, float, np.ndarray]]:
     """Every SETPOINT the core sends from now on, as computed (before the wire's 0.01° rounding, which can make
-    the first step of a path from rest equal to the hold), with the MCU time of the latest STATE when it was."""
-    core = controller.core
-    session = core.session
-    assert session is not None
-    written: list[tuple[float, np.ndarray]] = []
-    send, commit = session.send, session.commit
+    the first step of a path from rest equal to the hold): the MCU time of the STATE it answers, the path clock it
+    was computed at, its angles. The commander moves on exactly when one has gone out."""
+    commander = controller.core.commander
+    written: list[tuple[float, float, np.ndarray]] = []
+    advance = commander.advance
 
-    def recording_send(message: object, tag: object = None) -> bytes:
-        if isinstance(message, Setpoint):
-            written.append((core.mcu_time, np.array(message.angles)))
-        return send(message, tag)  # type: ignore[arg-type]
+    def recording_advance(command: Command) -> Advance:
+        written.append((command.t, command.clock, np.array(command.angles)))
+        return advance(command)
 
-    def recording_commit(prepared: Prepared) -> bytes:
-        if isinstance(prepared.message, Setpoint):
-            written.append((core.mcu_time, np.array(prepared.message.angles)))
-        return commit(prepared)
-
-    session.send, session.commit = recording_send, recording_commit  # type: ignore[method-assign]
+    commander.advance = recording_advance  # type: ignore[method-assign]
     return written
 
 
@@ -158,19 +151,19 @@ async def test_a_goal_from_rest_leaves_without_waiting_for_the_next_state(contro
     assert trajectory is not None
     await wait_until(lambda: len(written) > 20 and written[-1][0] > accepted_at[0] + 0.02, what="ticks on the path")
 
-    moving = [(t, angles) for t, angles in written if not np.array_equal(angles, hold)]
+    moving = [(t, clock, angles) for t, clock, angles in written if not np.array_equal(angles, hold)]
     # Written at the goal's acceptance, a second answer to the STATE already answered with the hold: the MCU
     # applies the newest SETPOINT at its next tick, so the path leaves a tick earlier than the next answer would.
     assert moving[0][0] == accepted_at[0]
-    assert [np.array_equal(angles, hold) for t, angles in written if t == accepted_at[0]] == [True, False]
+    assert [np.array_equal(angles, hold) for t, _, angles in written if t == accepted_at[0]] == [True, False]
     # It is the path's first step (the path starts a tick back), and the answers to the next STATEs carry on
     # along the path from it, one MCU time each: no step repeated.
-    assert 0 < accepted_at[0] - t0 < 2.0 / SETTINGS.rate_hz  # the MCU's last period
-    times = [t for t, _ in moving[:4]]
+    assert 0 < moving[0][1] - t0 < 2.0 / SETTINGS.rate_hz  # the MCU's last period
+    times = [t for t, _, _ in moving[:4]]
     assert times == sorted(set(times))
-    for t, angles in moving[:4]:
-        expected = inverse(GEOMETRY, trajectory.sample(t - t0).pose).drive_angles
-        assert np.allclose(angles, expected, atol=1e-6), (t - t0, angles, expected)
+    for _, clock, angles in moving[:4]:
+        expected = inverse(GEOMETRY, trajectory.sample(clock - t0).pose).drive_angles
+        assert np.allclose(angles, expected, atol=1e-6), (clock - t0, angles, expected)
 
 
 async def test_a_replacement_switches_a_little_after_the_oldest_recent_plan_arrived(controller: Controller) -> None:
@@ -193,7 +186,7 @@ async def test_a_replacement_switches_a_little_after_the_oldest_recent_plan_arri
     assert planned is not None and planned.switch_at == pytest.approx(basis.command.time + lead)
     # Installed too late (the old path already passed the switch): refused for a new plan, whose lead doubles.
     await wait_until(lambda: core.commander.time >= planned.switch_at, what="the switch time passing")
-    assert not core.usable(planned)
+    assert not controller.commands.usable(planned)
     assert core.lead.seconds >= 2 * lead
     await wait_until(lambda: controller.mode is Mode.ENABLED, what="goal reached")
 
@@ -284,13 +277,20 @@ async def test_stop_decelerates_and_holds(controller: Controller) -> None:
     assert [e.data["result"] for e in rec.events if e.kind is EventKind.GOAL_FINISHED] == ["stopped"]
 
 
-async def test_mcu_reset_reconnects_disabled(sim: PtySimulator, controller: Controller) -> None:
+async def test_mcu_reset_reconnects_with_its_fault_latched_until_reset(sim: PtySimulator,
+                                                                         controller: Controller) -> None:
     await controller.enable()
     sim.faults.reset()
     await wait_until(lambda: controller.mode is not Mode.ENABLED, what="reset noticed")
-    await wait_until(lambda: controller.mode is Mode.DISABLED, timeout=15, what="reconnected")
-    assert controller.snapshot().link.reconnects >= 1
+    await wait_until(lambda: controller.snapshot().link.reconnects >= 1 and controller.mode is Mode.FAULT,
+                     timeout=15, what="reconnected")
+    fault = controller.snapshot().fault
+    assert fault is not None and fault.code == "mcu_reset"  # the cause, kept across the reconnect
     assert not sim.mcu.enabled
+    with pytest.raises(FaultLatched):
+        await controller.enable()
+    await controller.reset()
+    assert controller.mode is Mode.DISABLED and controller.snapshot().fault is None
 
 
 async def test_tcp_link_loss_and_restart() -> None:
@@ -400,10 +400,10 @@ async def test_with_its_own_thread_the_core_installs_goals_planned_on_the_caller
         # stale state is a start the path cannot leave (rods too short at z = 0.25 m), so the stale plan is a
         # refusal, which must not reach the caller either.
         basis = core.basis
-        stale_command = basis.command._replace(version=basis.command.version - 1,
-                                               pose=Pose.from_xyzrpy(0.0, 0.0, 0.25, 0.0, 0.0, 0.0))
+        stale_command = basis.command._replace(pose=Pose.from_xyzrpy(0.0, 0.0, 0.25, 0.0, 0.0, 0.0))
         near = Pose.from_xyzrpy(0.002, 0.0, 0.150, 0.0, 0.0, 0.0)
-        refused = plan_goal(GEOMETRY, basis._replace(command=stale_command), near, None, False, core.lead.seconds)
+        refused = plan_goal(GEOMETRY, basis._replace(generation=basis.generation - 1, command=stale_command), near,
+                            None, False, core.lead.seconds)
         assert refused is not None and isinstance(refused.error, PathRefused)
         planned_on.clear()
 
@@ -476,8 +476,8 @@ async def test_a_goal_planned_here_waits_for_one_the_core_is_planning_again_and_
         first = Pose.from_xyzrpy(0.006, 0.0, 0.150, 0.0, 0.0, 0.0)
         second = Pose.from_xyzrpy(-0.004, 0.003, 0.151, 0.0, 0.0, math.radians(2))
         basis = core.basis
-        stale = real_plan_goal(GEOMETRY, basis._replace(command=basis.command._replace(
-            version=basis.command.version - 1)), first, None, False, core.lead.seconds)
+        stale = real_plan_goal(GEOMETRY, basis._replace(generation=basis.generation - 1), first, None, False,
+                               core.lead.seconds)
         assert stale is not None
         first_goal = asyncio.create_task(c._hand_over(stale, first, None, False, time.perf_counter()))
         assert c._goal_lock is not None
@@ -485,8 +485,8 @@ async def test_a_goal_planned_here_waits_for_one_the_core_is_planning_again_and_
         b = await c.submit_goal(second)
         a = await first_goal
         # Installed in the order they were sent, each replacing the one before: the second is the goal.
-        assert core.goal is not None and core.goal[0] == b.id != a.id
-        assert core.goal[1].position == pytest.approx(second.position)
+        assert core.goals.current is not None and core.goals.current[0] == b.id != a.id
+        assert core.goals.current[1].position == pytest.approx(second.position)
         await wait_until(lambda: c.mode is Mode.ENABLED, what="goal reached")
 
 

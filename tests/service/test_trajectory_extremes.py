@@ -176,8 +176,8 @@ def test_goal_too_fast_reads_two_different_durations(geometry: Geometry) -> None
 
 def test_plan_goal_refuses_a_huge_relative_goal_as_a_trajectory_error(geometry: Geometry) -> None:
     far = Pose.from_xyzrpy(1e308, 0.0, 0.15, 0.0, 0.0, 0.0)
-    command = CommandBasis(version=1, pose=geometry.home, time=0.0, trajectory=None, t0=0.0, scheduled=None,
+    command = CommandBasis(pose=geometry.home, time=0.0, trajectory=None, t0=0.0, scheduled=None,
                            limits=MotionLimits())
-    planned = plan_goal(geometry, PlanBasis(Mode.ENABLED, far, command), far, None, True, 0.02)
+    planned = plan_goal(geometry, PlanBasis(1, Mode.ENABLED, far, command), far, None, True, 0.02)
     assert planned is not None and planned.trajectory is None
     assert isinstance(planned.error, InvalidGoal) and planned.error.field == "delta.x"

@@ -1,0 +1,67 @@
+"""The goal in force and what is said of it: accepted, replaced, finished (with how), and how long its first
+SETPOINT took to leave after the request. Every goal accepted ends with exactly one `goal_finished` or
+`goal_replaced` event: REST and Zenoh clients wait for one.
+"""
+
+from __future__ import annotations
+
+import logging
+import uuid
+
+from kinematics import Pose
+from service.core.listeners import Listeners
+from service.model import EventKind
+
+__all__ = ["Goals"]
+
+log = logging.getLogger("service.controller")
+
+
+class Goals:
+    """The goal in force (its id and target), its events, and the latency of the last one."""
+
+    def __init__(self, listeners: Listeners) -> None:
+        self.listeners = listeners
+        self.current: tuple[str, Pose] | None = None
+        self.last_latency: tuple[float, float] | None = None  # (request → first SETPOINT, planning), s
+        self._timing: tuple[float, float] | None = None  # (request, planning) of a goal whose switch is ahead
+
+    @property
+    def target(self) -> Pose | None:
+        return None if self.current is None else self.current[1]
+
+    def accept(self, target: Pose, duration: float) -> str:
+        """A new goal is in force (the one before it, if any, is replaced by it); its id."""
+        goal_id = uuid.uuid4().hex[:12]
+        if self.current is not None:
+            self.listeners.emit(EventKind.GOAL_REPLACED, id=self.current[0], by=goal_id)
+        self.current = (goal_id, target)
+        self.listeners.emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=duration)
+        return goal_id
+
+    def finish(self, result: str) -> None:
+        """The goal in force, if any, ends with `result` (arrived, stopped, disabled, fault, link lost)."""
+        if self.current is not None:
+            goal_id, _ = self.current
+            self.current = None
+            self.listeners.emit(EventKind.GOAL_FINISHED, id=goal_id, result=result)
+
+    def expect_switch(self, requested: float, planning: float) -> None:
+        """The new goal's first SETPOINT comes at its switch, ahead: time it then (`first_setpoint`)."""
+        self._timing = (requested, planning)
+
+    def first_setpoint(self, sent: float, *, requested: float | None = None, planning: float = 0.0) -> None:
+        """The first SETPOINT of the newest goal went out at `sent` (`perf_counter`): of a goal from rest, whose
+        request and planning time are given, or at the switch `expect_switch` waits for."""
+        took_over = requested is None
+        if took_over:
+            if self._timing is None:
+                return
+            requested, planning = self._timing
+        self._timing = None
+        assert requested is not None
+        self.last_latency = (sent - requested, planning)
+        # The benchmark reads this line: goal latency is request → first SETPOINT of the new path; for a goal
+        # that replaced a moving one, that SETPOINT comes at the switch planned ahead.
+        log.info("goal: first SETPOINT %.2f ms after the request (planning %.2f ms%s)", self.last_latency[0] * 1e3,
+                 planning * 1e3, ", replacing a moving goal" if took_over else "")
