@@ -8,7 +8,8 @@ for a wrong method, any `HTTPException` a dependency raises) and anything unexpe
 the log — and the server keeps serving.
 
 `error_response` and `http_error` are for every other part of the app that refuses a request (authentication, the
-Host and content-type checks, the body limits), so that all answers have this one shape.
+Host and content-type checks, the body limits), so that all answers have this one shape; `invalid_request` is the
+422 of a body that does not fit, for the body limits' strict JSON check as for the schemas.
 """
 
 from __future__ import annotations
@@ -28,7 +29,14 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.api.contract import Refusal, RemoteError
 
-__all__ = ["CatchAllMiddleware", "error_body", "error_response", "http_error", "install_error_handlers"]
+__all__ = [
+    "CatchAllMiddleware",
+    "error_body",
+    "error_response",
+    "http_error",
+    "install_error_handlers",
+    "invalid_request",
+]
 
 log = logging.getLogger(__name__)
 
@@ -148,9 +156,37 @@ def _where(loc: Any) -> str:
     return text or "body"
 
 
+def _line(error: Mapping[str, Any]) -> str:
+    # A body that is not JSON at all has only a position to point at: say so, and why, rather than "[12]: ...".
+    if error.get("type") == "json_invalid":
+        loc, ctx = list(error.get("loc", ())), error.get("ctx") or {}
+        at = f" at character {loc[-1]}" if loc and isinstance(loc[-1], int) else ""
+        return f"body: not JSON{at}: {ctx.get('error', error.get('msg', ''))}"
+    return f"{_where(error.get('loc', ()))}: {error.get('msg', '')}"
+
+
+def invalid_request(errors: list[dict[str, Any]]) -> JSONResponse:
+    """The 422 ``invalid_request`` of a body that does not fit: the message names the first five offenders.
+
+    Args:
+        errors: one ``{"loc", "msg", "type", "ctx"?}`` per offence, JSON-ready; the input itself is never in them
+            (a 300-digit number or a 60 KiB array would come back whole): the location and the bound say what
+            was wrong.
+
+    Returns:
+        The response, also an ASGI app (for middleware).
+    """
+    shown = errors[:5]
+    message = "; ".join(_line(e) for e in shown)
+    if len(errors) > len(shown):
+        message += f"; and {len(errors) - len(shown)} more"
+    return JSONResponse(
+        status_code=422, content=error_body("invalid_request", message or "invalid request", errors=errors)
+    )
+
+
 async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
-    # Not FastAPI's default list: the one error shape, the field list inside it. The offending input is not echoed
-    # (a 300-digit number or a 60 KiB array would come back whole); the location and the bound say what was wrong.
+    # Not FastAPI's default list: the one error shape, the field list inside it, the input not echoed.
     assert isinstance(exc, RequestValidationError)
     errors = []
     for e in exc.errors():
@@ -158,13 +194,7 @@ async def _validation_error(request: Request, exc: Exception) -> JSONResponse:
         if e.get("ctx"):
             item["ctx"] = _json_safe(jsonable_encoder(e["ctx"], custom_encoder={Exception: str}))
         errors.append(item)
-    shown = errors[:5]
-    message = "; ".join(f"{_where(e['loc'])}: {e['msg']}" for e in shown)
-    if len(errors) > len(shown):
-        message += f"; and {len(errors) - len(shown)} more"
-    return JSONResponse(
-        status_code=422, content=error_body("invalid_request", message or "invalid request", errors=errors)
-    )
+    return invalid_request(errors)
 
 
 def install_error_handlers(app: FastAPI) -> None:

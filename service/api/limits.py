@@ -6,7 +6,11 @@ every route, refuses a body larger than ``max_body_bytes`` (413, on its Content-
 or as soon as the streamed body passes the limit; what follows is read and dropped, within bounds, so that the
 client sees the answer), and a JSON body nested deeper than `MAX_DEPTH` or with an
 array or object of more than `MAX_ITEMS` items (422): a scan of the raw bytes, linear in their length, that no
-parser has seen yet. Whatever passes is small enough that parsing and validating it takes well under a millisecond.
+parser has seen yet. Whatever passes is small enough that parsing and validating it takes tens of milliseconds at
+worst (a valid body, well under one). Then the body must be one strict JSON text (`json_errors`, 422): UTF-8
+without a byte-order mark, no key twice in one object (Python's decoder keeps the last, so ``{"x": 0, "x": 10}``
+was x = 10), no integer too long for Python to read: what the routes' own parser would take differently, or
+fail on with a 400.
 
 `SolveSlots` bounds how many kinematics solves the app has in flight at once: each is work in the daemon, and a
 flood of them must not queue ahead of other clients' requests there.
@@ -16,19 +20,26 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
+import json
 import re
-from collections.abc import AsyncIterator
+import sys
+from collections.abc import AsyncIterator, Callable, Iterator
+from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.api.errors import error_response, http_error
+from service.api.errors import error_response, http_error, invalid_request
 
 __all__ = [
     "DEFAULT_MAX_BODY_BYTES",
+    "DRAIN_MAX_BYTES",
+    "DRAIN_S",
     "MAX_DEPTH",
     "MAX_ITEMS",
     "BodyLimits",
     "SolveSlots",
+    "json_errors",
     "json_structure",
 ]
 
@@ -39,11 +50,11 @@ MAX_DEPTH = 16
 MAX_ITEMS = 64
 """The most items in one JSON array or object; every valid body has at most 6 in any."""
 
-# A refused body is still read, and dropped, up to this much and this long: a client that writes its whole request
-# before it reads the answer (most do) would otherwise see the connection reset instead of the 413. Past either
-# bound the server closes the connection on the rest.
-_DRAIN_MAX_BYTES = 32 * 1024 * 1024
-_DRAIN_S = 2.0
+# A refused request is still read, and dropped, up to this much and this long: a client that writes its whole
+# request before it reads the answer (most do) would otherwise see the connection reset instead of the refusal (the
+# kernel resets a connection closed with unread data). Past either bound the server closes the connection on the rest.
+DRAIN_MAX_BYTES = 32 * 1024 * 1024
+DRAIN_S = 2.0
 # Methods whose body a route parses as JSON; a GET's body is only counted against the size limit.
 _PARSED = frozenset({"POST", "PUT", "PATCH"})
 # A JSON string, escapes included: its brackets and commas are text, not structure. Possessive, and the closing
@@ -82,6 +93,107 @@ def json_structure(body: bytes) -> tuple[int, int]:
     return deepest, max([most, *counts])
 
 
+_BOM = b"\xef\xbb\xbf"
+_REPEATS_LISTED = 10  # a body of 4 000 objects each naming a key twice is refused with the first ten, not 4 000
+# Strings blanked to spaces of their own length, so that a position found in what is left is one in the text.
+_TEXT_STRING = re.compile(r'"(?:[^"\\]++|\\.)*+"?', re.DOTALL)
+
+
+class _Repeats(dict[str, Any]):
+    """A decoded JSON object that named some keys more than once: `repeated` (each once, in order)."""
+
+    repeated: tuple[str, ...] = ()
+
+
+def _objects(marked: list[_Repeats]) -> Callable[[list[tuple[str, Any]]], dict[str, Any]]:
+    """The decoder's ``object_pairs_hook``: a dict, as the decoder makes, or a `_Repeats`, also added to `marked`."""
+
+    def build(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+        found = dict(pairs)
+        if len(found) == len(pairs):
+            return found
+        seen: set[str] = set()
+        again: dict[str, None] = {}
+        for key, _ in pairs:
+            if key in seen:
+                again[key] = None
+            seen.add(key)
+        repeats = _Repeats(found)
+        repeats.repeated = tuple(again)
+        marked.append(repeats)
+        return repeats
+
+    return build
+
+
+def _repeats(value: Any, path: tuple[str | int, ...] = ()) -> Iterator[tuple[tuple[str | int, ...], str]]:
+    """(where, key) for each key some object of ``value`` names twice, outer objects first."""
+    if isinstance(value, dict):
+        for key in getattr(value, "repeated", ()):
+            yield (*path, key), key
+        for key, child in value.items():
+            yield from _repeats(child, (*path, key))
+    elif isinstance(value, list):
+        for index, child in enumerate(value):
+            yield from _repeats(child, (*path, index))
+
+
+def _not_json(position: int, why: str) -> dict[str, Any]:
+    # The entry FastAPI makes of a body its decoder refuses, so that every malformed body reads the same.
+    return {"loc": ["body", position], "msg": "JSON decode error", "type": "json_invalid", "ctx": {"error": why}}
+
+
+def _long_integer(text: str) -> tuple[int, int]:
+    """(position, digits) of the first integer of ``text`` too long for Python to read; (0, 0) if none is found."""
+    limit = sys.get_int_max_str_digits()
+    blanked = _TEXT_STRING.sub(lambda m: " " * len(m.group()), text)
+    match = re.search(rf"-?\d{{{limit + 1},}}(?![.\deE])", blanked) if limit else None
+    return (match.start(), len(match.group().lstrip("-"))) if match else (0, 0)
+
+
+def json_errors(body: bytes) -> list[dict[str, Any]]:
+    """What keeps ``body`` from being one strict JSON text (RFC 8259), as `invalid_request` entries; [] if nothing.
+
+    Python's decoder, which the routes parse with, takes a byte-order mark (it guesses the encoding from the bytes),
+    keeps the last of a key named twice, and fails on invalid UTF-8 or an integer of more than
+    `sys.get_int_max_str_digits` digits with errors that are no JSON error (a 400): here each is refused as any
+    malformed JSON is, with the position, and a repeated key with where it is.
+
+    Args:
+        body: the request body, within the size, depth and item limits already (the decoder recurses).
+
+    Returns:
+        ``{"loc": ["body", position], "type": "json_invalid", "ctx": {"error": why}, ...}`` for a body that is not
+        JSON (position in characters), else one ``{"loc": ["body", *path, key], "type": "json_duplicate_key", ...}``
+        for each repeated key (the first ten, outer objects first); [] for a body the routes may parse.
+    """
+    if body.startswith(_BOM):
+        return [_not_json(0, "the body begins with a UTF-8 byte-order mark (EF BB BF), which is not JSON "
+                             "(RFC 8259, section 8.1): send the body without it")]
+    try:
+        text = body.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        where = len(body[:exc.start].decode("utf-8"))
+        return [_not_json(where, f"byte 0x{body[exc.start]:02x} at byte {exc.start} is not UTF-8, and JSON "
+                                 "text is UTF-8 (RFC 8259, section 8.1)")]
+    marked: list[_Repeats] = []
+    try:
+        value = json.loads(text, object_pairs_hook=_objects(marked))
+    except json.JSONDecodeError as exc:
+        return [_not_json(exc.pos, exc.msg)]
+    except ValueError as exc:  # the one other error the decoder raises: an integer longer than Python reads
+        position, digits = _long_integer(text)
+        why = f"an integer of {digits} digits; at most {sys.get_int_max_str_digits()} are read" if digits else str(exc)
+        return [_not_json(position, why)]
+    if not marked:
+        return []  # the common case: no walk over what was decoded
+    return [
+        {"loc": ["body", *path], "msg": f"duplicate key {key!r}: an object may name each key once",
+         "type": "json_duplicate_key", "ctx": {"key": key}}
+        for path, key in itertools.islice(_repeats(value), _REPEATS_LISTED)
+    ]
+
+
 class BodyLimits:
     """ASGI middleware: the body size, nesting and item limits, checked before the app sees the request.
 
@@ -111,7 +223,7 @@ class BodyLimits:
         declared = _content_length(scope)
         if declared is not None and declared > self.max_body_bytes:
             # Refused on what the client says it will send: none of it is kept.
-            await self._too_large(scope, receive, send, drain=declared <= _DRAIN_MAX_BYTES)
+            await self._too_large(scope, receive, send, drain=declared <= DRAIN_MAX_BYTES)
             return
         chunks: list[bytes] = []
         size = 0
@@ -143,6 +255,11 @@ class BodyLimits:
                     limit=self.max_items,
                 )(scope, receive, send)
                 return
+            # Only now, within the depth and item limits, is the body decoded (the decoder recurses).
+            errors = json_errors(body)
+            if errors:
+                await invalid_request(errors)(scope, receive, send)
+                return
         await self.app(scope, _replay(body, receive), send)
 
     async def _too_large(self, scope: Scope, receive: Receive, send: Send, *, drain: bool) -> None:
@@ -156,11 +273,11 @@ class BodyLimits:
 
 
 async def _drain(receive: Receive) -> None:
-    """Read and drop the rest of the request body, within `_DRAIN_MAX_BYTES` and `_DRAIN_S`."""
+    """Read and drop the rest of the request body, within `DRAIN_MAX_BYTES` and `DRAIN_S`."""
     drained = 0
     try:
-        async with asyncio.timeout(_DRAIN_S):
-            while drained <= _DRAIN_MAX_BYTES:
+        async with asyncio.timeout(DRAIN_S):
+            while drained <= DRAIN_MAX_BYTES:
                 message = await receive()
                 if message["type"] != "http.request" or not message.get("more_body", False):
                     return

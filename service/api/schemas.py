@@ -171,14 +171,16 @@ class ValidationErrorItem(BaseModel):
         description="Where in the request, e.g. body, pose, x: field names, and positions in arrays [index]"
     )
     msg: str = Field(description="What is wrong, with the bound when one is passed")
-    type: str = Field(description="Machine-readable kind of error (pydantic's), e.g. less_than_equal, float_type")
+    type: str = Field(description="Machine-readable kind of error (pydantic's), e.g. less_than_equal, float_type; "
+                      "json_invalid for a body that is not JSON (loc: body, character), json_duplicate_key for a "
+                      "key named twice in one object (loc: where, ending with the key)")
     ctx: dict[str, Any] | None = Field(default=None, description="The bound or pattern the value failed")
 
 
 class ValidationErrorBody(BaseModel):
     error: Literal["invalid_request"] = Field(description="The body does not fit the endpoint's schema")
     message: str = Field(description="Every offending field and why, e.g. 'pose.x: Input should be less than or "
-                         "equal to 10000'")
+                         "equal to 10000', or where a body that is not JSON breaks off and why")
     errors: list[ValidationErrorItem] = Field(description="One entry per offending field")
 
 
