@@ -12,6 +12,9 @@ without a byte-order mark, no key twice in one object (Python's decoder keeps th
 was x = 10), no integer too long for Python to read: what the routes' own parser would take differently, or
 fail on with a 400.
 
+`HeaderLimits` refuses a request line and header section larger than `MAX_HEADER_BYTES` with 431 (the HTTP
+server's protocol refuses one it would have to buffer beyond that: `service.api.serving`).
+
 `SolveSlots` bounds how many kinematics solves the app has in flight at once: each is work in the daemon, and a
 flood of them must not queue ahead of other clients' requests there.
 """
@@ -36,9 +39,12 @@ __all__ = [
     "DRAIN_MAX_BYTES",
     "DRAIN_S",
     "MAX_DEPTH",
+    "MAX_HEADER_BYTES",
     "MAX_ITEMS",
     "BodyLimits",
+    "HeaderLimits",
     "SolveSlots",
+    "header_bytes",
     "json_errors",
     "json_structure",
 ]
@@ -49,6 +55,10 @@ MAX_DEPTH = 16
 """The deepest a JSON body may nest (arrays and objects); every valid body nests 2 deep."""
 MAX_ITEMS = 64
 """The most items in one JSON array or object; every valid body has at most 6 in any."""
+
+MAX_HEADER_BYTES = 16 * 1024
+"""The largest request line and header section accepted (431 beyond it), h11's own default: the longest header of a
+valid request is a bearer token, which the daemon reads up to 4 KiB of."""
 
 # A refused request is still read, and dropped, up to this much and this long: a client that writes its whole
 # request before it reads the answer (most do) would otherwise see the connection reset instead of the refusal (the
@@ -308,6 +318,46 @@ def _replay(body: bytes, receive: Receive) -> Receive:
         return await receive()
 
     return replay
+
+
+def header_bytes(scope: Scope) -> int:
+    """The size of the request line and header section of the request ``scope``, as sent (give or take the
+    whitespace around header values, which the server dropped)."""
+    query = scope.get("query_string", b"")
+    line = len(scope.get("method", "")) + 1 + len(scope.get("raw_path") or b"") + (len(query) + 1 if query else 0)
+    line += len(" HTTP/1.1\r\n")
+    return line + sum(len(name) + len(value) + 4 for name, value in scope.get("headers", ())) + 2
+
+
+class HeaderLimits:
+    """ASGI middleware: 431 ``headers_too_large`` for a request line and header section over ``max_bytes``.
+
+    The HTTP server's protocol refuses a header section it would have to buffer beyond the same bound before it
+    is complete; one that arrives whole in fewer reads reaches the app, and is refused here, so that the limit
+    does not depend on how the bytes were split on the wire.
+
+    Args:
+        app: the app behind it.
+        max_bytes: the largest request line and header section accepted.
+    """
+
+    def __init__(self, app: ASGIApp, *, max_bytes: int = MAX_HEADER_BYTES) -> None:
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        size = header_bytes(scope) if scope["type"] == "http" else 0
+        if size <= self.max_bytes:
+            await self.app(scope, receive, send)
+            return
+        declared = _content_length(scope)
+        if declared is None or declared <= DRAIN_MAX_BYTES:
+            await _drain(receive)  # the body, if any: read and dropped, so that the client sees the answer
+        await error_response(
+            431, "headers_too_large",
+            f"the request line and headers are {size} bytes; at most {self.max_bytes} are read",
+            headers={"Connection": "close"}, limit=self.max_bytes,
+        )(scope, receive, send)
 
 
 class SolveSlots:

@@ -191,9 +191,9 @@ class ValidationErrorOut(BaseModel):
 
 
 class LimitErrorBody(BaseModel):
-    error: Literal["too_large", "too_deep", "too_many_items"] = Field(
+    error: Literal["too_large", "too_deep", "too_many_items", "headers_too_large"] = Field(
         description="Body larger than the limit (413), JSON nested deeper than allowed or an array or object "
-        "with more items than allowed (422)"
+        "with more items than allowed (422), request line and headers larger than the limit (431)"
     )
     message: str = Field(description="Which limit, and its value")
     limit: int = Field(description="The limit the request passed [count]")
