@@ -10,6 +10,7 @@ import dataclasses
 import ipaddress
 import os
 import re
+import stat
 import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -27,6 +28,11 @@ _TOKEN_CHARS = re.compile(r"[\x21-\x7e]+")  # printable ASCII without spaces: wh
 _LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
 _WILDCARD_ADDRESSES = ("", "0.0.0.0", "::")
 _NEW_TOKEN = "python3 -c 'import secrets; print(secrets.token_urlsafe(32))'"
+# The mode bits that make a token file a warning: others may read it (any local user learns the token), others or
+# the group may write it (someone can put in a token they know, which the next start accepts). Group read is
+# fine: the shipped layout lets the service's group read what it does not own (root:hexapod 0640), and
+# systemd's credentials, which the service reads instead, are private to it (they are not checked).
+_EXPOSED_BITS = stat.S_IROTH | stat.S_IWOTH | stat.S_IWGRP
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,12 +99,18 @@ def is_loopback(host: str) -> bool:
 
 
 def _read_token(http: HttpSection, prefix: str, environ: Mapping[str, str], outside_service: bool,
-                notes: list[str]) -> tuple[str | None, bool]:
+                notes: list[str], warnings: list[str]) -> tuple[str | None, bool]:
     """(the token of one scope or None, whether a source is configured), its key named in every error."""
     if inline := getattr(http, prefix):
         return _checked(inline, f"http.{prefix}"), True
     if path := getattr(http, f"{prefix}_file"):
-        return _checked(_read_file(path, f"http.{prefix}_file"), f"http.{prefix}_file ({path})"), True
+        key = f"http.{prefix}_file"
+        text, mode = _read_file(path, key)
+        token = _checked(text, f"{key} ({path})")
+        if exposed := _exposure(mode):
+            warnings.append(f"{key} ({path}): the token file has mode {stat.S_IMODE(mode):04o}, so {exposed}: "
+                            f"chmod 600 {path} (or 640, if its group must read it)")
+        return token, True
     if name := getattr(http, f"{prefix}_env"):
         if name not in environ:
             raise ConfigError(f"http.{prefix}_env: environment variable {name} is not set")
@@ -112,18 +124,35 @@ def _read_token(http: HttpSection, prefix: str, environ: Mapping[str, str], outs
             raise ConfigError(f"http.{prefix}_credential: $CREDENTIALS_DIRECTORY is not set: systemd sets it for "
                               f"a unit with LoadCredential={name}:PATH (see deploy/hexapod.service)")
         path = os.path.join(directory, name)
-        return _checked(_read_file(path, f"http.{prefix}_credential"), f"http.{prefix}_credential ({name})"), True
+        text, _ = _read_file(path, f"http.{prefix}_credential")
+        return _checked(text, f"http.{prefix}_credential ({name})"), True
     return None, False
 
 
-def _read_file(path: str, key: str) -> str:
+def _read_file(path: str, key: str) -> tuple[str, int]:
+    """(the first 4 KiB of the file at ``path``, its mode): the mode of the file read, not of what the path names
+    a moment later."""
     try:
         with open(path, encoding="utf-8") as f:
-            return f.read(4096)
+            return f.read(4096), os.fstat(f.fileno()).st_mode
     except OSError as exc:
         raise ConfigError(f"{key}: cannot read {path}: {exc.strerror or exc}") from exc
     except UnicodeDecodeError:
         raise ConfigError(f"{key}: {path} is not UTF-8 text") from None
+
+
+def _exposure(mode: int) -> str:
+    """Who besides its owner (and its group's readers) the mode `mode` lets at a token file; "" for nobody."""
+    if not mode & _EXPOSED_BITS:
+        return ""
+    who = []
+    if mode & stat.S_IROTH:
+        who.append("every user of this machine can read it")
+    if mode & stat.S_IWOTH:
+        who.append("every user can change it")
+    elif mode & stat.S_IWGRP:
+        who.append("its group can change it")
+    return " and ".join(who)
 
 
 def _checked(raw: str, where: str) -> str:
@@ -156,7 +185,8 @@ def resolve_access(
 
     Returns:
         The tokens, the Host allow-list (loopback names, `http.host` unless a wildcard, `http.allowed_hosts`),
-        the CORS origins, the body limit and the warnings to repeat at every start.
+        the CORS origins, the body limit and the warnings to repeat at every start (a token file others may
+        read or change, an API open beyond loopback, a token on the command line).
 
     Raises:
         ConfigError: a token source cannot be read, a token is the placeholder, short or unprintable, both
@@ -165,12 +195,12 @@ def resolve_access(
     """
     env = os.environ if environ is None else environ
     notes: list[str] = []
-    command, command_set = _read_token(http, "token", env, outside_service, notes)
-    observe, observe_set = _read_token(http, "observe_token", env, outside_service, notes)
+    warnings: list[str] = []
+    command, command_set = _read_token(http, "token", env, outside_service, notes, warnings)
+    observe, observe_set = _read_token(http, "observe_token", env, outside_service, notes, warnings)
     if command is not None and command == observe:
         raise ConfigError("http: the observe token and the command token are the same, so observing would "
                           "command too: give each scope its own")
-    warnings = []
     where = f"{http.host}:{http.port}"
     if not is_loopback(http.host) and not (command_set or observe_set):
         if not http.allow_unauthenticated:

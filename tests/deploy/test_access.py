@@ -27,6 +27,7 @@ def http(**keys: object) -> HttpSection:
 def test_each_source_gives_the_token_and_the_file_loses_its_newline(tmp_path: Path) -> None:
     token_file = tmp_path / "command.token"
     token_file.write_text(COMMAND + "\n")
+    token_file.chmod(0o600)  # as the installer writes it; readable by others it is a warning
     credentials = tmp_path / "credentials"
     credentials.mkdir()
     (credentials / "observe-token").write_text(OBSERVE + "\n")

@@ -84,6 +84,7 @@ def test_tokens_from_a_file_and_a_credential_reach_the_http_process(
     start: Callable[..., Served], tmp_path: Path
 ) -> None:
     (tmp_path / "command.token").write_text(COMMAND + "\n")
+    (tmp_path / "command.token").chmod(0o600)  # readable by others it would be a warning in the state
     credentials = tmp_path / "credentials"
     credentials.mkdir()
     (credentials / "observe-token").write_text(OBSERVE + "\n")
