@@ -13,9 +13,16 @@ One module per job:
 
 Nothing here is imported by the HTTP process (`service.api`): these modules load numpy and the kinematics. The
 daemon loads no FastAPI, Starlette or uvicorn either, except for ``HEXAPOD_HTTP=inline``.
+
+`Daemon` and `run_daemon` are loaded on first use: an app in one process with its controller (tests) imports this
+package for `LocalAPI`, and needs none of what the daemon's lifetime loads (Zenoh, the simulator, sd_notify); nor
+does the type check of `service.api`, which reaches `LocalAPI` too.
 """
 
 from __future__ import annotations
+
+import importlib
+from typing import Any
 
 from service.daemon.http_process import HttpProcess
 from service.daemon.knobs import (
@@ -29,7 +36,6 @@ from service.daemon.knobs import (
     core_layout,
     http_in_process,
 )
-from service.daemon.lifecycle import Daemon, run_daemon
 from service.daemon.local import CoreAPI, EventLog, LocalAPI, answers, encode_state
 from service.daemon.parts import build_controller, limits_from_config, load_parts, settings_from_config
 
@@ -56,3 +62,10 @@ __all__ = [
     "run_daemon",
     "settings_from_config",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in ("Daemon", "run_daemon"):
+        # By name: a type check that reaches `LocalAPI` does not walk the daemon's lifetime either.
+        return getattr(importlib.import_module("service.daemon.lifecycle"), name)
+    raise AttributeError(f"module 'service.daemon' has no attribute {name!r}")

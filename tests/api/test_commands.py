@@ -304,7 +304,7 @@ def test_the_fingerprint_covers_the_commands_request_and_result_types() -> None:
 def test_the_declarations_and_the_daemon_load_no_web_framework_and_the_declarations_no_numpy() -> None:
     probe = ("import sys; import service.commands, service.api.wire; "
              "a = sorted(m for m in ('numpy', 'kinematics', 'fastapi', 'starlette', 'uvicorn') if m in sys.modules); "
-             "import service.daemon; "
+             "import service.daemon.lifecycle; "
              "b = sorted(m for m in ('fastapi', 'starlette', 'uvicorn') if m in sys.modules); print(a, b)")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True, timeout=120)
     assert out.stdout.strip() == "[] []", out.stdout + out.stderr
