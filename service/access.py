@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import dataclasses
 import ipaddress
+import math
 import os
 import re
 import stat
+import string
 import struct
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -19,11 +21,29 @@ from pydantic import TypeAdapter
 
 from service.config import ConfigError, HttpSection
 
-__all__ = ["ACCESS_FRAME", "ACCESS_FRAME_LIMIT", "MIN_TOKEN_LENGTH", "HttpAccess", "is_loopback", "resolve_access"]
+__all__ = [
+    "ACCESS_FRAME",
+    "ACCESS_FRAME_LIMIT",
+    "MIN_TOKEN_BITS",
+    "MIN_TOKEN_LENGTH",
+    "HttpAccess",
+    "is_loopback",
+    "resolve_access",
+    "token_bits",
+    "token_classes",
+]
 
 # What the shipped deploy/hexapod.toml once held, and what people type when they mean to fill it in later.
 _PLACEHOLDERS = ("CHANGE-ME", "CHANGEME", "CHANGE_ME")
 MIN_TOKEN_LENGTH = 16
+MIN_TOKEN_BITS = 96
+"""The least a token may be worth by `token_bits`. A ``secrets.token_urlsafe(16)`` (22 characters, 128 random bits)
+scored 102 or more in 200 000 draws: one is refused about once in 40 million (all of one class, or six of its
+characters falling into the patterns by chance), a ``token_urlsafe(32)`` never in practice (below 1e-16). 16
+random characters of all four classes score 105; of letters and digits only, 95 (their real worth: 95.3 bits)."""
+# The character classes of a token (printable ASCII without the space) and how many characters each holds.
+_CLASSES = (("lowercase letters", string.ascii_lowercase), ("uppercase letters", string.ascii_uppercase),
+            ("digits", string.digits), ("symbols", string.punctuation))
 _TOKEN_CHARS = re.compile(r"[\x21-\x7e]+")  # printable ASCII without spaces: what a Bearer header can carry
 _LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
 _WILDCARD_ADDRESSES = ("", "0.0.0.0", "::")
@@ -98,6 +118,38 @@ def is_loopback(host: str) -> bool:
     return address.is_loopback
 
 
+def token_classes(token: str) -> tuple[str, ...]:
+    """The names of the character classes ``token`` uses: lowercase and uppercase letters, digits, symbols."""
+    return tuple(name for name, chars in _CLASSES if any(c in chars for c in token))
+
+
+def token_bits(token: str) -> float:
+    """An estimate of how hard ``token`` is to guess, in bits: what `MIN_TOKEN_BITS` is checked against.
+
+    Each character is worth log2 of the pool its classes make together (26 lowercase letters, 26 uppercase,
+    10 digits, 32 symbols: the sizes of the classes the token uses, added up), except one that a guesser
+    following patterns would try first, which is worth nothing: a character continuing the step of the two
+    before it (``aaa``, ``abc``, ``2468``, ``zyx``), or ending a pair of characters seen earlier in the token
+    (``abab``, ``passwordpassword``). A random token loses almost nothing to those rules (about one character
+    in a hundred falls into them by chance); what a person makes up loses most of its length.
+
+    Args:
+        token: printable ASCII without spaces.
+
+    Returns:
+        The estimate; 0 for an empty token.
+    """
+    pool = sum(len(chars) for _, chars in _CLASSES if any(c in chars for c in token))
+    if pool < 2:
+        return 0.0
+    predictable = 0
+    for i in range(len(token)):
+        steps = i >= 2 and ord(token[i]) - ord(token[i - 1]) == ord(token[i - 1]) - ord(token[i - 2])
+        if steps or (i >= 1 and token[i - 1:i + 1] in token[:i]):
+            predictable += 1
+    return (len(token) - predictable) * math.log2(pool)
+
+
 def _read_token(http: HttpSection, prefix: str, environ: Mapping[str, str], outside_service: bool,
                 notes: list[str], warnings: list[str]) -> tuple[str | None, bool]:
     """(the token of one scope or None, whether a source is configured), its key named in every error."""
@@ -165,6 +217,17 @@ def _checked(raw: str, where: str) -> str:
     if not _TOKEN_CHARS.fullmatch(token):
         raise ConfigError(f"{where}: the token has spaces or characters other than printable ASCII, which an "
                           "'Authorization: Bearer' header cannot carry")
+    classes = token_classes(token)
+    if len(classes) == 1:
+        # A token of one class is a word, a phrase or a number someone chose far more often than a random string,
+        # and the estimate cannot see words; every generator in the documentation mixes classes.
+        raise ConfigError(f"{where}: the token is too easy to guess: it has only {classes[0]}; make one with "
+                          f"{_NEW_TOKEN}")
+    bits = token_bits(token)
+    if bits < MIN_TOKEN_BITS:
+        raise ConfigError(f"{where}: the token is too easy to guess: about {bits:.0f} bits by the estimate of "
+                          f"docs/deploy.md (runs, sequences and repeats count nothing), at least {MIN_TOKEN_BITS} "
+                          f"are needed; make one with {_NEW_TOKEN}")
     return token
 
 
@@ -189,9 +252,10 @@ def resolve_access(
         read or change, an API open beyond loopback, a token on the command line).
 
     Raises:
-        ConfigError: a token source cannot be read, a token is the placeholder, short or unprintable, both
-            scopes have the same token, or a non-loopback `http.host` has no token without
-            `http.allow_unauthenticated = true`; the message names the key.
+        ConfigError: a token source cannot be read, a token is the placeholder, short, unprintable, of one
+            character class or worth less than `MIN_TOKEN_BITS` by `token_bits`, both scopes have the same
+            token, or a non-loopback `http.host` has no token without `http.allow_unauthenticated = true`; the
+            message names the key.
     """
     env = os.environ if environ is None else environ
     notes: list[str] = []

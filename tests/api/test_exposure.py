@@ -57,7 +57,7 @@ async def test_a_foreign_host_header_is_refused_before_anything_else() -> None:
 
 
 async def test_the_bind_name_is_allowed_and_a_star_allows_any() -> None:
-    named = access(host="hexapod-1.lab.example", token="c" * 32)
+    named = access(host="hexapod-1.lab.example", token="Xq3vT9-kLm2pR8wZ_c4bN7yH1jF6dS0a")
     assert "hexapod-1.lab.example" in named.allowed_hosts
     async with api_with(access(allowed_hosts=["*"])) as client:
         assert (await client.get("/healthz", headers={"Host": "anything.example"})).status_code == 200
