@@ -15,9 +15,9 @@ command, whatever MCU time the STATE being answered says. After a host stall the
 from the last one, not where the path would be by the MCU's clock: that would be a jump the drives cannot follow
 (the clamp limits each SETPOINT, but a stalled host sends many within one tick, and the MCU takes the last).
 Trajectories are timed on the commander's own clock, MCU time less the delays taken so far: a path that was held
-up ends that much later, along the same checked poses. `compute(t, hold_path=True)` does not advance the path at
-all: the core asks for that when its previous SETPOINT went out less than half a period ago, so that two of them
-reaching the MCU within one tick cannot add up to two steps.
+up ends that much later, along the same checked poses. `compute(t, hold_path=True)` moves nothing at all (the
+same SETPOINT again): the core asks for that when its previous SETPOINT went out less than half a period ago, so
+that two of them reaching the MCU within one tick cannot add up to two steps.
 """
 
 from __future__ import annotations
@@ -242,7 +242,10 @@ class Commander:
                 angles = np.minimum(np.maximum(angles, self._lo), self._hi)
             return Command(t, natural, angles, self._joints, self._pose, self._twist, None, t0, False, False,
                            False, self._fresh and self._active, sendable=self._active)
-        limit = self._clock if hold_path else self._clock + self.period
+        if hold_path:  # the same SETPOINT again: neither the path nor the clamp's catching up moves on
+            return Command(t, self._clock, self._angles, self._joints, self._pose, self._twist, trajectory, t0,
+                           False, False, False, False)
+        limit = self._clock + self.period
         clock = natural if natural <= limit + SAME_TICK_S else limit
         took_over = False
         if scheduled is not None and clock >= scheduled[1]:

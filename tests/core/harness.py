@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import math
 import sys
 import time
@@ -46,8 +47,8 @@ from service.sim import SimulatedMCU
 from service.trajectory import MotionLimits
 from tests.core.wire import McuWire
 
-__all__ = ["SETTINGS", "WIRE_STEP", "CommandRun", "CoreHarness", "EventRecord", "FakeLink", "VirtualClockLoop",
-           "Written", "setpoint_violations"]
+__all__ = ["SETTINGS", "WIRE_STEP", "Applied", "CommandRun", "CoreHarness", "EventRecord", "FakeLink",
+           "VirtualClockLoop", "Written", "applied_violations", "setpoint_violations"]
 
 SETTINGS = ControllerSettings(rate_hz=100, watchdog_ms=100, handshake_timeout=0.2, reconnect_min=0.05,
                               reconnect_max=0.2)
@@ -100,6 +101,18 @@ class Written:
     drive_speed: float  # rad/s, the limit in force then
 
 
+@dataclass(frozen=True, slots=True)
+class Applied:
+    """What the MCU drove its servos to at one tick, and what bounds it: SETPOINTs lost on the way so far, the
+    drive speed in force."""
+
+    tick: int
+    enabled: bool
+    targets: np.ndarray  # (6,) rad
+    lost: int
+    drive_speed: float  # rad/s
+
+
 @dataclass(slots=True)
 class CommandRun:
     """A command run as a task; `generation`: the first one the core's decider gave it (None: none yet)."""
@@ -123,6 +136,8 @@ class EventRecord:
     drive_generation: int
     drives_before: int
     commanded: Pose | None
+    delay: float = 0.0  # s, the commander's path delay then
+    switch_in: float = 0.0  # s, for a goal accepted to take over ahead: how far ahead
 
 
 class FixedBackoff(Backoff):
@@ -232,6 +247,7 @@ class CoreHarness:
         self.events: list[EventRecord] = []
         self.commands: list[CommandRun] = []
         self.timeline: list[tuple[int, Mode, bool]] = []  # after each tick: (tick, the core's mode, MCU enabled)
+        self.applied: list[Applied] = []  # after each tick: what the MCU's drives were driven to
         # After each frame, from a session's first STATE on: (session number, its timeline, core.mcu_time_us).
         self.mcu_times: list[tuple[int, int, int | None]] = []
         self.sessions = 0  # links opened so far (each with a HostSession of its own): the number of the current one
@@ -336,6 +352,8 @@ class CoreHarness:
             self._one_tick()
             await self._turns()
             self.timeline.append((self.tick, self.core.modes.mode, self.mcu.enabled))
+            self.applied.append(Applied(self.tick, self.mcu.enabled, self.mcu.servos.targets.copy(),
+                                        self.wire.setpoints_lost, self.core.limits.drive_speed))
 
     def _one_tick(self) -> None:
         self.tick += 1
@@ -408,8 +426,10 @@ class CoreHarness:
     def _on_event(self, event: Event) -> None:
         core = self.core
         commanded = core.commander.pose if core.commander.active else None
+        commander = core.commander
+        switch_in = 0.0 if commander.scheduled is None else max(0.0, commander.scheduled[1] - commander.time)
         self.events.append(EventRecord(self.tick, event, self._current_run(), core.decider.drives,
-                                       self._drives_before, commanded))
+                                       self._drives_before, commanded, commander.delay, switch_in))
 
     def mode_reasons(self) -> list[str]:
         return [str(r.event.data["reason"]) for r in self.events if r.event.kind.value == "mode"]
@@ -458,4 +478,22 @@ def setpoint_violations(written: list[Written], geometry: Geometry, period: floa
         if previous is not None and (jump := float(np.max(np.abs(angles - previous)))) > step:
             problems.append(f"{where} moved a drive {math.degrees(jump):.3f}° in one step")
         previous = angles
+    return problems
+
+
+def applied_violations(applied: list[Applied], period: float) -> list[str]:
+    """Where the MCU's drives were driven further in one tick than the drive speed allows: from one tick to the
+    next while enabled, a target may move `drive_speed × period` (the faster of the limits then in force) and a
+    wire step, once more for each SETPOINT lost on the way meanwhile (the MCU held, then took the next). Empty if
+    nowhere. This is the drive speed limit as the drives see it, whatever the host did in between."""
+    problems: list[str] = []
+    for before, after in itertools.pairwise(applied):
+        if not (before.enabled and after.enabled):
+            continue
+        steps = 1 + after.lost - before.lost
+        allowed = steps * (max(before.drive_speed, after.drive_speed) * period + WIRE_STEP) + 1e-12
+        jump = float(np.max(np.abs(after.targets - before.targets)))
+        if jump > allowed:
+            problems.append(f"tick {after.tick}: the MCU's target moved {math.degrees(jump):.3f}° in one tick "
+                            f"(allowed {math.degrees(allowed):.3f}°)")
     return problems

@@ -17,8 +17,10 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import math
+import os
 
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, settings
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, initialize, invariant, rule
@@ -27,7 +29,7 @@ from kinematics import Pose, forward
 from protocol import ClearFault, Disable, Enable, Setpoint
 from service.model import ControllerError, EventKind, Mode, Superseded
 from service.trajectory import MotionLimits, TrajectoryError
-from tests.core.harness import SETTINGS, CoreHarness, setpoint_violations
+from tests.core.harness import SETTINGS, CoreHarness, EventRecord, applied_violations, setpoint_violations
 
 WRAP_US = 1 << 31
 FK_TOLERANCE = 1e-6  # m and rad: FK and Newton IK both converge far below this
@@ -36,6 +38,9 @@ TIMEOUT_TICKS = math.ceil(SETTINGS.handshake_timeout * SETTINGS.rate_hz)
 ENABLED = (Mode.ENABLED.value, Mode.MOVING.value)
 MM = 1e-3
 AFTER = st.integers(0, 4)
+# Ticks a goal may end after its duration (and its delays): the arrival is seen a tick after its STATE, frames in
+# flight take up to 2 more each way, the clamp's last steps round up.
+GOAL_SLACK_TICKS = 8
 
 
 class CoreMachine(RuleBasedStateMachine):
@@ -54,6 +59,8 @@ class CoreMachine(RuleBasedStateMachine):
         self._disagree_since: tuple[int, bool] | None = None  # (tick, core enabled) the core and MCU disagree from
         self._targets: dict[str, Pose] = {}  # accepted goals' targets, by id
         self._open_goals: set[str] = set()  # accepted, neither finished nor replaced yet
+        self._deadlines: dict[str, tuple[EventRecord, float]] = {}  # open goals: their acceptance and duration
+        self._slowed: set[str] = set()  # open goals during which the drive speed was cut (the clamp bites)
 
     def teardown(self) -> None:
         self.h.close()
@@ -96,6 +103,25 @@ class CoreMachine(RuleBasedStateMachine):
             self.h.submit(self.h.plan(pose, relative=relative))
         self.h.pump(after)
 
+    @rule(kind=st.sampled_from(["here", "relative_zero", "tiny"]),
+          duration=st.sampled_from([None, None, 0.0005, 0.005, 0.05]), after=AFTER)
+    def goal_here(self, kind: str, duration: float | None, after: int) -> None:
+        """A goal of zero length or shorter than a tick: the pose commanded now, a relative zero, 0.1 µm away;
+        with or without a duration (which must be honoured)."""
+        core = self.h.core
+        if kind == "relative_zero":
+            pose, relative = Pose.from_xyzrpy(0.0, 0.0, 0.0, 0.0, 0.0, 0.0), True
+        else:
+            x, y, z = core.commander.pose.position
+            pose, relative = Pose.from_xyzrpy(x + (1e-7 if kind == "tiny" else 0.0), y, z,
+                                              *core.commander.pose.xyzrpy()[3:]), False
+        with contextlib.suppress(TrajectoryError):
+            accepted = self.h.submit(self.h.plan(pose, duration=duration, relative=relative))
+            if accepted is not None and duration is not None and self.h.core.basis.command.trajectory is None:
+                # From rest, the duration is the goal's: honoured, not answered 0.0.
+                assert accepted.duration == pytest.approx(duration) or accepted.duration > duration
+        self.h.pump(after)
+
     @rule(kind=st.sampled_from(["stall", "stall", "unstall", "unstall", "starve", "reset"]), drive=st.integers(0, 5),
           after=AFTER)
     def mcu_fault(self, kind: str, drive: int, after: int) -> None:
@@ -134,8 +160,22 @@ class CoreMachine(RuleBasedStateMachine):
     def reload_limits(self, drive_speed: float, after: int) -> None:
         """New limits, as SIGHUP gives the core (deg/s): a slow drive speed mid-move makes the clamp bite on a
         planned path."""
+        if math.radians(drive_speed) < self.h.core.limits.drive_speed:
+            self._slowed |= set(self._deadlines)
         self.h.core_commands.set_limits(MotionLimits(drive_speed=math.radians(drive_speed)))
         self.h.pump(after)
+
+    @rule(latency=st.integers(0, 2), ticks=st.integers(0, 6), enable=st.booleans())
+    def reset_in_flight(self, latency: int, ticks: int, enable: bool) -> None:
+        """An enable (or not), frames in flight, and the MCU resets a few ticks later: the class of schedule in
+        which an MCU reset once made the tick raise (tests/core/test_containment.py), given a rule of its own so
+        that `make test`'s examples reach it in every run (measured against the code before the fix: 7 runs in 8
+        of 100 examples found it)."""
+        if enable:
+            self.h.start("enable", now=False)
+        self.h.wire.up_delay = latency
+        self.h.pump(ticks)
+        self.h.mcu.reset()
 
     @rule(ticks=st.integers(0, 2))
     def latency(self, ticks: int) -> None:
@@ -148,6 +188,13 @@ class CoreMachine(RuleBasedStateMachine):
     def setpoints_are_safe(self) -> None:
         core = self.h.core
         problems = setpoint_violations(self.h.written, core.geometry, self.h.period)
+        assert not problems, problems[:5]
+
+    @invariant()
+    def the_drives_never_move_faster_than_the_clamp(self) -> None:
+        """Tick by tick on the MCU, whatever the wire and the host did: a burst of SETPOINTs within one MCU tick
+        (frames in flight arriving together) must not add up to more than one step."""
+        problems = applied_violations(self.h.applied, self.h.period)
         assert not problems, problems[:5]
 
     @invariant()
@@ -184,8 +231,10 @@ class CoreMachine(RuleBasedStateMachine):
             if event.kind is EventKind.GOAL_ACCEPTED:
                 self._targets[event.data["id"]] = event.data["pose"]
                 self._open_goals.add(event.data["id"])
+                self._deadlines[event.data["id"]] = (record, float(event.data["duration"]))
             if event.kind in (EventKind.GOAL_FINISHED, EventKind.GOAL_REPLACED):
                 self._open_goals.discard(event.data["id"])
+                self._deadlines.pop(event.data["id"], None)
             if event.kind is EventKind.GOAL_FINISHED and event.data["result"] == "arrived":
                 # "arrived" only at the goal: the command then is its target.
                 target = self._targets[event.data["id"]]
@@ -230,6 +279,22 @@ class CoreMachine(RuleBasedStateMachine):
             assert core.modes.mode is Mode.MOVING, (core.goals.current, core.modes.mode)
 
     @invariant()
+    def every_goal_finishes_within_its_duration(self) -> None:
+        """An accepted goal, zero and sub-tick ones included, ends within its duration plus a bound: the delays
+        its path took (a stalled or hurried host, lost STATEs: the commander's path delay), its switch ahead (a
+        goal replacing a moving one), frames in flight, a few ticks. Not while the drive speed was cut under it:
+        the clamp then stretches any path."""
+        self.events_are_explained()
+        h = self.h
+        for goal_id, (accepted, duration) in self._deadlines.items():
+            if goal_id in self._slowed:
+                continue
+            delayed = h.core.commander.delay - accepted.delay
+            allowed = (duration + delayed + accepted.switch_in) / h.period + GOAL_SLACK_TICKS
+            assert h.tick - accepted.tick <= allowed, (goal_id, duration, h.tick - accepted.tick, allowed,
+                                                       h.mode_reasons()[-3:])
+
+    @invariant()
     def commands_end_in_success_or_a_controller_error(self) -> None:
         runs = self.h.commands
         while self._runs_seen < len(runs) and runs[self._runs_seen].task.done():
@@ -264,8 +329,13 @@ class CoreMachine(RuleBasedStateMachine):
         self._timeline_seen = len(h.timeline)
 
 
+# Examples per run (HEXAPOD_MACHINE_EXAMPLES overrides both, for a longer hunt: docs/architecture.md). The batched
+# machine runs more: the reset schedule above needs batched reads, and 300 examples miss it about once in 500
+# runs of the code that had the bug.
+EXAMPLES = int(os.environ.get("HEXAPOD_MACHINE_EXAMPLES", "0")) or None
+
 CoreMachine.TestCase.settings = settings(
-    max_examples=30, stateful_step_count=30, deadline=None, suppress_health_check=[HealthCheck.too_slow]
+    max_examples=EXAMPLES or 100, stateful_step_count=30, deadline=None, suppress_health_check=[HealthCheck.too_slow]
 )
 TestCoreMachine = CoreMachine.TestCase
 
@@ -276,7 +346,7 @@ class BatchedCoreMachine(CoreMachine):
     core_settings = dataclasses.replace(SETTINGS, state_rate_hz=SETTINGS.rate_hz / 2, idle_read=0.02)
 
 
-BatchedCoreMachine.TestCase.settings = CoreMachine.TestCase.settings
+BatchedCoreMachine.TestCase.settings = settings(CoreMachine.TestCase.settings, max_examples=EXAMPLES or 300)
 TestBatchedCoreMachine = BatchedCoreMachine.TestCase
 
 

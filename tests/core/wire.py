@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 
-from protocol import Message, codec
+from protocol import Message, Setpoint, codec
 from service.sim import SimulatedMCU
 
 __all__ = ["McuWire"]
@@ -43,6 +43,7 @@ class McuWire:
         self.down_faults: deque[tuple[str, type[Message] | None]] = deque()
         self.block: Callable[[Message], bool] | None = None
         self.up_delay = 0
+        self.setpoints_lost = 0  # SETPOINTs the host sent that the MCU never got
         self._to_mcu: list[bytes] = []
         self._in_flight: deque[list[bytes]] = deque()
         self._held: bytes | None = None  # a frame a `swap` holds back until the next one has gone
@@ -84,14 +85,17 @@ class McuWire:
 
     def _copies(self, message: Message) -> int:
         """How many times the MCU gets this frame: 0 (lost), 1, or 2 (duplicated)."""
+        copies = 1
         if self.block is not None and self.block(message):
-            return 0
-        if self.down_faults:
+            copies = 0
+        elif self.down_faults:
             kind, only = self.down_faults[0]
             if only is None or isinstance(message, only):
                 self.down_faults.popleft()
-                return 0 if kind == "drop" else 2
-        return 1
+                copies = 0 if kind == "drop" else 2
+        if copies == 0 and isinstance(message, Setpoint):
+            self.setpoints_lost += 1
+        return copies
 
     def _frame(self, message: Message) -> bytes:
         data = self._encoder.encode(message, self._seq)
