@@ -209,6 +209,12 @@ class SimulatorBase:
         with self._lock:
             return self.mcu.angles
 
+    def true_state(self) -> tuple[int, npt.NDArray[Any]]:
+        """The MCU's clock (µs, unwrapped) and the drives' real angles (6,) rad, read together: how fast the drives
+        really turned, on the clock they turned by."""
+        with self._lock:
+            return self.mcu.time_us, self.mcu.angles.copy()
+
     # --- what the front ends provide ---------------------------------------------------------------------
 
     def _open(self) -> None:
