@@ -484,15 +484,20 @@ def setpoint_violations(written: list[Written], geometry: Geometry, period: floa
 def applied_violations(applied: list[Applied], period: float) -> list[str]:
     """Where the MCU's drives were driven further in one tick than the drive speed allows: from one tick to the
     next while enabled, a target may move `drive_speed × period` (the faster of the limits then in force) and a
-    wire step, once more for each SETPOINT lost on the way meanwhile (the MCU held, then took the next). Empty if
-    nowhere. This is the drive speed limit as the drives see it, whatever the host did in between."""
+    wire step, once more for each SETPOINT lost on the way since the target last moved (the MCU held it, then
+    took the next one, which was a step from the lost one: a loss the host cannot see coming). Empty if nowhere.
+    This is the drive speed limit as the drives see it, whatever the host did in between."""
     problems: list[str] = []
+    lost_at_last_move = 0
     for before, after in itertools.pairwise(applied):
         if not (before.enabled and after.enabled):
+            lost_at_last_move = after.lost
             continue
-        steps = 1 + after.lost - before.lost
+        steps = 1 + after.lost - lost_at_last_move
         allowed = steps * (max(before.drive_speed, after.drive_speed) * period + WIRE_STEP) + 1e-12
         jump = float(np.max(np.abs(after.targets - before.targets)))
+        if jump > 0:
+            lost_at_last_move = after.lost
         if jump > allowed:
             problems.append(f"tick {after.tick}: the MCU's target moved {math.degrees(jump):.3f}° in one tick "
                             f"(allowed {math.degrees(allowed):.3f}°)")

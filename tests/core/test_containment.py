@@ -17,33 +17,24 @@ import pytest
 
 from service.model import Mode
 from tests.core.harness import SETTINGS, CoreHarness
-from tests.core.test_core_machine import BatchedCoreMachine
+from tests.core.test_core_machine import BatchedCoreMachine, run_schedule
 
 BATCHED = dataclasses.replace(SETTINGS, state_rate_hz=SETTINGS.rate_hz / 2, idle_read=0.02)
 
 
 def test_the_schedule_the_state_machine_found_latches_mcu_reset() -> None:
     """The machine's own shrunk failing run (BatchedCoreMachine, hypothesis seed 3 before the fix), step by step
-    with every invariant after each step: CI runs on a fresh clone, where hypothesis's database is lost."""
+    with every invariant after each."""
     machine = BatchedCoreMachine()
-    invariants = [machine.setpoints_are_safe, machine.the_drives_never_move_faster_than_the_clamp,
-                  machine.mcu_time_never_goes_back, machine.commanded_pose_is_fk_of_commanded_angles,
-                  machine.events_are_explained, machine.every_goal_ends_with_one_event,
-                  machine.every_goal_finishes_within_its_duration,
-                  machine.commands_end_in_success_or_a_controller_error,
-                  machine.the_core_and_the_mcu_agree_on_the_drives_within_a_timeout]
-    steps = [lambda: machine.connect(before_wrap=None), lambda: machine.latency(ticks=1),
-             lambda: machine.command(after=0, name="enable", now=False),
-             lambda: machine.command(after=2, name="enable", now=False),
-             lambda: machine.mcu_fault(after=2, drive=0, kind="reset"), lambda: machine.tick(ticks=25)]
-    try:
-        for step in steps:
-            step()
-            for check in invariants:
-                check()
-        assert machine.h.faults()[:1] == ["mcu_reset"]
-    finally:
-        machine.teardown()
+    run_schedule(machine, [
+        lambda m: m.connect(before_wrap=None),
+        lambda m: m.latency(ticks=1),
+        lambda m: m.command(after=0, name="enable", now=False),
+        lambda m: m.command(after=2, name="enable", now=False),
+        lambda m: m.mcu_fault(after=2, drive=0, kind="reset"),
+        lambda m: m.tick(ticks=25),
+    ])
+    assert machine.h.faults()[:1] == ["mcu_reset"]
 
 
 @pytest.fixture

@@ -18,6 +18,7 @@ import contextlib
 import dataclasses
 import math
 import os
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -348,6 +349,35 @@ class BatchedCoreMachine(CoreMachine):
 
 BatchedCoreMachine.TestCase.settings = settings(CoreMachine.TestCase.settings, max_examples=EXAMPLES or 300)
 TestBatchedCoreMachine = BatchedCoreMachine.TestCase
+
+
+def run_schedule(machine: CoreMachine, steps: list[Callable[[CoreMachine], object]]) -> None:
+    """Run `steps` on `machine` as hypothesis would, with every invariant after each: how a failing example it
+    found is pinned (CI runs on a fresh clone, where hypothesis's database of them is lost)."""
+    invariants = [getattr(machine, name) for name in dir(type(machine))
+                  if getattr(getattr(type(machine), name), "hypothesis_stateful_invariant", None) is not None]
+    assert invariants, "no invariants found"
+    try:
+        for step in steps:
+            step(machine)
+            for check in invariants:
+                check()
+    finally:
+        machine.teardown()
+
+
+def test_a_setpoint_lost_on_the_wire_lets_the_next_one_move_two_steps() -> None:
+    """Found by the batched machine (seed 2): a SETPOINT the MCU never got; it held, then took the next, a step
+    from the lost one. The host cannot see a loss coming; the invariant allows a step per SETPOINT lost."""
+    run_schedule(BatchedCoreMachine(), [
+        lambda m: m.connect(before_wrap=None),
+        lambda m: m.reload_limits(after=0, drive_speed=40.0),
+        lambda m: m.command(after=0, name="enable", now=False),
+        lambda m: m.goal(after=0, dx=0.0, dy=0.0, dz=0.0, pitch=0.0, relative=False, roll=1.0, yaw=0.0),
+        lambda m: m.command(after=0, name="enable", now=False),
+        lambda m: m.wire_fault(after=2, fault=("down", "drop", None)),
+        lambda m: m.tick(ticks=10),
+    ])
 
 
 def test_the_batched_machine_reads_in_batches() -> None:
