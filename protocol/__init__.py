@@ -20,6 +20,7 @@ from protocol._binary import (
 )
 from protocol._cobs import cobs_decode, cobs_encode
 from protocol._codec import CODECS, codec
+from protocol._codes import PROTOCOL_VERSION, FaultCode, MessageType, NakReason
 from protocol._errors import (
     ChannelMismatch,
     ConfigRefused,
@@ -40,19 +41,15 @@ from protocol._messages import (
     ANGLE_LIMIT_RAD,
     ANGLE_RESOLUTION_DEG,
     MESSAGE_TYPES,
-    PROTOCOL_VERSION,
     ClearFault,
     Config,
     Disable,
     Enable,
-    FaultCode,
     Frame,
     Hello,
     HelloReply,
     Message,
-    MessageType,
     Nak,
-    NakReason,
     Setpoint,
     State,
 )

@@ -1,9 +1,12 @@
-"""Message types, their type codes, fixed payload sizes and little-endian payload layouts.
+"""The messages: one class each, with its fixed payload size and little-endian payload layout.
 
 Every message is a frozen, slotted dataclass. ``TYPE`` is the frame's type byte (high nibble: protocol
 major version, low nibble: message code; bit 3 of the code set = MCU → host), ``SIZE`` the payload
 length in bytes, ``pack()`` the payload bytes and ``unpack(payload)`` the inverse. Physical values are
 SI in Python (``Setpoint.angles`` in radians); raw readings stay raw (``State.adc`` in counts).
+
+The codes they carry (protocol version, type bytes, fault codes, NAK reasons) are defined in ``_codes`` and
+named here too, so that a module reading messages takes both from one place.
 """
 
 from __future__ import annotations
@@ -11,9 +14,9 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass
-from enum import IntEnum
 from typing import ClassVar, TypeAlias
 
+from protocol._codes import _FAULTS, _REASONS, PROTOCOL_VERSION, FaultCode, MessageType, NakReason
 from protocol._errors import EncodeError, PayloadError, PayloadSizeError
 
 __all__ = [
@@ -37,9 +40,6 @@ __all__ = [
     "State",
 ]
 
-PROTOCOL_VERSION: tuple[int, int] = (1, 1)
-"""(major, minor). Peers with different majors refuse to run; minors only add, never change."""
-
 ANGLE_RESOLUTION_DEG = 0.01
 """Setpoint angles travel as int16 in units of 0.01°."""
 
@@ -47,67 +47,6 @@ _COUNTS_PER_RAD = 18000.0 / math.pi
 _RAD_PER_COUNT = math.pi / 18000.0
 ANGLE_LIMIT_RAD = 32767 * _RAD_PER_COUNT
 """Largest angle magnitude (rad) the int16 wire field can carry: 327.67°."""
-
-_MAJOR_NIBBLE = PROTOCOL_VERSION[0] << 4
-
-
-class MessageType(IntEnum):
-    """Type byte of each message: ``0x10`` (major 1) | message code; codes 0x8–0xF flow MCU → host."""
-
-    HELLO = _MAJOR_NIBBLE | 0x1
-    CONFIG = _MAJOR_NIBBLE | 0x2
-    ENABLE = _MAJOR_NIBBLE | 0x3
-    DISABLE = _MAJOR_NIBBLE | 0x4
-    SETPOINT = _MAJOR_NIBBLE | 0x5
-    CLEAR_FAULT = _MAJOR_NIBBLE | 0x6
-    HELLO_REPLY = _MAJOR_NIBBLE | 0x9
-    STATE = _MAJOR_NIBBLE | 0xA
-    NAK = _MAJOR_NIBBLE | 0xB
-
-
-class _OpenEnum(IntEnum):
-    """An IntEnum that accepts codes a newer peer may send, as ``UNKNOWN_<n>`` pseudo-members.
-
-    A firmware that adds a fault code or a NAK reason in a minor version must not make an older host
-    drop every STATE: the value survives, compares as its integer, and is still non-zero (a fault).
-    """
-
-    @classmethod
-    def _missing_(cls, value: object) -> _OpenEnum | None:
-        if not isinstance(value, int) or not 0 <= value <= 0xFF:
-            return None
-        member = int.__new__(cls, value)
-        member._name_ = f"UNKNOWN_{value}"
-        member._value_ = value
-        return member
-
-
-class FaultCode(_OpenEnum):
-    """Latched fault reported in STATE; anything but NONE keeps the drives disabled until CLEAR_FAULT."""
-
-    NONE = 0
-    WATCHDOG = 1
-    DRIVE_STALL = 2
-    OVERCURRENT = 3
-    INTERNAL = 4
-
-
-class NakReason(_OpenEnum):
-    """Why the MCU refused a frame (0 is reserved and never sent)."""
-
-    UNKNOWN_TYPE = 1
-    BAD_PAYLOAD = 2
-    VERSION_MISMATCH = 3
-    HELLO_REQUIRED = 4
-    NOT_CONFIGURED = 5
-    FAULT_LATCHED = 6
-    NOT_ENABLED = 7
-    OUT_OF_RANGE = 8
-
-
-# Enum construction goes through EnumMeta.__call__, which is slow for a 1 kHz decode path.
-_FAULTS: tuple[FaultCode, ...] = tuple(FaultCode(v) for v in range(256))
-_REASONS: tuple[NakReason, ...] = tuple(NakReason(v) for v in range(256))
 
 _STATUS_ENABLED = 0x01
 _STATUS_WATCHDOG = 0x02
