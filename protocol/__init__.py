@@ -53,9 +53,9 @@ from protocol._messages import (
     Setpoint,
     State,
 )
-from protocol._session import (
+from protocol._session import HostSession
+from protocol._session_types import (
     HandshakeFailed,
-    HostSession,
     McuReset,
     Prepared,
     Refused,

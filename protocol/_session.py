@@ -3,35 +3,32 @@
 :class:`HostSession` turns calls into bytes to write (:meth:`~HostSession.hello`, :meth:`~HostSession.configure`,
 :meth:`~HostSession.send`) and bytes read into events (:meth:`~HostSession.receive`). It owns the host's rules of
 docs/protocol.md ("Host session"): the handshake, the frame sequence numbers, the MCU clock unwrapped to a 64-bit
-timeline that never goes back, stale STATE dropped, NAKs matched to what they refused, MCU resets noticed.
+timeline that never goes back, stale STATE dropped, NAKs matched to what they refused, MCU resets noticed. What
+it hands back (its states, events, counters and prepared frames) is defined in ``_session_types``.
 """
 
 from __future__ import annotations
 
-import enum
 from dataclasses import dataclass
-from typing import TypeAlias
 
 from protocol._codec import codec as make_codec
+from protocol._codes import PROTOCOL_VERSION, NakReason
 from protocol._errors import ChannelMismatch, ConfigRefused, LocalProtocolError, ProtocolError, VersionMismatch
 from protocol._handshake import check_hello_reply
-from protocol._messages import (
-    PROTOCOL_VERSION,
-    Config,
-    Frame,
-    Hello,
-    HelloReply,
-    Message,
-    Nak,
-    NakReason,
-    Setpoint,
-    State,
+from protocol._messages import Config, Frame, Hello, HelloReply, Message, Nak, Setpoint, State
+from protocol._session_types import (
+    HandshakeFailed,
+    McuReset,
+    Prepared,
+    Refused,
+    SessionEvent,
+    SessionState,
+    SessionStats,
+    StateReceived,
+    Synced,
 )
 
-__all__ = [
-    "HandshakeFailed", "HostSession", "McuReset", "Prepared", "Refused", "SessionEvent", "SessionState",
-    "SessionStats", "StateReceived", "Synced",
-]
+__all__ = ["HostSession"]
 
 _CLOCK_MOD = 1 << 32  # STATE.mcu_time_us is a u32
 _HALF_CLOCK = 1 << 31  # a delta this large or larger is the clock going back, not 36 minutes passing
@@ -39,112 +36,7 @@ _SEQ_MOD = 1 << 16
 _MCU_TO_HOST = 0x08  # bit 3 of the message code (docs/protocol.md section 3)
 _SETPOINT = Setpoint.TYPE
 
-
-class SessionState(enum.Enum):
-    """Where the host is in the session with the MCU.
-
-    IDLE: no session (before the first hello(), or after the MCU reset). AWAITING_REPLY: HELLO sent.
-    SYNCED: a compatible HELLO reply arrived, the caller sends CONFIG. AWAITING_STATE: CONFIG sent, no STATE
-    yet. RUNNING: STATE flows. FAILED: the handshake failed (HandshakeFailed); only hello() leaves it.
-    """
-
-    IDLE = "idle"
-    AWAITING_REPLY = "awaiting_reply"
-    SYNCED = "synced"
-    AWAITING_STATE = "awaiting_state"
-    RUNNING = "running"
-    FAILED = "failed"
-
-
 _SENDABLE = frozenset({SessionState.SYNCED, SessionState.AWAITING_STATE, SessionState.RUNNING})
-
-
-@dataclass(frozen=True, slots=True)
-class Synced:
-    """A compatible HELLO reply arrived: the caller now calls :meth:`HostSession.configure`."""
-
-    reply: HelloReply
-
-
-@dataclass(frozen=True, slots=True)
-class HandshakeFailed:
-    """The MCU cannot run with us (VersionMismatch, ChannelMismatch, ConfigRefused); the session is FAILED."""
-
-    error: ProtocolError
-
-
-@dataclass(frozen=True, slots=True)
-class StateReceived:
-    """An accepted STATE.
-
-    ``time_us`` is the MCU clock on the host's unwrapped timeline (never goes back, even across MCU resets);
-    ``step_us`` its advance since the previous accepted STATE (0 for the very first); ``seq`` the frame's
-    sequence number; ``first`` whether this is the first STATE since :meth:`HostSession.configure`;
-    ``applied`` the tag of the SETPOINT the MCU says it applied at this tick (``state.last_setpoint_seq``), if
-    this session sent it and still remembers it (None otherwise): what the drives are now being driven to.
-    """
-
-    state: State
-    time_us: int
-    step_us: int
-    seq: int
-    first: bool
-    applied: object = None
-
-
-@dataclass(frozen=True, slots=True)
-class Refused:
-    """A NAK, with the message it refused and that message's tag (both None if it is no longer remembered)."""
-
-    nak: Nak
-    message: Message | None
-    tag: object
-
-
-@dataclass(frozen=True, slots=True)
-class McuReset:
-    """The MCU answered HELLO_REQUIRED mid-session: it was reset. The session is IDLE; call hello() again."""
-
-    reason: str
-
-
-SessionEvent: TypeAlias = Synced | HandshakeFailed | StateReceived | Refused | McuReset
-"""Anything :meth:`HostSession.receive` reports."""
-
-
-@dataclass(frozen=True, slots=True)
-class SessionStats:
-    """Counters since the session was created (a snapshot).
-
-    ``frames_rx``: frames decoded, whatever became of them; ``frames_tx``: frames returned for sending;
-    ``stale_frames``: STATEs dropped as not after the previous one (duplicate, replay, reorder);
-    ``ignored_frames``: frames meaning nothing in the session's state (an old session's STATE, a duplicate
-    reply, a host → MCU type); ``naks``: NAKs reported as Refused; ``resets``: McuReset events. From the
-    decoder: ``crc_errors``, ``framing_errors``, ``dropped_bytes``, and ``decode_errors``, every frame it
-    rejected whatever the cause (CRC, framing, oversize, unknown type, bad payload).
-    """
-
-    frames_rx: int
-    frames_tx: int
-    stale_frames: int
-    ignored_frames: int
-    naks: int
-    resets: int
-    crc_errors: int
-    framing_errors: int
-    dropped_bytes: int
-    decode_errors: int
-
-
-@dataclass(frozen=True, slots=True)
-class Prepared:
-    """A frame encoded ahead by :meth:`HostSession.prepare`, not yet sent: give it to :meth:`HostSession.commit`."""
-
-    message: Message
-    tag: object
-    seq: int
-    data: bytes
-    frames_tx: int  # frames the session had sent when this was encoded: any sent since make ``seq`` stale
 
 
 @dataclass(frozen=True, slots=True)
