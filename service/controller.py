@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import inspect
 import time
 from collections.abc import Callable, Coroutine
 from typing import Any, TypeVar
@@ -23,7 +24,7 @@ from service.calibration import Calibration
 from service.core.commands import Commands
 from service.core.core import ControlCore
 from service.core.listeners import Listeners
-from service.core.planning import Planned, plan_goal, warm_up
+from service.core.planning import GoalAsk, Planned, plan_goal, warm_up
 from service.core.runner import CoreRunner, pin_thread
 from service.core.settings import ControllerSettings
 from service.core.supervisor import HandshakeError, LinkSupervisor
@@ -174,17 +175,30 @@ class Controller:
 
     # ------------------------------------------------------------------ commands
 
+    async def run(self, name: str, **arguments: Any) -> Any:
+        """Run the core's command `name` (a coroutine of `service.core.commands.Commands`) on the core's loop: how
+        the daemon runs a declared command (`service.commands`) that has no method of its own here.
+
+        Raises:
+            ValueError: no such command (a bug: a declaration without its command on the core).
+        """
+        command = getattr(self.commands, name, None) if not name.startswith("_") else None
+        if command is None or not inspect.iscoroutinefunction(command):
+            raise ValueError(f"the control core has no command {name!r}")
+        result: Any = await self._on_core(lambda: command(**arguments))
+        return result
+
     async def enable(self) -> None:
-        await self._on_core(self.commands.enable)
+        await self.run("enable")
 
     async def disable(self) -> None:
-        await self._on_core(self.commands.disable)
+        await self.run("disable")
 
     async def stop(self) -> None:
-        await self._on_core(self.commands.stop)
+        await self.run("stop")
 
     async def reset(self) -> None:
-        await self._on_core(self.commands.reset)
+        await self.run("reset")
 
     async def set_limits(self, limits: MotionLimits) -> None:
         """New motion limits (a reload), applied on the core's loop; plans made under the old ones are refused."""
@@ -206,26 +220,22 @@ class Controller:
         self, pose: Pose, *, duration: float | None = None, relative: bool = False
     ) -> GoalAccepted:
         requested = time.perf_counter()
+        ask = GoalAsk(pose, duration, relative)
         if self._runner.thread is not None and not self._runner.on_core_loop():
             # Plan right here from the basis the core published at its last tick, and hand the core only the
             # result: a plan on the core's behalf would cost two more hand-overs between threads on the way to
             # the first SETPOINT (docs/performance.md).
-            planned = plan_goal(self.geometry, self.core.basis, pose, duration, relative, self.core.lead.seconds)
+            planned = plan_goal(self.geometry, self.core.basis, *ask, self.core.lead.seconds)
             if planned is not None:
-                return await self._hand_over(planned, pose, duration, relative, requested)
+                return await self._hand_over(planned, requested)
+        return await self._on_core(lambda: self._plan_and_install(ask, requested, None))
 
-        async def go() -> GoalAccepted:
-            return await self._submit_goal(pose, duration, relative, requested, None)
-
-        return await self._on_core(go)
-
-    async def _hand_over(
-        self, planned: Planned, pose: Pose, duration: float | None, relative: bool, requested: float
-    ) -> GoalAccepted:
-        """Have the core install `planned` in a callback, or else plan `pose` again the long way. Not a coroutine
-        on the core's loop: its task would start a turn of that loop later, often after a whole tick."""
+    async def _hand_over(self, planned: Planned, requested: float) -> GoalAccepted:
+        """Have the core install `planned` in a callback, or else plan what it asked for again, the long way. Not
+        a coroutine on the core's loop: its task would start a turn of that loop later, often after a whole tick."""
         loop = self.core.loop
-        assert loop is not None
+        ask = planned.ask
+        assert loop is not None and ask is not None
         self._check_core_alive()
         result: concurrent.futures.Future[GoalAccepted] = concurrent.futures.Future()
 
@@ -240,15 +250,15 @@ class Controller:
             except BaseException as exc:
                 result.set_exception(exc)
                 return
-            task = loop.create_task(self._submit_goal(pose, duration, relative, requested, planned))
+            task = loop.create_task(self._plan_and_install(ask, requested, planned))
             task.add_done_callback(lambda t: _settle(result, t))
 
         loop.call_soon_threadsafe(install)
         return await asyncio.wrap_future(result)
 
-    async def _submit_goal(
-        self, pose: Pose, duration: float | None, relative: bool, requested: float, planned: Planned | None
-    ) -> GoalAccepted:
+    async def _plan_and_install(self, ask: GoalAsk, requested: float, planned: Planned | None) -> GoalAccepted:
+        """On the core's loop: plan `ask` (on a worker thread) until a plan is still usable when it is done, and
+        install it; `planned`, one made elsewhere, is tried first."""
         core, commands = self.core, self.commands
         assert self._goal_lock is not None
         async with self._goal_lock:
@@ -258,7 +268,7 @@ class Controller:
                 if planned is None or planned.generation != core.decider.generation:
                     assert core.loop is not None
                     planned = await core.loop.run_in_executor(
-                        None, plan_goal, self.geometry, core.basis, pose, duration, relative, core.lead.seconds)
+                        None, plan_goal, self.geometry, core.basis, *ask, core.lead.seconds)
                     if planned is None or not core.modes.enabled:
                         raise commands.refusal()
                 if commands.usable(planned):

@@ -78,20 +78,18 @@ class Commands:
         core = self.core
         core.outbox.resume()
         core.decider.command()
-        outcome = None
+        from_rest = planned.switch_at is None
         if planned.switch_at is None:
             # From rest the path starts a tick back, so that its first step answers the STATE already answered:
             # written now, it supersedes the hold at the MCU's next tick. The wire first: the events and the mode
             # change below take a few hundred microseconds.
             core.commander.start(trajectory, core.mcu_time - core.mcu_step)
-            answered = core.answer()
-            if answered is not None:
-                outcome = answered[0]
-                core.goals.first_setpoint(answered[1], requested=requested, planning=planned.seconds)
         else:
             core.commander.schedule(trajectory, planned.switch_at)
-            core.goals.expect_switch(requested, planned.seconds)
-        goal_id = core.goals.accept(planned.target, trajectory.duration)
+        answered = core.answer() if from_rest else None
+        outcome = None if answered is None else answered[0]
+        goal_id = core.goals.accept(planned.target, trajectory.duration, requested=requested,
+                                    planning=planned.seconds, sent=None if answered is None else answered[1])
         effects: list[Effect] = [Enter(Mode.MOVING, f"goal {goal_id}")]
         if outcome is Advance.ARRIVED:  # already there: a goal shorter than a tick ends with its first step
             effects += [EndGoal("arrived"), Enter(Mode.ENABLED, "goal reached")]

@@ -30,13 +30,24 @@ class Goals:
     def target(self) -> Pose | None:
         return None if self.current is None else self.current[1]
 
-    def accept(self, target: Pose, duration: float) -> str:
-        """A new goal is in force (the one before it, if any, is replaced by it); its id."""
+    def accept(self, target: Pose, duration: float, *, requested: float, planning: float,
+               sent: float | None) -> str:
+        """A new goal is in force (the one before it, if any, is replaced by it); its id.
+
+        Args:
+            target, duration: the goal's.
+            requested: `perf_counter()` of its request; `planning`: s its plan took.
+            sent: `perf_counter()` its first SETPOINT went out at, from rest; None: it comes at the goal's switch,
+                ahead (`first_setpoint` times it then).
+        """
         goal_id = uuid.uuid4().hex[:12]
         if self.current is not None:
             self.listeners.emit(EventKind.GOAL_REPLACED, id=self.current[0], by=goal_id)
         self.current = (goal_id, target)
         self.listeners.emit(EventKind.GOAL_ACCEPTED, id=goal_id, pose=target, duration=duration)
+        self._timing = (requested, planning)
+        if sent is not None:
+            self._timed(sent, took_over=False)
         return goal_id
 
     def finish(self, result: str) -> None:
@@ -46,20 +57,15 @@ class Goals:
             self.current = None
             self.listeners.emit(EventKind.GOAL_FINISHED, id=goal_id, result=result)
 
-    def expect_switch(self, requested: float, planning: float) -> None:
-        """The new goal's first SETPOINT comes at its switch, ahead: time it then (`first_setpoint`)."""
-        self._timing = (requested, planning)
+    def first_setpoint(self, sent: float) -> None:
+        """A goal's switch took over with a SETPOINT that went out at `sent` (`perf_counter`)."""
+        if self._timing is not None:
+            self._timed(sent, took_over=True)
 
-    def first_setpoint(self, sent: float, *, requested: float | None = None, planning: float = 0.0) -> None:
-        """The first SETPOINT of the newest goal went out at `sent` (`perf_counter`): of a goal from rest, whose
-        request and planning time are given, or at the switch `expect_switch` waits for."""
-        took_over = requested is None
-        if took_over:
-            if self._timing is None:
-                return
-            requested, planning = self._timing
-        self._timing = None
-        assert requested is not None
+    def _timed(self, sent: float, *, took_over: bool) -> None:
+        timing, self._timing = self._timing, None
+        assert timing is not None
+        requested, planning = timing
         self.last_latency = (sent - requested, planning)
         # The benchmark reads this line: goal latency is request → first SETPOINT of the new path; for a goal
         # that replaced a moving one, that SETPOINT comes at the switch planned ahead.

@@ -31,7 +31,7 @@ from service.trajectory import (
     plan,
 )
 
-__all__ = ["PlanBasis", "Planned", "SwitchLead", "plan_goal", "warm_up"]
+__all__ = ["GoalAsk", "PlanBasis", "Planned", "SwitchLead", "plan_goal", "warm_up"]
 
 _LEAD_FIRST_S = 0.02
 _LEAD_MIN_PERIODS = 2
@@ -48,6 +48,14 @@ class PlanBasis(NamedTuple):
     command: CommandBasis
 
 
+class GoalAsk(NamedTuple):
+    """A goal as it was asked for: what `plan_goal` plans, and plans again from a newer basis if it must."""
+
+    pose: Pose
+    duration: float | None
+    relative: bool
+
+
 @dataclass(frozen=True, slots=True)
 class Planned:
     """A goal planned at `generation`: its trajectory, or the refusal (raised only while that generation is the
@@ -60,6 +68,7 @@ class Planned:
     trajectory: Trajectory | None
     error: TrajectoryError | None
     seconds: float  # planning time, host
+    ask: GoalAsk | None = None  # what was planned (None: a trajectory installed as it is, as tests do)
 
 
 def plan_goal(
@@ -93,7 +102,7 @@ def plan_goal(
         # refused as such (422), not a bug in the daemon (500).
         error = InvalidGoal("goal", [float(v) for v in pose.xyzrpy()], str(exc))
     return Planned(basis.generation, command.time, target, switch_at, trajectory, error,
-                   time.perf_counter() - started)
+                   time.perf_counter() - started, GoalAsk(pose, duration, relative))
 
 
 class SwitchLead:

@@ -137,8 +137,11 @@ async def run_command(controller: Any, command: Command, request: BaseModel | No
                         f"not {type(request).__name__}")
     arguments = {} if request is None else {name: _si_argument(getattr(request, name))
                                             for name in type(request).model_fields}
+    # Its own method where the controller has one (a goal is planned before it reaches the core's loop), else
+    # the core's command of that name: a new command needs nothing here, nor in the controller.
+    method = getattr(controller, command.name, None)
     with refused():
-        answer = await getattr(controller, command.name)(**arguments)
+        answer = await (method(**arguments) if method is not None else controller.run(command.name, **arguments))
     try:
         return check_result(command, _plain_answer(answer))
     except ResultMismatch as exc:

@@ -177,6 +177,23 @@ async def test_a_new_declaration_gets_a_channel_call_answered_by_the_controller_
     assert controller.calls == ["hold"]
 
 
+class CoreOnly(Controller):
+    """A controller with no method of a new command's name: the daemon runs it as the core's, by name."""
+
+    hold = None  # type: ignore[assignment]
+
+    async def run(self, name: str, **arguments: Any) -> Any:
+        self.calls.append(f"run {name}")
+        return self.answer
+
+
+async def test_a_new_declaration_without_a_controller_method_runs_as_the_cores_command() -> None:
+    controller = CoreOnly()
+    async with _channel(controller, (*COMMANDS, HOLD)) as remote:
+        assert await remote.command(HOLD, None) is None
+    assert controller.calls == ["run hold"]
+
+
 def test_a_new_declaration_gets_a_subcommand(monkeypatch: pytest.MonkeyPatch) -> None:
     parser = argparse.ArgumentParser(prog="hexapod")
     added = client.add_parsers(parser.add_subparsers(dest="command", required=True), (*COMMANDS, HOLD))
