@@ -20,19 +20,16 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import itertools
-import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import Any
 from unittest import mock
 
 import numpy as np
 
 from kinematics import Geometry, Pose
-from protocol import ANGLE_RESOLUTION_DEG, Enable, Frame, Message, Setpoint, codec
+from protocol import Message, Setpoint, codec
 from service.calibration import Calibration
 from service.core.commands import Commands
 from service.core.core import ControlCore
@@ -40,11 +37,19 @@ from service.core.listeners import Listeners
 from service.core.planning import Planned, plan_goal
 from service.core.settings import ControllerSettings
 from service.core.supervisor import LinkSupervisor
-from service.link import LinkError
 from service.model import Event, GoalAccepted, Mode
-from service.reconnect import Backoff
 from service.sim import SimulatedMCU
 from service.trajectory import MotionLimits
+from tests.core.memlink import FakeLink, FixedBackoff, VirtualClockLoop, _LoopTime
+from tests.core.records import (
+    WIRE_STEP,
+    Applied,
+    CommandRun,
+    EventRecord,
+    Written,
+    applied_violations,
+    setpoint_violations,
+)
 from tests.core.wire import McuWire
 
 __all__ = ["SETTINGS", "WIRE_STEP", "Applied", "CommandRun", "CoreHarness", "EventRecord", "FakeLink",
@@ -52,158 +57,9 @@ __all__ = ["SETTINGS", "WIRE_STEP", "Applied", "CommandRun", "CoreHarness", "Eve
 
 SETTINGS = ControllerSettings(rate_hz=100, watchdog_ms=100, handshake_timeout=0.2, reconnect_min=0.05,
                               reconnect_max=0.2)
-WIRE_STEP = math.radians(ANGLE_RESOLUTION_DEG)  # rad, one step of the wire's angle quantisation
 # Loop turns after each tick: a command's task resumes a few callbacks after the future it waits on is set
 # (shield → wait_for → task), and each turn runs one layer of them.
 _TURNS = 8
-
-
-class VirtualClockLoop(asyncio.SelectorEventLoop):
-    """An event loop whose `time()` moves only by `advance`: timers fire after a known number of ticks.
-
-    It must never wait with nothing ready (it would sleep the virtual delay in real time and find its clock
-    unmoved): the harness runs it only on coroutines that yield with `asyncio.sleep(0)`.
-    """
-
-    def __init__(self) -> None:
-        self._now = 0.0
-        super().__init__()
-
-    def time(self) -> float:
-        return self._now
-
-    def advance(self, seconds: float) -> None:
-        self._now += seconds
-
-
-class _LoopTime:
-    """Stands in for the `time` module in the core's modules: `monotonic()` is the loop's clock, the rest real."""
-
-    def __init__(self, loop: VirtualClockLoop) -> None:
-        self._loop = loop
-
-    def monotonic(self) -> float:
-        return self._loop.time()
-
-    def __getattr__(self, name: str) -> Any:
-        return getattr(time, name)
-
-
-@dataclass(frozen=True, slots=True)
-class Written:
-    """One frame the host wrote, decoded again, with the core's state at the moment it was written."""
-
-    tick: int
-    frame: Frame
-    mode: Mode
-    drive_generation: int
-    commanded: tuple[float, ...]  # the commander's angles then (for an ENABLE: the hold the drives start at)
-    drive_speed: float  # rad/s, the limit in force then
-
-
-@dataclass(frozen=True, slots=True)
-class Applied:
-    """What the MCU drove its servos to at one tick, and what bounds it: SETPOINTs lost on the way so far, the
-    drive speed in force."""
-
-    tick: int
-    enabled: bool
-    targets: np.ndarray  # (6,) rad
-    lost: int
-    drive_speed: float  # rad/s
-
-
-@dataclass(slots=True)
-class CommandRun:
-    """A command run as a task; `generation`: the first one the core's decider gave it (None: none yet)."""
-
-    name: str
-    task: asyncio.Task[Any]
-    tick: int
-    generation: int | None = None
-
-
-@dataclass(frozen=True, slots=True)
-class EventRecord:
-    """An event the core emitted, the command whose task (or whose timeout) emitted it (None: a tick), the drive
-    generation then and the one before the last change of the drives (a timeout or a refusal that turns the
-    drives off changes them: this is the generation it acted under), and the commanded pose (None unless the
-    commander was active) then."""
-
-    tick: int
-    event: Event
-    cause: CommandRun | None
-    drive_generation: int
-    drives_before: int
-    commanded: Pose | None
-    delay: float = 0.0  # s, the commander's path delay then
-    switch_in: float = 0.0  # s, for a goal accepted to take over ahead: how far ahead
-
-
-class FixedBackoff(Backoff):
-    """The same pause before every reconnect: runs repeat exactly."""
-
-    def next_delay(self) -> float:
-        return self.minimum
-
-
-class FakeLink:
-    """What the core and the supervisor need of `service.link.Link` (`open`, `is_open`, `write`, `unread`,
-    `pause_until`, `resume`, `close`, `wait_closed`); writes go to the harness, and what the harness delivers goes
-    to `on_data` as the link would hand it over."""
-
-    def __init__(self, harness: CoreHarness, on_data: Callable[[bytes, float], None],
-                 on_lost: Callable[[Exception | None], None]) -> None:
-        self._harness = harness
-        self.on_data = on_data
-        self.on_lost = on_lost
-        self._open = True
-        self.paused_until: float | None = None  # loop time, while the core has reading paused
-        self.held: list[bytes] = []  # what arrived meanwhile
-
-    async def open(self) -> None:
-        """Open at once: an in-memory link cannot fail to."""
-
-    @property
-    def is_open(self) -> bool:
-        return self._open
-
-    def write(self, data: bytes) -> None:
-        if not self._open:
-            raise LinkError("mem://: link is not open")
-        self._harness.host_wrote(data)
-
-    def unread(self) -> int:
-        return sum(map(len, self.held))
-
-    def pause_until(self, when: float) -> None:
-        self.paused_until = when
-
-    def resume(self) -> None:
-        """As `Link.resume`: what waits is read at the loop's next turn."""
-        if self.paused_until is not None:
-            self.paused_until = None
-            if self.held:
-                self._harness.loop.call_soon(self._harness.deliver, [])
-
-    def take(self, arrived: list[bytes]) -> list[bytes]:
-        """The chunks the core reads now, of what arrived this tick: none while paused, else all that waits as
-        one chunk (the OS's buffer read at once)."""
-        if self.paused_until is not None and self._harness.loop.time() < self.paused_until - 1e-9:
-            self.held.extend(arrived)
-            return []
-        self.paused_until = None
-        if not self.held:
-            return arrived
-        chunk, self.held = b"".join([*self.held, *arrived]), []
-        return [chunk]
-
-    def close(self) -> None:
-        self._open = False
-        self.held = []
-
-    async def wait_closed(self) -> None:
-        """Closed at once: nothing to wait for (the supervisor awaits it after `link_down`)."""
 
 
 class CoreHarness:
@@ -453,52 +309,3 @@ class CoreHarness:
             self.loop.close()
         finally:
             self._patches.close()
-
-
-def setpoint_violations(written: list[Written], geometry: Geometry, period: float) -> list[str]:
-    """What is wrong with the SETPOINTs among `written`: outside the drive limits; further than `drive_speed ×
-    period` (the limit in force when it was sent) + one wire step from the previous SETPOINT (for the first after
-    an ENABLE: from the hold); sent while the core was not enabled. Empty if nothing is."""
-    lo, hi = (float(v) for v in geometry.drive_limits)
-    problems: list[str] = []
-    previous: np.ndarray | None = None
-    for w in written:
-        message = w.frame.message
-        if isinstance(message, Enable):
-            previous = np.array(w.commanded)
-        if not isinstance(message, Setpoint):
-            continue
-        angles = np.array(message.angles)
-        where = f"tick {w.tick}: SETPOINT #{w.frame.seq}"
-        if w.mode not in (Mode.ENABLED, Mode.MOVING):
-            problems.append(f"{where} sent in mode {w.mode.value}")
-        if np.any(angles < lo - WIRE_STEP) or np.any(angles > hi + WIRE_STEP):
-            problems.append(f"{where} outside the drive limits: {np.degrees(angles).round(3).tolist()}°")
-        step = w.drive_speed * period + WIRE_STEP
-        if previous is not None and (jump := float(np.max(np.abs(angles - previous)))) > step:
-            problems.append(f"{where} moved a drive {math.degrees(jump):.3f}° in one step")
-        previous = angles
-    return problems
-
-
-def applied_violations(applied: list[Applied], period: float) -> list[str]:
-    """Where the MCU's drives were driven further in one tick than the drive speed allows: from one tick to the
-    next while enabled, a target may move `drive_speed × period` (the faster of the limits then in force) and a
-    wire step, once more for each SETPOINT lost on the way since the target last moved (the MCU held it, then
-    took the next one, which was a step from the lost one: a loss the host cannot see coming). Empty if nowhere.
-    This is the drive speed limit as the drives see it, whatever the host did in between."""
-    problems: list[str] = []
-    lost_at_last_move = 0
-    for before, after in itertools.pairwise(applied):
-        if not (before.enabled and after.enabled):
-            lost_at_last_move = after.lost
-            continue
-        steps = 1 + after.lost - lost_at_last_move
-        allowed = steps * (max(before.drive_speed, after.drive_speed) * period + WIRE_STEP) + 1e-12
-        jump = float(np.max(np.abs(after.targets - before.targets)))
-        if jump > 0:
-            lost_at_last_move = after.lost
-        if jump > allowed:
-            problems.append(f"tick {after.tick}: the MCU's target moved {math.degrees(jump):.3f}° in one tick "
-                            f"(allowed {math.degrees(allowed):.3f}°)")
-    return problems
