@@ -19,6 +19,7 @@ Modules, each importable on its own but used through this package's names:
 - `profile`: the time scaling s(t) (trapezoid) and the blend that fades out a replaced goal's velocity;
 - `sampling`: `Trajectory` (what the control core samples every tick) and `TrajectorySample`;
 - `goals`: goals from outside (`pose_from_xyzrpy`, `compose_relative`), their numbers checked;
+- `shape`: a path's shape (the line, the rotation, the blend) and the fastest time scaling the limits allow;
 - `planner`: `plan` with its whole-path IK check, and `stop_trajectory`.
 """
 
