@@ -1,9 +1,13 @@
 """The daemon's configuration: a TOML file (millimetres, degrees), overridden by command-line flags.
 
-Every key has a safe default, so no file at all means: the simulated STM32, HTTP on 127.0.0.1:8000, Zenoh peer on
-tcp/127.0.0.1:7447 with multicast scouting off, 500 Hz. Unknown keys are errors (a typo must not silently fall back to
-a default on a robot), and every error names the key it is about. What the `[http]` section's tokens and exposure
+Every key has a safe default, so no file at all means: the simulated STM32, the REST API and Zenoh on loopback only,
+multicast scouting off. Unknown keys are errors (a typo must not silently fall back to a default on a robot), and
+every error names the key it is about. What the `[http]` section's tokens and exposure
 rule come to once read is `service.access`.
+
+The schema is in two halves: each key's default, in `service.config_defaults` (plain data, which the control core's
+SI settings read too: pydantic loads threads, which the core's decision modules must not), and here its type, range
+and description. A new key is a field here, its default there, and its documentation in `deploy/hexapod.toml`.
 """
 
 from __future__ import annotations
@@ -13,10 +17,27 @@ import re
 import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 from pydantic_core import PydanticCustomError
+
+from service.config_defaults import (
+    CALIBRATION,
+    GEOMETRY,
+    HTTP,
+    LIMITS,
+    LINK,
+    LOG,
+    LOOP,
+    ROBOT,
+    ZENOH,
+    Codec,
+    EventLoop,
+    LogFormat,
+    LogLevel,
+    ZenohMode,
+)
 
 __all__ = [
     "CalibrationSection",
@@ -51,37 +72,48 @@ class _Section(BaseModel):
 
 
 class LinkSection(_Section):
-    url: str = Field("sim://", description="sim://, socket://HOST:PORT, or a serial device path such as /dev/ttyACM0")
-    baud: int = Field(1_000_000, gt=0, description="serial baud rate (ignored by sim:// and socket://)")
-    codec: Literal["binary", "text"] = Field("binary", description="wire encoding: binary frames or bring-up text")
-    reconnect_min_s: float = Field(0.2, gt=0, description="first reconnect delay, s")
-    reconnect_max_s: float = Field(5.0, gt=0, description="longest reconnect delay, s")
-    handshake_timeout_s: float = Field(1.0, gt=0, description="how long to wait for HELLO and the first STATE, s")
+    url: str = Field(
+        default=LINK.url, description="sim://, socket://HOST:PORT, or a serial device path such as /dev/ttyACM0")
+    baud: int = Field(default=LINK.baud, gt=0, description="serial baud rate (ignored by sim:// and socket://)")
+    codec: Codec = Field(default=LINK.codec, description="wire encoding: binary frames or bring-up text")
+    reconnect_min_s: float = Field(default=LINK.reconnect_min_s, gt=0, description="first reconnect delay, s")
+    reconnect_max_s: float = Field(default=LINK.reconnect_max_s, gt=0, description="longest reconnect delay, s")
+    handshake_timeout_s: float = Field(
+        default=LINK.handshake_timeout_s, gt=0, description="how long to wait for HELLO and the first STATE, s")
 
 
 class HttpSection(_Section):
-    host: str = Field("127.0.0.1", description="bind address of the REST API")
-    port: int = Field(8000, ge=0, le=65535, description="TCP port of the REST API (0: any free port)")
+    host: str = Field(default=HTTP.host, description="bind address of the REST API")
+    port: int = Field(default=HTTP.port, ge=0, le=65535, description="TCP port of the REST API (0: any free port)")
     # Each scope's token comes from one source at most: inline, a file, an environment variable or a systemd
     # credential (service.access.resolve_access reads them; docs/deploy.md says which to prefer).
-    token: str = Field("", description="the command token, inline (prefer token_file or token_credential)")
-    token_file: str = Field("", description="file holding the command token (motion, mode changes, and observe)")
-    token_env: str = Field("", description="environment variable holding the command token")
-    token_credential: str = Field("", description="systemd credential (LoadCredential=) holding the command token")
-    observe_token: str = Field("", description="the observe token, inline (state, pose, geometry, kinematics, "
-                               "metrics, docs)")
-    observe_token_file: str = Field("", description="file holding the observe token")
-    observe_token_env: str = Field("", description="environment variable holding the observe token")
-    observe_token_credential: str = Field("", description="systemd credential holding the observe token")
+    token: str = Field(
+        default=HTTP.token, description="the command token, inline (prefer token_file or token_credential)")
+    token_file: str = Field(
+        default=HTTP.token_file, description="file holding the command token (motion, mode changes, and observe)")
+    token_env: str = Field(default=HTTP.token_env, description="environment variable holding the command token")
+    token_credential: str = Field(
+        default=HTTP.token_credential, description="systemd credential (LoadCredential=) holding the command token")
+    observe_token: str = Field(
+        default=HTTP.observe_token,
+        description="the observe token, inline (state, pose, geometry, kinematics, metrics, docs)")
+    observe_token_file: str = Field(default=HTTP.observe_token_file, description="file holding the observe token")
+    observe_token_env: str = Field(
+        default=HTTP.observe_token_env, description="environment variable holding the observe token")
+    observe_token_credential: str = Field(
+        default=HTTP.observe_token_credential, description="systemd credential holding the observe token")
     allow_unauthenticated: bool = Field(
-        False, description="serve a non-loopback address with no token (anyone who reaches it can move the robot)")
+        default=HTTP.allow_unauthenticated,
+        description="serve a non-loopback address with no token (anyone who reaches it can move the robot)")
     allowed_hosts: tuple[str, ...] = Field(
-        (), description="Host header names accepted besides loopback names and http.host ('*.lab.example' "
-        "matches subdomains; '*' any)")
+        default=HTTP.allowed_hosts, description="Host header names accepted besides loopback names and http.host "
+        "('*.lab.example' matches subdomains; '*' any)")
     cors_origins: tuple[str, ...] = Field(
-        (), description="browser origins allowed to call the API cross-site (scheme://host[:port]); none: CORS off")
+        default=HTTP.cors_origins,
+        description="browser origins allowed to call the API cross-site (scheme://host[:port]); none: CORS off")
     max_body_bytes: int = Field(
-        65536, ge=1, le=_MAX_BODY_LIMIT, description="largest request body, bytes (413 beyond it)")
+        default=HTTP.max_body_bytes, ge=1, le=_MAX_BODY_LIMIT,
+        description="largest request body, bytes (413 beyond it)")
 
     @field_validator("token_env", "observe_token_env")
     @classmethod
@@ -127,37 +159,46 @@ class HttpSection(_Section):
 
 class LoopSection(_Section):
     # The ranges are the protocol's (docs/protocol.md, CONFIG): an MCU refuses anything outside them.
-    rate_hz: int = Field(500, ge=1, le=1000, description="control loop rate: the MCU sends STATE at this rate, Hz")
+    rate_hz: int = Field(
+        default=LOOP.rate_hz, ge=1, le=1000, description="control loop rate: the MCU sends STATE at this rate, Hz")
     watchdog_ms: int = Field(
-        100, ge=10, le=10000, description="MCU watchdog: drives off without SETPOINTs, ms (at least two periods)"
-    )
+        default=LOOP.watchdog_ms, ge=10, le=10000,
+        description="MCU watchdog: drives off without SETPOINTs, ms (at least two periods)")
     tracking_error_deg: float = Field(
-        5.0, gt=0, description="largest drive error against the servos' expected response, deg")
-    tracking_error_time_s: float = Field(0.2, gt=0, description="how long the error may exceed it before a fault, s")
+        default=LOOP.tracking_error_deg, gt=0,
+        description="largest drive error against the servos' expected response, deg")
+    tracking_error_time_s: float = Field(
+        default=LOOP.tracking_error_time_s, gt=0, description="how long the error may exceed it before a fault, s")
     servo_time_constant_ms: float = Field(
-        20.0, gt=0, le=1000, description="the servos' first-order position response, ms: the tracking error is "
-        "measured against the lag it implies (20 ms: the simulated servo)")
+        default=LOOP.servo_time_constant_ms, gt=0, le=1000,
+        description="the servos' first-order position response, ms: the tracking error is measured against the lag "
+        "it implies (20 ms: the simulated servo)")
     state_rate_hz: float = Field(
-        100.0, ge=0, le=1000, description="rate of the measured state, Hz: forward kinematics, the snapshot that "
-        "/v1/state reads and the Zenoh state sample are made on every n-th tick, at most this often, and at every "
-        "mode change; 0 = every tick. The safety checks run every tick whatever this is")
+        default=LOOP.state_rate_hz, ge=0, le=1000,
+        description="rate of the measured state, Hz: forward kinematics, the snapshot that /v1/state reads and the "
+        "Zenoh state sample are made on every n-th tick, at most this often, and at every mode change; 0 = every "
+        "tick. The safety checks run every tick whatever this is")
     idle_read_ms: float = Field(
-        10.0, ge=0, le=1000, description="while nothing moves (holding, disabled, fault), the STATEs that came in "
-        "this long are read at once, each checked, the newest answered, ms; never longer than the measured state's "
-        "period, a quarter of watchdog_ms or half the stale-MCU bound. 0 = every STATE as it comes. Any command "
-        "or goal reads at once again (docs/performance.md)")
-    event_loop: Literal["uvloop", "asyncio"] = Field(
-        "uvloop", description="event loop of the control core's thread: uvloop (libuv, in C; the default: its turn "
-        "costs a fraction of asyncio's) or asyncio's own (docs/performance.md)")
-    stale_periods: float = Field(3, gt=0, description="no STATE for this many periods: fault (stale MCU)")
-    stale_min_ms: float = Field(50.0, gt=0, description="but never less than this, ms (host scheduling noise)")
+        default=LOOP.idle_read_ms, ge=0, le=1000,
+        description="while nothing moves (holding, disabled, fault), the STATEs that came in this long are read at "
+        "once, each checked, the newest answered, ms; never longer than the measured state's period, a quarter of "
+        "watchdog_ms or half the stale-MCU bound. 0 = every STATE as it comes. Any command or goal reads at once "
+        "again (docs/performance.md)")
+    event_loop: EventLoop = Field(
+        default=LOOP.event_loop,
+        description="event loop of the control core's thread: uvloop (libuv, in C; the default: its turn costs a "
+        "fraction of asyncio's) or asyncio's own (docs/performance.md)")
+    stale_periods: float = Field(
+        default=LOOP.stale_periods, gt=0, description="no STATE for this many periods: fault (stale MCU)")
+    stale_min_ms: float = Field(
+        default=LOOP.stale_min_ms, gt=0, description="but never less than this, ms (host scheduling noise)")
     realtime_priority: int = Field(
-        0, ge=0, le=99,
+        default=LOOP.realtime_priority, ge=0, le=99,
         description="SCHED_FIFO priority of the control core's thread, 1-99; 0 = normal scheduling "
         "(needs LimitRTPRIO or CAP_SYS_NICE: see docs/deploy.md)",
     )
     core_cpu: int = Field(
-        -1, ge=-1,
+        default=LOOP.core_cpu, ge=-1,
         description="CPU the control core's thread and the main thread (which plans goals) are pinned to; "
         "-1 = not pinned. The REST API's process and Zenoh's threads stay on every CPU (docs/performance.md)",
     )
@@ -174,42 +215,47 @@ class LoopSection(_Section):
 
 
 class ZenohSection(_Section):
-    mode: Literal["peer", "client", "router"] = Field("peer", description="Zenoh session mode")
-    listen: tuple[str, ...] = Field(("tcp/127.0.0.1:7447",), description="Zenoh listen endpoints")
-    connect: tuple[str, ...] = Field((), description="Zenoh endpoints to connect to (e.g. a router)")
-    multicast_scouting: bool = Field(False, description="Zenoh multicast scouting (off: explicit endpoints only)")
-    state_decimation: int = Field(1, ge=1, description="publish every Nth state sample")
-    enabled: bool = Field(True, description="publish on Zenoh at all")
+    mode: ZenohMode = Field(default=ZENOH.mode, description="Zenoh session mode")
+    listen: tuple[str, ...] = Field(default=ZENOH.listen, description="Zenoh listen endpoints")
+    connect: tuple[str, ...] = Field(
+        default=ZENOH.connect, description="Zenoh endpoints to connect to (e.g. a router)")
+    multicast_scouting: bool = Field(
+        default=ZENOH.multicast_scouting, description="Zenoh multicast scouting (off: explicit endpoints only)")
+    state_decimation: int = Field(default=ZENOH.state_decimation, ge=1, description="publish every Nth state sample")
+    enabled: bool = Field(default=ZENOH.enabled, description="publish on Zenoh at all")
 
 
 class LimitsSection(_Section):
-    linear_speed_mm_s: float = Field(100.0, gt=0, description="mm/s")
-    linear_accel_mm_s2: float = Field(500.0, gt=0, description="mm/s²")
-    angular_speed_deg_s: float = Field(90.0, gt=0, description="deg/s")
-    angular_accel_deg_s2: float = Field(450.0, gt=0, description="deg/s²")
-    drive_speed_deg_s: float = Field(300.0, gt=0, description="deg/s, per drive")
+    linear_speed_mm_s: float = Field(default=LIMITS.linear_speed_mm_s, gt=0, description="mm/s")
+    linear_accel_mm_s2: float = Field(default=LIMITS.linear_accel_mm_s2, gt=0, description="mm/s²")
+    angular_speed_deg_s: float = Field(default=LIMITS.angular_speed_deg_s, gt=0, description="deg/s")
+    angular_accel_deg_s2: float = Field(default=LIMITS.angular_accel_deg_s2, gt=0, description="deg/s²")
+    drive_speed_deg_s: float = Field(default=LIMITS.drive_speed_deg_s, gt=0, description="deg/s, per drive")
     max_condition: float = Field(
-        100.0, gt=1, description="largest Jacobian condition number along a path (about 8 at home)"
-    )
+        default=LIMITS.max_condition, gt=1,
+        description="largest Jacobian condition number along a path (about 8 at home)")
 
 
 class GeometrySection(_Section):
-    file: str = Field("", description="robot geometry TOML (mm, deg); empty: the built-in default robot")
+    file: str = Field(
+        default=GEOMETRY.file, description="robot geometry TOML (mm, deg); empty: the built-in default robot")
 
 
 class CalibrationSection(_Section):
-    file: str = Field("", description="potentiometer calibration TOML; empty: the built-in one (matches the sim)")
+    file: str = Field(
+        default=CALIBRATION.file,
+        description="potentiometer calibration TOML; empty: the built-in one (matches the sim)")
 
 
 class LogSection(_Section):
-    level: Literal["debug", "info", "warning", "error"] = Field("info", description="log level")
-    format: Literal["text", "json"] = Field("text", description="one line per event: text or JSON")
+    level: LogLevel = Field(default=LOG.level, description="log level")
+    format: LogFormat = Field(default=LOG.format, description="one line per event: text or JSON")
 
 
 class DaemonConfig(_Section):
     # default= by keyword and the sections by model_construct (their defaults, as validated): forms a type
     # checker reads as defaults, since service.api imports this module and mypy --strict checks it there.
-    robot: str = Field(default="default", description="robot name: namespaces the Zenoh keys hexapod/<robot>/...")
+    robot: str = Field(default=ROBOT, description="robot name: namespaces the Zenoh keys hexapod/<robot>/...")
     link: LinkSection = LinkSection.model_construct()
     http: HttpSection = HttpSection.model_construct()
     loop: LoopSection = LoopSection.model_construct()

@@ -19,6 +19,7 @@ last are a fault, since the tracking check is blind while they are.
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 from collections.abc import Sequence
@@ -28,6 +29,7 @@ import numpy as np
 
 from kinematics import Geometry
 from protocol import FaultCode
+from service.core.settings import ControllerSettings
 
 __all__ = [
     "Fault",
@@ -49,14 +51,23 @@ class Fault:
     message: str
 
 
+_CORE_DEFAULTS = ControllerSettings()
+
+
 @dataclass(frozen=True, slots=True)
 class SafetySettings:
     """SI. `tracking_error` rad, held over for `tracking_error_time` s of MCU time before it faults;
-    `servo_time_constant` s, of the drives' first-order position response (the simulated servo's is 20 ms)."""
+    `servo_time_constant` s, of the drives' first-order position response. Each defaults to the
+    `ControllerSettings` field of its name (the configuration's default, in SI)."""
 
-    tracking_error: float = math.radians(5.0)
-    tracking_error_time: float = 0.2
-    servo_time_constant: float = 0.020
+    tracking_error: float = _CORE_DEFAULTS.tracking_error
+    tracking_error_time: float = _CORE_DEFAULTS.tracking_error_time
+    servo_time_constant: float = _CORE_DEFAULTS.servo_time_constant
+
+    @classmethod
+    def from_settings(cls, settings: ControllerSettings) -> SafetySettings:
+        """The core's settings' fields of these names."""
+        return cls(**{f.name: getattr(settings, f.name) for f in dataclasses.fields(cls)})
 
 
 def enable_refusal(geometry: Geometry, drive_angles: Sequence[float]) -> str | None:

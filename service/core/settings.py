@@ -3,16 +3,62 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
+from service.config_defaults import LINK, LOOP, ROBOT
 from service.core.pacing import batch_ticks
+
+if TYPE_CHECKING:  # pydantic loads threads, which this module must not: the sections are only its annotations
+    from service.config import LinkSection, LoopSection
 
 __all__ = ["ControllerSettings"]
 
 
+def _per_mille(value: float) -> float:
+    return value / 1000.0  # ms → s
+
+
+# Where each field but `robot` comes from: (section, key, conversion from the key's units to SI; None: as it is).
+# `ControllerSettings.from_config` and the fields' defaults both go through it, so that a bare
+# ``ControllerSettings()`` is what an empty configuration makes.
+_FROM_CONFIG: dict[str, tuple[str, str, Callable[[float], float] | None]] = {
+    "rate_hz": ("loop", "rate_hz", None),
+    "watchdog_ms": ("loop", "watchdog_ms", None),
+    "tracking_error": ("loop", "tracking_error_deg", math.radians),
+    "tracking_error_time": ("loop", "tracking_error_time_s", None),
+    "servo_time_constant": ("loop", "servo_time_constant_ms", _per_mille),
+    "state_rate_hz": ("loop", "state_rate_hz", None),
+    "idle_read": ("loop", "idle_read_ms", _per_mille),
+    "stale_periods": ("loop", "stale_periods", None),
+    "stale_min": ("loop", "stale_min_ms", _per_mille),
+    "event_loop": ("loop", "event_loop", None),
+    "handshake_timeout": ("link", "handshake_timeout_s", None),
+    "reconnect_min": ("link", "reconnect_min_s", None),
+    "reconnect_max": ("link", "reconnect_max_s", None),
+    "baud": ("link", "baud", None),
+    "codec": ("link", "codec", None),
+}
+
+
+def _converted(sections: dict[str, object], field: str) -> Any:
+    section, key, convert = _FROM_CONFIG[field]
+    value = getattr(sections[section], key)
+    return value if convert is None else convert(value)
+
+
+_DEFAULTS: dict[str, object] = {"loop": LOOP, "link": LINK}
+
+
+def _default(field: str) -> Any:
+    """The field's default: the configuration's (`service.config_defaults`), in SI."""
+    return _converted(_DEFAULTS, field)
+
+
 @dataclass(frozen=True, slots=True)
 class ControllerSettings:
-    """The control core's settings (SI: seconds, radians).
+    """The control core's settings (SI: seconds, radians), each defaulting to the configuration's default.
 
     `servo_time_constant` is the drives' first-order position response: the tracking-error check allows for the
     lag it implies (`service.core.safety`). `state_rate_hz` is how often the measured state is made (forward
@@ -22,22 +68,28 @@ class ControllerSettings:
     is the longest gap in the STATE frames that is not the MCU going silent.
     """
 
-    robot: str = "default"
-    rate_hz: int = 500
-    watchdog_ms: int = 100
-    tracking_error: float = math.radians(10.0)
-    tracking_error_time: float = 0.25
-    servo_time_constant: float = 0.020
-    state_rate_hz: float = 100.0
-    idle_read: float = 0.010
-    stale_periods: float = 3.0
-    stale_min: float = 0.05
-    handshake_timeout: float = 1.0
-    reconnect_min: float = 0.2
-    reconnect_max: float = 5.0
-    baud: int = 1_000_000
-    codec: str = "binary"
-    event_loop: str = "uvloop"  # the core's own thread's loop: "uvloop" or "asyncio" (service.core.runner)
+    robot: str = ROBOT
+    rate_hz: int = _default("rate_hz")
+    watchdog_ms: int = _default("watchdog_ms")
+    tracking_error: float = _default("tracking_error")  # rad
+    tracking_error_time: float = _default("tracking_error_time")  # s
+    servo_time_constant: float = _default("servo_time_constant")  # s
+    state_rate_hz: float = _default("state_rate_hz")
+    idle_read: float = _default("idle_read")  # s
+    stale_periods: float = _default("stale_periods")
+    stale_min: float = _default("stale_min")  # s
+    handshake_timeout: float = _default("handshake_timeout")  # s
+    reconnect_min: float = _default("reconnect_min")  # s
+    reconnect_max: float = _default("reconnect_max")  # s
+    baud: int = _default("baud")
+    codec: str = _default("codec")
+    event_loop: str = _default("event_loop")  # the core thread's loop: "uvloop" or "asyncio" (service.core.runner)
+
+    @classmethod
+    def from_config(cls, loop: LoopSection, link: LinkSection, robot: str = ROBOT) -> ControllerSettings:
+        """The settings the configuration's `[loop]` and `[link]` sections and its `robot` give, in SI."""
+        sections: dict[str, object] = {"loop": loop, "link": link}
+        return cls(robot=robot, **{field: _converted(sections, field) for field in _FROM_CONFIG})
 
     @property
     def state_every(self) -> int:

@@ -6,8 +6,6 @@ names load too.
 
 from __future__ import annotations
 
-import math
-
 from kinematics import Geometry
 from service.calibration import Calibration
 from service.config import DaemonConfig
@@ -22,24 +20,7 @@ def limits_from_config(cfg: DaemonConfig) -> MotionLimits:
 
 
 def settings_from_config(cfg: DaemonConfig) -> ControllerSettings:
-    return ControllerSettings(
-        robot=cfg.robot,
-        rate_hz=cfg.loop.rate_hz,
-        watchdog_ms=cfg.loop.watchdog_ms,
-        tracking_error=math.radians(cfg.loop.tracking_error_deg),
-        tracking_error_time=cfg.loop.tracking_error_time_s,
-        servo_time_constant=cfg.loop.servo_time_constant_ms / 1000.0,
-        state_rate_hz=cfg.loop.state_rate_hz,
-        idle_read=cfg.loop.idle_read_ms / 1000.0,
-        event_loop=cfg.loop.event_loop,
-        stale_periods=cfg.loop.stale_periods,
-        stale_min=cfg.loop.stale_min_ms / 1000.0,
-        handshake_timeout=cfg.link.handshake_timeout_s,
-        reconnect_min=cfg.link.reconnect_min_s,
-        reconnect_max=cfg.link.reconnect_max_s,
-        baud=cfg.link.baud,
-        codec=cfg.link.codec,
-    )
+    return ControllerSettings.from_config(cfg.loop, cfg.link, robot=cfg.robot)
 
 
 def load_parts(cfg: DaemonConfig) -> tuple[Geometry, Calibration, MotionLimits]:

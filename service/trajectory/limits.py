@@ -1,7 +1,8 @@
 """The motion limits every planned path respects (`MotionLimits`) and the platform velocity (`Twist`), in SI.
 
 Configuration gives the limits in mm/s, mm/s², deg/s, deg/s²; `MotionLimits.from_config` converts and checks
-them, `MotionLimits.to_config` converts back.
+them, `MotionLimits.to_config` converts back. The defaults are the configuration's (`service.config_defaults`),
+converted the same way.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from service.config_defaults import LIMITS
 from service.trajectory.errors import InvalidLimits
 
 __all__ = ["LIMIT_RANGES", "MotionLimits", "Twist"]
@@ -44,6 +46,17 @@ LIMIT_RANGES: dict[str, tuple[float, float]] = {
 _FIELD_KEYS = {fname: key for key, (fname, _) in _LIMIT_KEYS.items()}
 
 
+def _si(key: str, value: float) -> float:
+    """``value`` of config key ``key`` (mm/s, deg/s, …) in SI."""
+    return float(value) * _LIMIT_KEYS[key][1]
+
+
+def _default(key: str) -> float:
+    """The limit's default: the configuration's (`service.config_defaults`), in SI."""
+    value: float = getattr(LIMITS, key)
+    return _si(key, value)
+
+
 @dataclass(frozen=True, slots=True)
 class MotionLimits:
     """Limits every planned path respects, in SI.
@@ -60,14 +73,12 @@ class MotionLimits:
     Each within its `LIMIT_RANGES` (given there in config units): `InvalidLimits` otherwise, naming the key.
     """
 
-    linear_speed: float = 0.100
-    linear_accel: float = 0.500
-    angular_speed: float = math.radians(90.0)
-    angular_accel: float = math.radians(450.0)
-    drive_speed: float = math.radians(300.0)
-    # kinematics.condition_number is about 8 at home and below 20 over 90 % of the reachable workspace; it
-    # passes 100 only within a fraction of a degree (or millimetre) of a rod-and-crank-aligned singularity.
-    max_condition: float = 100.0
+    linear_speed: float = _default("linear_speed_mm_s")
+    linear_accel: float = _default("linear_accel_mm_s2")
+    angular_speed: float = _default("angular_speed_deg_s")
+    angular_accel: float = _default("angular_accel_deg_s2")
+    drive_speed: float = _default("drive_speed_deg_s")
+    max_condition: float = _default("max_condition")  # service.config_defaults says why 100
 
     def __post_init__(self) -> None:
         for fname, key in _FIELD_KEYS.items():
@@ -94,8 +105,7 @@ class MotionLimits:
             if not isinstance(raw, int | float) or isinstance(raw, bool):
                 raise InvalidLimits(key, raw, "must be a number")
             _check_range(key, raw)
-            fname, factor = _LIMIT_KEYS[key]
-            values[fname] = float(raw) * factor
+            values[_LIMIT_KEYS[key][0]] = _si(key, raw)
         return cls(**values)
 
     def to_config(self) -> dict[str, float]:

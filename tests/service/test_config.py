@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from pydantic import BaseModel
 
+from service import config_defaults
 from service.cli import build_parser, config_from_args
-from service.config import ConfigError, DaemonConfig, load_config, parse_host_port
-from service.daemon import limits_from_config, load_parts
+from service.config import ConfigError, DaemonConfig, LinkSection, LoopSection, load_config, parse_host_port
+from service.core import ControllerSettings, SafetySettings
+from service.daemon import limits_from_config, load_parts, settings_from_config
 from service.trajectory import MotionLimits
 
 DEFAULT_GEOMETRY = Path(__file__).resolve().parents[2] / "kinematics" / "data" / "default.toml"
@@ -38,6 +43,44 @@ def test_no_file_means_the_simulator_on_loopback_with_nothing_enabled() -> None:
 def test_default_limits_are_the_planners_defaults() -> None:
     # One set of numbers: a daemon without a [limits] table plans exactly as the trajectory module documents.
     assert limits_from_config(DaemonConfig()) == MotionLimits()
+
+
+def test_every_default_of_the_schema_is_the_one_in_config_defaults() -> None:
+    # A field given a default of its own in service/config.py, or one the table lacks, fails here.
+    cfg = DaemonConfig()
+    assert cfg.robot == config_defaults.ROBOT
+    for name, info in DaemonConfig.model_fields.items():
+        if isinstance(info.annotation, type) and issubclass(info.annotation, BaseModel):
+            table = dataclasses.asdict(getattr(config_defaults, name.upper()))
+            assert info.annotation().model_dump() == table, f"[{name}]"
+            assert getattr(cfg, name).model_dump() == table, f"[{name}]"
+
+
+def test_the_cores_settings_default_to_an_empty_configurations() -> None:
+    # They used to disagree: a bare ControllerSettings() allowed 10° for 0.25 s where the daemon allowed 5° for 0.2 s.
+    settings = ControllerSettings()
+    assert settings_from_config(DaemonConfig()) == settings
+    assert (settings.tracking_error, settings.tracking_error_time) == (math.radians(5.0), 0.2)
+    assert SafetySettings() == SafetySettings.from_settings(settings)
+    assert SafetySettings.from_settings(ControllerSettings(tracking_error=0.1, tracking_error_time=0.3,
+                                                           servo_time_constant=0.04)) == SafetySettings(0.1, 0.3, 0.04)
+
+
+def test_every_core_setting_comes_from_the_configuration() -> None:
+    # Every [loop] and [link] key the core reads moved off its default moves the field it makes, converted to SI:
+    # a field of ControllerSettings that from_config left at its default would keep it whatever the file said.
+    loop = LoopSection(rate_hz=250, watchdog_ms=40, tracking_error_deg=3.0, tracking_error_time_s=0.1,
+                       servo_time_constant_ms=30.0, state_rate_hz=50.0, idle_read_ms=4.0, event_loop="asyncio",
+                       stale_periods=5.0, stale_min_ms=80.0)
+    link = LinkSection(baud=115200, codec="text", reconnect_min_s=0.1, reconnect_max_s=2.0, handshake_timeout_s=0.5)
+    settings = ControllerSettings.from_config(loop, link, robot="arm")
+    assert settings == ControllerSettings(
+        robot="arm", rate_hz=250, watchdog_ms=40, tracking_error=math.radians(3.0), tracking_error_time=0.1,
+        servo_time_constant=0.030, state_rate_hz=50.0, idle_read=0.004, event_loop="asyncio", stale_periods=5.0,
+        stale_min=0.080, baud=115200, codec="text", reconnect_min=0.1, reconnect_max=2.0, handshake_timeout=0.5)
+    default = ControllerSettings()
+    fields = [f.name for f in dataclasses.fields(ControllerSettings)]
+    assert [name for name in fields if getattr(settings, name) != getattr(default, name)] == fields
 
 
 def test_file_values_are_read_and_flags_override_them(tmp_path: Path) -> None:
