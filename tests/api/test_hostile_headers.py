@@ -22,8 +22,7 @@ import pytest
 from service.access import HttpAccess
 from service.api.limits import MAX_HEADER_BYTES
 from service.api.serving import bound_port, build_server, start_serving
-from tests.api.conftest import TOKEN, Daemon
-from tests.api.test_remote import AUTH, Remote, remote  # noqa: F401 (remote: the fixture, used by name)
+from tests.api.conftest import AUTH, TOKEN, Daemon, Remote, remote  # noqa: F401 (remote: the fixture, used by name)
 
 READ_TIMEOUT_S = 10.0
 READ_MAX_BYTES = 1 << 20

@@ -15,8 +15,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from service.api.limits import DEFAULT_MAX_BODY_BYTES, MAX_DEPTH, MAX_ITEMS, json_structure
-from tests.api.conftest import Daemon
-from tests.api.test_remote import AUTH, Remote, remote  # noqa: F401 (remote: the fixture, used by name)
+from tests.api.conftest import AUTH, Daemon, Remote, remote  # noqa: F401 (remote: the fixture, used by name)
 
 # "Well under a second" for a refusal that reads none of the body (the figure before: 6-12 s).
 _REFUSED_WITHIN_S = 1.0
