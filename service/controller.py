@@ -35,7 +35,6 @@ __all__ = ["Controller", "ControllerSettings", "HandshakeError", "pin_thread"]
 
 T = TypeVar("T")
 
-_PLAN_ATTEMPTS = 5
 _DEFAULTS = ControllerSettings()
 
 
@@ -73,7 +72,6 @@ class Controller:
         self._supervisor = LinkSupervisor(self.core)
         self._runner = CoreRunner(f"hexapod-{self.robot}")
         self._task: asyncio.Task[None] | None = None
-        self._goal_lock: asyncio.Lock | None = None
         self._closed = False
 
     # ------------------------------------------------------------------ what it shows
@@ -146,7 +144,6 @@ class Controller:
 
         def main(loop: asyncio.AbstractEventLoop) -> None:
             self.core.loop = loop
-            self._goal_lock = asyncio.Lock()
             self._task = loop.create_task(self._supervisor.run(), name=f"hexapod-{self.robot}-link")
 
         if own_thread:
@@ -221,60 +218,30 @@ class Controller:
     ) -> GoalAccepted:
         requested = time.perf_counter()
         ask = GoalAsk(pose, duration, relative)
+        planned = None
         if self._runner.thread is not None and not self._runner.on_core_loop():
             # Plan right here from the basis the core published at its last tick, and hand the core only the
-            # result: a plan on the core's behalf would cost two more hand-overs between threads on the way to
-            # the first SETPOINT (docs/performance.md).
+            # result: a plan on the core's behalf would cost two more hand-overs between threads on the way to the
+            # first SETPOINT (docs/performance.md).
             planned = plan_goal(self.geometry, self.core.basis, *ask, self.core.lead.seconds)
-            if planned is not None:
-                return await self._hand_over(planned, requested)
-        return await self._on_core(lambda: self._plan_and_install(ask, requested, None))
+        if planned is None:  # no thread of its own, or a basis that was not enabled: the core's own way
+            return await self._on_core(lambda: self.commands.plan_and_install(ask, requested))
+        return await self._hand_over(planned, requested)
 
     async def _hand_over(self, planned: Planned, requested: float) -> GoalAccepted:
-        """Have the core install `planned` in a callback, or else plan what it asked for again, the long way. Not
-        a coroutine on the core's loop: its task would start a turn of that loop later, often after a whole tick."""
+        """Hand the core `planned` in one callback, which installs it or has it planned again there. Not a
+        coroutine on the core's loop: its task would start a turn of that loop later, often after a whole tick."""
         loop = self.core.loop
-        ask = planned.ask
-        assert loop is not None and ask is not None
+        assert loop is not None
         self._check_core_alive()
         result: concurrent.futures.Future[GoalAccepted] = concurrent.futures.Future()
 
-        def install() -> None:
-            if not result.set_running_or_notify_cancel():
-                return
-            lock = self._goal_lock
-            try:
-                if (lock is not None and not lock.locked()) and self.commands.usable(planned):
-                    result.set_result(self.commands.install(planned, requested))
-                    return
-            except BaseException as exc:
-                result.set_exception(exc)
-                return
-            task = loop.create_task(self._plan_and_install(ask, requested, planned))
-            task.add_done_callback(lambda t: _settle(result, t))
+        def take() -> None:
+            if result.set_running_or_notify_cancel():
+                self.commands.take(planned, requested).add_done_callback(lambda done: _settle(result, done))
 
-        loop.call_soon_threadsafe(install)
+        loop.call_soon_threadsafe(take)
         return await asyncio.wrap_future(result)
-
-    async def _plan_and_install(self, ask: GoalAsk, requested: float, planned: Planned | None) -> GoalAccepted:
-        """On the core's loop: plan `ask` (on a worker thread) until a plan is still usable when it is done, and
-        install it; `planned`, one made elsewhere, is tried first."""
-        core, commands = self.core, self.commands
-        assert self._goal_lock is not None
-        async with self._goal_lock:
-            for _attempt in range(_PLAN_ATTEMPTS):
-                if not core.modes.enabled:
-                    raise commands.refusal()
-                if planned is None or planned.generation != core.decider.generation:
-                    assert core.loop is not None
-                    planned = await core.loop.run_in_executor(
-                        None, plan_goal, self.geometry, core.basis, *ask, core.lead.seconds)
-                    if planned is None or not core.modes.enabled:
-                        raise commands.refusal()
-                if commands.usable(planned):
-                    return commands.install(planned, requested)
-                planned = None  # the world moved on while we planned (a stop, or planning overran): plan again
-            raise ControllerError("could not plan the goal in time (the control loop kept moving); try again")
 
     async def _on_core(self, fn: Callable[[], Coroutine[Any, Any, T]]) -> T:
         loop = self.core.loop

@@ -8,11 +8,12 @@ calls these.
 
 from __future__ import annotations
 
+import asyncio
 from typing import TYPE_CHECKING
 
 from service.core.commander import Advance
 from service.core.effects import Effect, EndGoal, Enter
-from service.core.planning import Planned
+from service.core.planning import GoalAsk, Planned, plan_goal
 from service.model import ControllerError, GoalAccepted, Mode
 from service.trajectory import MotionLimits
 
@@ -21,12 +22,15 @@ if TYPE_CHECKING:
 
 __all__ = ["Commands"]
 
+_PLAN_ATTEMPTS = 5
+
 
 class Commands:
     """The commands of one `ControlCore`."""
 
     def __init__(self, core: ControlCore) -> None:
         self.core = core
+        self._planning = asyncio.Lock()  # a goal planned again on the core's behalf: one at a time
 
     async def enable(self) -> None:
         """Power the drives holding the measured pose; returns once the MCU has confirmed it."""
@@ -67,6 +71,52 @@ class Commands:
         late = planned.switch_at is not None and now >= planned.switch_at
         core.lead.record(now - planned.basis_time, late)
         return core.modes.enabled and planned.generation == core.decider.generation and not late
+
+    def take(self, planned: Planned, requested: float) -> asyncio.Future[GoalAccepted]:
+        """A goal planned elsewhere (the caller's thread): installed now if it is usable and no goal is being
+        planned again here (that one was asked for first, and goes first), else planned again here
+        (`plan_and_install`). The future of the goal accepted, or of its refusal."""
+        loop = self.core.loop
+        assert loop is not None
+        if self._planning.locked() or not self.usable(planned):
+            return asyncio.ensure_future(self.plan_and_install(planned.ask, requested, planned), loop=loop)
+        done: asyncio.Future[GoalAccepted] = loop.create_future()
+        try:
+            done.set_result(self.install(planned, requested))
+        except Exception as exc:
+            done.set_exception(exc)
+        return done
+
+    @property
+    def replanning(self) -> bool:
+        """Whether a goal is being planned again on the core's behalf (`plan_and_install`)."""
+        return self._planning.locked()
+
+    async def plan_and_install(self, ask: GoalAsk | None, requested: float, planned: Planned | None = None
+                               ) -> GoalAccepted:
+        """Plan `ask` on a worker thread of the core's loop from the basis now, until a plan is still usable when
+        it is done, and install it; `planned`, one made elsewhere, is tried first. One at a time, in order.
+
+        Raises:
+            ControllerError: the drives are not enabled, or no plan kept up with the core (`_PLAN_ATTEMPTS`).
+            TrajectoryError: the goal's refusal, planned from the current state.
+        """
+        core = self.core
+        loop = core.loop
+        assert loop is not None and ask is not None
+        async with self._planning:
+            for _attempt in range(_PLAN_ATTEMPTS):
+                if not core.modes.enabled:
+                    raise self.refusal()
+                if planned is None or planned.generation != core.decider.generation:
+                    planned = await loop.run_in_executor(None, plan_goal, core.geometry, core.basis, *ask,
+                                                         core.lead.seconds)
+                    if planned is None or not core.modes.enabled:
+                        raise self.refusal()
+                if self.usable(planned):
+                    return self.install(planned, requested)
+                planned = None  # the world moved on while we planned (a stop, or planning overran): plan again
+            raise ControllerError("could not plan the goal in time (the control loop kept moving); try again")
 
     def install(self, planned: Planned, requested: float) -> GoalAccepted:
         """Make a usable plan the goal in force, or raise the refusal it is. `requested`: `perf_counter()` of the

@@ -173,19 +173,19 @@ async def test_goals_sent_together_to_a_core_on_its_own_thread_replace_each_othe
 async def test_a_goal_planned_here_waits_for_one_the_core_is_planning_again_and_replaces_it(
     sim: PtySimulator, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import service.controller
+    import service.core.commands
 
     async with enabled_on_its_own_thread(sim) as c:
         core = c.core
         caller = threading.current_thread()
-        real_plan_goal = service.controller.plan_goal
+        real_plan_goal = service.core.commands.plan_goal
 
         def slow_off_the_caller(*args: object) -> object:
             if threading.current_thread() is not caller:
                 time.sleep(0.2)  # the core's own replan of the first goal, still running when the second comes
             return real_plan_goal(*args)  # type: ignore[arg-type]
 
-        monkeypatch.setattr(service.controller, "plan_goal", slow_off_the_caller)
+        monkeypatch.setattr(service.core.commands, "plan_goal", slow_off_the_caller)
         first = Pose.from_xyzrpy(0.006, 0.0, 0.150, 0.0, 0.0, 0.0)
         second = Pose.from_xyzrpy(-0.004, 0.003, 0.151, 0.0, 0.0, math.radians(2))
         basis = core.basis
@@ -193,8 +193,7 @@ async def test_a_goal_planned_here_waits_for_one_the_core_is_planning_again_and_
                                core.lead.seconds)
         assert stale is not None
         first_goal = asyncio.create_task(c._hand_over(stale, time.perf_counter()))
-        assert c._goal_lock is not None
-        await wait_until(c._goal_lock.locked, what="the core planning the first goal again")
+        await wait_until(lambda: c.commands.replanning, what="the core planning the first goal again")
         b = await c.submit_goal(second)
         a = await first_goal
         # Installed in the order they were sent, each replacing the one before: the second is the goal.
