@@ -30,8 +30,10 @@ firmware:
 lint: $(STAMP)
 	$(VENV)/bin/ruff check kinematics protocol service tests bench
 	$(VENV)/bin/mypy --strict kinematics protocol
-	@# The control core, the REST API's channel and the calibration are held to the same standard as the pure packages.
-	$(VENV)/bin/mypy --strict service/core service/controller.py service/link.py service/api service/calibrate
+	@# The control core, the daemon, the REST API's channel, the commands and the calibration are held to the same
+	@# standard as the pure packages.
+	$(VENV)/bin/mypy --strict service/core service/controller.py service/link.py service/api service/calibrate \
+		service/daemon service/commands.py service/threads.py service/bus
 
 bench: $(STAMP)
 	@# -P: bench/ must not come first on sys.path, where bench/kinematics.py and bench/protocol.py would shadow

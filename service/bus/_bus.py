@@ -145,7 +145,7 @@ class StateBus:
             if entity is None:
                 continue
             try:
-                entity.undeclare()  # type: ignore[no-untyped-call]
+                entity.undeclare()  # type: ignore[no-untyped-call, unused-ignore]
             except zenoh.ZError as exc:  # already gone with a closed session: nothing left to release
                 log.debug("undeclare on %s: %s", self.state_key, exc)
         self._matching_listener = self._queryable = self._event_pub = self._state_pub = None

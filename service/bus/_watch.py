@@ -158,7 +158,7 @@ def run(args: argparse.Namespace, *, out: TextIO | None = None) -> int:
         _restore_sigint(previous)
         with contextlib.suppress(zenoh.ZError):
             for subscriber in subscribers:
-                subscriber.undeclare()  # type: ignore[no-untyped-call]
+                subscriber.undeclare()  # type: ignore[no-untyped-call, unused-ignore]
         session.close()  # type: ignore[no-untyped-call]
     return 0
 
