@@ -109,4 +109,4 @@ class FakeLink:
         self.held = []
 
     async def wait_closed(self) -> None:
-        """Closed at once: nothing to wait for (the supervisor awaits it after `link_down`)."""
+        """Closed at once: nothing to wait for (the supervisor awaits it after `link_lost`)."""
