@@ -15,6 +15,7 @@ from service import config_defaults
 from service.cli import build_parser, config_from_args
 from service.config import ConfigError, DaemonConfig, LinkSection, LoopSection, load_config, parse_host_port
 from service.core import ControllerSettings, SafetySettings
+from service.core import settings as settings_module
 from service.daemon import limits_from_config, load_parts, settings_from_config
 from service.trajectory import MotionLimits
 
@@ -67,8 +68,9 @@ def test_the_cores_settings_default_to_an_empty_configurations() -> None:
 
 
 def test_every_core_setting_comes_from_the_configuration() -> None:
-    # Every [loop] and [link] key the core reads moved off its default moves the field it makes, converted to SI:
-    # a field of ControllerSettings that from_config left at its default would keep it whatever the file said.
+    # A field of ControllerSettings that from_config left out would keep its default whatever the file said.
+    assert {f.name for f in dataclasses.fields(ControllerSettings)} == {"robot", *settings_module._FROM_CONFIG}
+    # Each key moved off its default moves the field it makes, converted to SI.
     loop = LoopSection(rate_hz=250, watchdog_ms=40, tracking_error_deg=3.0, tracking_error_time_s=0.1,
                        servo_time_constant_ms=30.0, state_rate_hz=50.0, idle_read_ms=4.0, event_loop="asyncio",
                        stale_periods=5.0, stale_min_ms=80.0)
@@ -78,9 +80,6 @@ def test_every_core_setting_comes_from_the_configuration() -> None:
         robot="arm", rate_hz=250, watchdog_ms=40, tracking_error=math.radians(3.0), tracking_error_time=0.1,
         servo_time_constant=0.030, state_rate_hz=50.0, idle_read=0.004, event_loop="asyncio", stale_periods=5.0,
         stale_min=0.080, baud=115200, codec="text", reconnect_min=0.1, reconnect_max=2.0, handshake_timeout=0.5)
-    default = ControllerSettings()
-    fields = [f.name for f in dataclasses.fields(ControllerSettings)]
-    assert [name for name in fields if getattr(settings, name) != getattr(default, name)] == fields
 
 
 def test_file_values_are_read_and_flags_override_them(tmp_path: Path) -> None:
