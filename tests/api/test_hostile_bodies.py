@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from service.api.limits import json_errors
 from tests.api.conftest import Daemon
-from tests.api.test_api import enable, home
+from tests.api.rest_helpers import enable, home
 
 JSON = {"Content-Type": "application/json"}
 BOM = b"\xef\xbb\xbf"

@@ -11,7 +11,7 @@ import pytest
 
 from service.api.schemas import ANGLE_DEG, DURATION_S, POSITION_MM
 from tests.api.conftest import Daemon
-from tests.api.test_api import enable, home
+from tests.api.rest_helpers import enable, home
 
 HEADERS = {"Content-Type": "application/json"}
 
