@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from typing import Any
 
 from service import bus, client
-from service.access import resolve_access
+from service.access import HttpAccess, resolve_access
 from service.calibrate import cli as calibrate_cli
 from service.config import ConfigError, DaemonConfig, load_config, parse_host_port
+from service.config_defaults import HTTP, LOOP, ROBOT, ZENOH
 from service.sim import cli as sim_cli
 
 __all__ = ["build_parser", "main"]
@@ -20,21 +22,21 @@ def _add_serve(subparsers: Any) -> None:
         "serve",
         help="run the control daemon",
         description="Run the control daemon. Flags override the configuration file; without either, the daemon "
-        "runs on the built-in simulated STM32 with HTTP on 127.0.0.1:8000.",
+        f"runs on the built-in simulated STM32 with HTTP on {HTTP.host}:{HTTP.port}.",
     )
     p.add_argument("--config", metavar="FILE", help="TOML configuration file (see deploy/hexapod.toml)")
     p.add_argument("--link", metavar="URL", help="sim://, socket://HOST:PORT or a serial device path")
     p.add_argument("--baud", type=int, help="serial baud rate for a device path")
     p.add_argument("--codec", choices=["binary", "text"], help="wire encoding")
-    p.add_argument("--http", metavar="HOST:PORT", help="REST API bind address (default 127.0.0.1:8000)")
+    p.add_argument("--http", metavar="HOST:PORT", help=f"REST API bind address (default {HTTP.host}:{HTTP.port})")
     p.add_argument("--token", help="the command token (every user of this machine sees it in ps: prefer "
                    "--token-file or http.token_file, token_env, token_credential)")
     p.add_argument("--token-file", metavar="FILE", help="file holding the command token")
-    p.add_argument("--robot", metavar="NAME", help="robot name, namespaces the Zenoh keys (default 'default')")
-    p.add_argument("--rate", type=int, metavar="HZ", help="control loop rate (default 500)")
+    p.add_argument("--robot", metavar="NAME", help=f"robot name, namespaces the Zenoh keys (default {ROBOT!r})")
+    p.add_argument("--rate", type=int, metavar="HZ", help=f"control loop rate (default {LOOP.rate_hz})")
     p.add_argument("--zenoh-mode", choices=["peer", "client", "router"], help="Zenoh session mode")
     p.add_argument("--zenoh-listen", action="append", metavar="ENDPOINT",
-                   help="Zenoh listen endpoint (repeatable; default tcp/127.0.0.1:7447)")
+                   help=f"Zenoh listen endpoint (repeatable; default {' '.join(ZENOH.listen)})")
     p.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT", help="Zenoh endpoint to connect to")
     p.add_argument("--no-zenoh", action="store_true", help="do not publish on Zenoh")
     p.add_argument("--geometry", metavar="FILE", help="robot geometry TOML (mm, deg)")
@@ -73,6 +75,24 @@ def config_from_args(args: argparse.Namespace) -> DaemonConfig:
     return cfg.with_overrides(overrides)
 
 
+def access_from_args(cfg: DaemonConfig, args: argparse.Namespace) -> HttpAccess:
+    """`resolve_access` for `hexapod serve`: a warning about what a flag gave names the flag, as its errors do.
+
+    Raises:
+        ConfigError: as `resolve_access` (naming the key: `_serve` names the flag).
+    """
+    access = resolve_access(cfg.http, token_on_command_line=args.token is not None)
+    return dataclasses.replace(access, warnings=tuple(_named_by_flag(line, args) for line in access.warnings))
+
+
+def _named_by_flag(message: str, args: argparse.Namespace) -> str:
+    """``message`` about a key, naming the flag instead when the value came from one."""
+    for flag, key in (("--token", "http.token"), ("--token-file", "http.token_file")):
+        if getattr(args, flag[2:].replace("-", "_")) is not None and message.startswith((key + ":", key + " (")):
+            return flag + message[len(key):]  # the flag it came from, not the file's key
+    return message
+
+
 def _serve(args: argparse.Namespace) -> int:
     from service.daemon import run_daemon  # the daemon pulls in uvicorn, zenoh...: only when serving
 
@@ -80,15 +100,12 @@ def _serve(args: argparse.Namespace) -> int:
         cfg = config_from_args(args)
         # Before anything starts: a weak token, an unreadable token file or an exposed API without one is a
         # configuration error (exit status 2, which the unit does not restart on).
-        access = resolve_access(cfg.http, token_on_command_line=args.token is not None)
+        access = access_from_args(cfg, args)
     except ConfigError as exc:
-        message = str(exc)
-        for flag, key in (("--token", "http.token"), ("--token-file", "http.token_file")):
-            if getattr(args, flag[2:].replace("-", "_")) is not None and message.startswith((key + ":", key + " (")):
-                message = flag + message[len(key):]  # the flag it came from, not the file's key
-        print(f"hexapod serve: {message}", file=sys.stderr)
+        print(f"hexapod serve: {_named_by_flag(str(exc), args)}", file=sys.stderr)
         return 2
-    return run_daemon(cfg, config_path=args.config, access=access)
+    status: int = run_daemon(cfg, config_path=args.config, access=access)
+    return status
 
 
 def _add_check_config(subparsers: Any) -> None:
