@@ -11,6 +11,7 @@ from typing import Any
 
 from fastapi import FastAPI
 
+from service.api.limits import MAX_HEADER_BYTES
 from service.api.schemas import CommandError, LimitError, ValidationErrorOut
 
 __all__ = ["ANSWERS", "answers", "document_shared_answers"]
@@ -18,7 +19,11 @@ __all__ = ["ANSWERS", "answers", "document_shared_answers"]
 Responses = dict[int | str, dict[str, Any]]
 
 ANSWERS: Responses = {
-    400: {"model": CommandError, "description": "The Host header is not one the daemon answers to"},
+    400: {
+        "model": CommandError,
+        "description": "The Host header is not one the daemon answers to (host_not_allowed), or the request is not "
+        "HTTP/1.1 the server can read (bad_request: a malformed request line, header or Content-Length)",
+    },
     401: {"model": CommandError, "description": "A token is configured and the request carries none, or not it"},
     403: {"model": CommandError, "description": "The token's scope does not cover this endpoint"},
     404: {"model": CommandError, "description": "No such path (not_found)"},
@@ -32,9 +37,10 @@ ANSWERS: Responses = {
     415: {"model": CommandError, "description": "A POST whose body is not application/json"},
     422: {
         "model": ValidationErrorOut | LimitError,
-        "description": "The body does not fit the schema (invalid_request: mistyped, out of bounds, missing or "
-        "unknown fields, each named in `errors`), or nests too deep or holds too many items (too_deep, "
-        "too_many_items)",
+        "description": "The body is not one strict JSON text or does not fit the schema (invalid_request: "
+        "malformed, a key named twice in one object, a UTF-8 byte-order mark, invalid UTF-8; mistyped, out of "
+        "bounds, missing or unknown fields; each named in `errors`), or nests too deep or holds too many items "
+        "(too_deep, too_many_items)",
     },
     503: {
         "model": CommandError,
@@ -64,20 +70,24 @@ def answers(*statuses: int, **overrides: dict[str, Any]) -> Responses:
 _SHARED = {
     "NotFound": (404, "No such path: any path not in this document (not_found)"),
     "MethodNotAllowed": (405, "A method the path does not have (method_not_allowed), with the `Allow` header"),
-    "BadRequest": (400, "A Host header the daemon does not answer to"),
+    "BadRequest": (400, "A Host header the daemon does not answer to (host_not_allowed), or a request that is not "
+                   "HTTP/1.1 the server can read (bad_request)"),
     "ContentTooLarge": (413, "A body larger than the limit (too_large), refused unread"),
+    "HeadersTooLarge": (
+        431, f"Request line and headers larger than {MAX_HEADER_BYTES // 1024} KiB (headers_too_large)"),
 }
+_LIMIT_ANSWERS = (413, 431)  # refused by a size limit: the body names it (LimitError's `limit`)
 
 
 def document_shared_answers(app: FastAPI) -> None:
-    """List the app-wide answers (404, 405, 400, 413) in `app`'s OpenAPI document, under components/responses."""
+    """List the app-wide answers (404, 405, 400, 413, 431) in `app`'s OpenAPI document, under components/responses."""
     build = app.openapi
 
     def openapi() -> dict[str, Any]:
         schema = build()  # FastAPI builds it once and keeps it: this adds to that one dict, idempotently
         responses = schema.setdefault("components", {}).setdefault("responses", {})
         for name, (status, description) in _SHARED.items():
-            model = "LimitError" if status == 413 else "CommandError"
+            model = "LimitError" if status in _LIMIT_ANSWERS else "CommandError"
             responses[name] = {
                 "description": f"{status}: {description}",
                 "content": {"application/json": {"schema": {"$ref": f"#/components/schemas/{model}"}}},
