@@ -66,8 +66,7 @@ class ControlCore:
         self.period = 1.0 / settings.rate_hz
         self.modes = ModeMachine()
         self.commander = Commander(geometry, limits, self.period)
-        self.safety = SafetyMonitor(SafetySettings(settings.tracking_error, settings.tracking_error_time,
-                                                   settings.servo_time_constant))
+        self.safety = SafetyMonitor(SafetySettings.from_settings(settings))
         self.decider = CommandDecider(url, geometry, settings.handshake_timeout)
         self.lead = SwitchLead(self.period)
         self.recorder = LoopRecorder(settings.rate_hz)
