@@ -12,6 +12,14 @@ Conventions: kernels take the geometry's packed parameter arrays (see ``Geometry
 by return code. The Python functions in ``_forward`` and ``_inverse`` check arguments and raise the
 public exceptions; nothing here raises for bad numbers (numba's numpy error model: 1/0 is inf, not
 ZeroDivisionError), except LAPACK's singular-matrix ``numpy.linalg.LinAlgError`` in :func:`forward_solve`.
+
+Why one file, past the project's 400 lines or so: numba's cache checks a kernel against the source of
+the file that defines it and nothing else (a hash of that file, numba 0.68), while the inline helpers are
+compiled into every kernel that calls them. Split into helpers, inverse and forward kernels, a helper changed
+alone left the kernels of the other files running their old machine code from the cache, with no miss and no
+warning: a wrong result until that cache was cleared (tried; the split cost nothing in start-up or per-call time).
+So a kernel and every helper it calls stay here; the three status codes from ``_kernels`` are the one thing
+compiled in from elsewhere (clear the cache if they ever change).
 """
 
 from __future__ import annotations
