@@ -8,7 +8,7 @@ method, `service.api.wire` the channel's calls (and its fingerprint from the typ
 entry each (`service.daemon.local`, running ``Controller.<name>``), `service.client` one subcommand.
 
 Both processes import this module, so it holds plain data only: pydantic models in mm/deg (those of
-`service.api.schemas`, so that the OpenAPI document names them as it always has), no numpy, no `kinematics`, and
+`service.schemas`, so that the OpenAPI document names them as it always has), no numpy, no `kinematics`, and
 no web framework (the daemon must not load FastAPI, Starlette or uvicorn). The SI side, a pose in mm/deg made a
 `kinematics.Pose`, is the daemon's, in one place (`service.daemon.local`).
 
@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel
 
-from service.api.schemas import (
+from service.schemas import (
     CommandError,
     GoalAcceptedOut,
     GoalRefused,

@@ -18,9 +18,9 @@ from service.api.limits import BodyLimits
 from service.api.routes import commands, console, state
 from service.api.routes import kinematics as kinematics_routes
 from service.api.routes._responses import document_shared_answers
-from service.api.schemas import CommandError
 from service.api.security import TokenScope, install_security
 from service.api.stream import StateStream
+from service.schemas import CommandError
 
 if TYPE_CHECKING:
     from service.daemon.local import CoreAPI

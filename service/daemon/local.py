@@ -31,12 +31,12 @@ from pydantic import BaseModel
 from kinematics import Geometry, Pose, forward, inverse
 from service import views
 from service.api.contract import EVENT_BACKLOG, MetricsRender, PoseMapping, State
-from service.api.schemas import PoseIn
 from service.api.snapshots import encode_plain
 from service.api.wire import QUERIES, calls
 from service.commands import COMMANDS, Command, ResultMismatch, check_result
 from service.daemon.refusals import plain, refusal
 from service.model import Event, GoalAccepted, StateSnapshot
+from service.schemas import PoseIn
 
 __all__ = ["Answer", "CoreAPI", "EventLog", "LocalAPI", "answers", "encode_state", "refused", "run_command"]
 

@@ -9,7 +9,7 @@ import subprocess
 import sys
 from typing import Any
 
-from service.api import schemas
+from service import schemas
 from service.model import Mode
 from tests.api.conftest import Daemon
 
@@ -67,7 +67,7 @@ def test_the_apis_modes_are_the_controllers_and_cost_no_numpy() -> None:
     # One Mode for the core and the API's bodies; service.model names Pose only for type checkers, so the REST
     # API's process can import it (and the schemas) without loading numpy.
     assert schemas.Mode is Mode
-    probe = ("import sys, service.model, service.api.schemas; "
+    probe = ("import sys, service.model, service.schemas; "
              "print(sorted(m for m in ('numpy', 'kinematics') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr

@@ -34,13 +34,13 @@ from service.api import create_app
 from service.api.client import RemoteController
 from service.api.routes._responses import ANSWERS
 from service.api.routes.commands import POST_ANSWERS, build_routers
-from service.api.schemas import GoalAcceptedOut
 from service.api.snapshots import SnapshotReader
 from service.api.wire import CALLS, CHANNEL, WorkerConfig, _fingerprint, calls
 from service.commands import COMMANDS, Cli, Command, Refusals, ResultMismatch, by_name, check_result
 from service.daemon import HttpProcess, answers
 from service.daemon.refusals import STATUSES
 from service.model import GoalAccepted, Mode
+from service.schemas import GoalAcceptedOut
 from tests.served import serve, stop
 
 HOME = {"x": 0.0, "y": 0.0, "z": 153.0, "roll": 0.0, "pitch": 0.0, "yaw": 0.0}

@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from service.api.schemas import ANGLE_DEG, DURATION_S, POSITION_MM
+from service.schemas import ANGLE_DEG, DURATION_S, POSITION_MM
 from tests.api.conftest import Daemon
 from tests.api.rest_helpers import enable, home
 

@@ -12,7 +12,7 @@ from typing import Any
 from fastapi import FastAPI
 
 from service.api.limits import MAX_HEADER_BYTES
-from service.api.schemas import CommandError, LimitError, ValidationErrorOut
+from service.schemas import CommandError, LimitError, ValidationErrorOut
 
 __all__ = ["ANSWERS", "answers", "document_shared_answers"]
 

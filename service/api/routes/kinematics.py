@@ -15,7 +15,7 @@ from fastapi import APIRouter, Request
 from service.api.deps import ApiDep
 from service.api.limits import SolveSlots
 from service.api.routes._responses import answers
-from service.api.schemas import (
+from service.schemas import (
     CommandError,
     ForwardRequest,
     ForwardResponse,

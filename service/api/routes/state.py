@@ -12,7 +12,7 @@ from fastapi import APIRouter, HTTPException, Request, status
 from service.api.contract import State
 from service.api.deps import ApiDep
 from service.api.routes._responses import ANSWERS, answers
-from service.api.schemas import (
+from service.schemas import (
     CommandError,
     GeometryOut,
     HealthOut,

@@ -1,5 +1,9 @@
 """Request and response bodies of the REST API, in the external units: millimetres, degrees, seconds.
 
+Both processes use them: the HTTP process's routes, the command declarations (`service.commands`) and the daemon,
+which validates a command's request again (`service.daemon.local`). Plain pydantic models, nothing else: no
+numpy, no web framework.
+
 Every numeric field's description ends with its unit in brackets (``[mm]``, ``[deg]``, ``[s]``, ``[µs]``,
 ``[Hz]``, ``[count]``, ``[fraction]``, ``[index]``, ``[sign]``) so the OpenAPI page at /docs says what a number
 means; a test walks the schema for it.
