@@ -36,7 +36,9 @@ _SEQ_MOD = 1 << 16
 _MCU_TO_HOST = 0x08  # bit 3 of the message code (docs/protocol.md section 3)
 _SETPOINT = Setpoint.TYPE
 
-_SENDABLE = frozenset({SessionState.SYNCED, SessionState.AWAITING_STATE, SessionState.RUNNING})
+# A tuple, not a set: membership by identity, in C; a set would hash the enum member in Python (enum.__hash__),
+# on every SETPOINT.
+_SENDABLE = (SessionState.SYNCED, SessionState.AWAITING_STATE, SessionState.RUNNING)
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,6 +75,7 @@ class HostSession:
         # Sent frames by seq modulo the ring's size: the lookup of a NAK's frame and of each STATE's applied
         # SETPOINT is one index, and a slot is only ever taken by a later frame of the same residue.
         self._history: list[_Sent | None] = [None] * history
+        self._size = history
         self._state = SessionState.IDLE
         self.reply: HelloReply | None = None  # of the current session: None until Synced, after a reset or hello()
         self.rate_hz: int | None = None  # of the last CONFIG sent
@@ -198,7 +201,7 @@ class HostSession:
         """Commit a frame encoded with ``_next_seq``: count it, remember it, apply its effect on the state."""
         seq = self._next_seq
         history = self._history
-        history[seq % len(history)] = _Sent(seq, message.TYPE, message, tag)
+        history[seq % self._size] = _Sent(seq, message.TYPE, message, tag)
         self.last_seq = seq
         self._next_seq = (seq + 1) % _SEQ_MOD
         self._frames_tx += 1
@@ -283,7 +286,7 @@ class HostSession:
         self.time_us = time_us
         self._state = SessionState.RUNNING
         history = self._history
-        sent = history[state.last_setpoint_seq % len(history)]
+        sent = history[state.last_setpoint_seq % self._size]
         applied = (sent.tag if sent is not None and sent.seq == state.last_setpoint_seq
                    and sent.type_code == _SETPOINT else None)
         return StateReceived(state, time_us, step, seq, first, applied)
@@ -314,7 +317,7 @@ class HostSession:
 
     def _find(self, nak: Nak) -> _Sent | None:
         # The ring never holds one seq twice (history ≤ 65536): its slot holds that frame, or a later one.
-        sent = self._history[nak.refused_seq % len(self._history)]
+        sent = self._history[nak.refused_seq % self._size]
         if sent is not None and sent.seq == nak.refused_seq and sent.type_code == nak.refused_type:
             return sent
         return None

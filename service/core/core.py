@@ -154,10 +154,10 @@ class ControlCore:
         batched = self.pacer.batch()
         # The MCU applies the newest SETPOINT at its next tick: the STATEs before the newest are checked, and
         # answering them too would only have the MCU skip all but the last answer.
-        newest = -1
-        for i, event in enumerate(events):
-            if type(event) is StateReceived:
-                newest = i
+        newest = len(events) - 1
+        if newest > 0:  # more than one: the newest STATE among them
+            while newest >= 0 and type(events[newest]) is not StateReceived:
+                newest -= 1
         for i, event in enumerate(events):
             try:
                 if type(event) is StateReceived:
@@ -171,7 +171,8 @@ class ControlCore:
                 self._refresh_due = False
                 self.refresh()
             if (self.pacer.batch_ticks > 1 and self.loop is not None
-                    and reads_in_batches(self.modes.mode, moving=self.commander.moving, awaiting=self.decider.pending)):
+                    and reads_in_batches(self.modes.mode, moving=self.commander.moving,
+                                         awaiting=self.decider.pending is not None)):
                 self.outbox.pause_until(self.pacer.pause(self.loop.time()))
         except Exception as exc:
             _internal(self, exc, "the measured state")
@@ -189,8 +190,9 @@ class ControlCore:
         self.mcu_time, self.mcu_time_us = t, event.time_us
         if event.first:
             self.recorder.reset_link()
-        if self.decider.pending:
-            self.apply(self.decider.on_state(state, event.applied))
+        decider = self.decider
+        if decider.pending is not None:
+            self.apply(decider.on_state(state, event.applied))
         enabled = self.modes.enabled
         applied = self.commander.angles  # what the MCU applies from this tick on: the last SETPOINT sent
         if enabled and answer:
@@ -208,7 +210,9 @@ class ControlCore:
             self.prepare_next()
         if self.sequence % self.state_every == 0:
             self._refresh_due = True
-        self.basis = self._basis()
+        goal = self.goals.current  # the basis of plans, as `_basis` makes it, written out: it is made every tick
+        self.basis = PlanBasis(decider.generation, self.modes.mode, None if goal is None else goal[1],
+                               self.commander.basis())
         self.recorder.computed(time.perf_counter() - started)
 
     def _check(self, state: State, t: float, applied: np.ndarray, enabled: bool, angles: tuple[float, ...]) -> None:
@@ -255,7 +259,9 @@ class ControlCore:
         if cmd.error is not None:
             self.latch(commanded_unreachable(cmd.error))
             return None
-        setpoint = frame.message if frame is not None else _setpoint_for(cmd, self._setpoint)
+        # Holding, the angles are the last command's own: the last SETPOINT sent serves again.
+        setpoint = (frame.message if frame is not None else self._setpoint
+                    if self._setpoint is not None and not cmd.fresh else Setpoint(tuple(cmd.angles.tolist())))
         tag = self.decider.drives
         if not (self.outbox.commit(frame) if frame is not None else self.outbox.send(setpoint, tag)):
             return None
@@ -276,8 +282,11 @@ class ControlCore:
         if not (self.modes.enabled and self.commander.active):
             return
         cmd = self.commander.compute(self.mcu_time + self.mcu_step)
-        frame = (None if cmd.error is not None
-                 else self.outbox.prepare(_setpoint_for(cmd, self._setpoint), self.decider.drives))
+        frame = None
+        if cmd.error is None:
+            last = self._setpoint
+            frame = self.outbox.prepare(last if last is not None and not cmd.fresh
+                                        else Setpoint(tuple(cmd.angles.tolist())), self.decider.drives)
         self._prepared = (self.decider.generation, cmd, frame)
 
     # ------------------------------------------------------------------ what is measured and shown
@@ -376,12 +385,6 @@ class ControlCore:
         if fault is not None:
             extra = {"predates_session": True} if predates else {}
             self.listeners.emit(EventKind.FAULT, code=fault.code, message=fault.message, **extra)
-
-
-def _setpoint_for(command: Command, last: Setpoint | None) -> Setpoint:
-    """The SETPOINT of `command`; holding, its angles are the last command's own, and `last` (the last one sent)
-    serves again."""
-    return last if last is not None and not command.fresh else Setpoint(tuple(command.angles.tolist()))
 
 
 def _internal(core: ControlCore, exc: Exception, what: str) -> None:

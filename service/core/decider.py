@@ -55,44 +55,26 @@ class CommandDecider:
         self.url = url
         self.geometry = geometry
         self.timeout = timeout
-        self._generation = 0
-        self._drives = 0
-        self._pending: tuple[int, Kind] | None = None
-        self._confirmed = False  # the MCU confirmed the ENABLE in force
-
-    @property
-    def generation(self) -> int:
-        """The newest command's or drive change's: work done ahead (a SETPOINT, a plan) is valid while it lasts."""
-        return self._generation
-
-    @property
-    def drives(self) -> int:
-        """The generation of the last change of the drives: what frames are tagged with."""
-        return self._drives
-
-    @property
-    def pending(self) -> bool:
-        """Whether a command waits for the MCU (a STATE may settle it)."""
-        return self._pending is not None
-
-    @property
-    def confirmed(self) -> bool:
-        """Whether the MCU has confirmed the ENABLE in force (before that, a STATE's disabled bit is expected)."""
-        return self._confirmed
+        # Read by the core at every tick, so plain attributes (a property is a Python call each): the decider
+        # alone writes them.
+        self.generation = 0  # the newest command's or drive change's: work done ahead is valid while it lasts
+        self.drives = 0  # the generation of the last change of the drives: what frames are tagged with
+        self.pending: tuple[int, Kind] | None = None  # the command waiting for the MCU (a STATE may settle it)
+        self.confirmed = False  # the MCU confirmed the ENABLE in force (before that, a disabled bit is expected)
 
     # ------------------------------------------------------------------ generations
 
     def command(self) -> int:
         """A command that leaves the drives as they are (a goal, a stop, new limits): its generation."""
-        self._generation += 1
-        return self._generation
+        self.generation += 1
+        return self.generation
 
     def drives_changed(self, why: str) -> list[Effect]:
         """The drives change (a drive command, a fault, the link): a new generation, and the pending command,
         now of an older one, is superseded."""
-        self._generation += 1
-        self._drives = self._generation
-        pending, self._pending = self._pending, None
+        self.generation += 1
+        self.drives = self.generation
+        pending, self.pending = self.pending, None
         if pending is None:
             return []
         what = "ENABLE" if pending[1] == "enable" else "CLEAR_FAULT"
@@ -100,10 +82,10 @@ class CommandDecider:
 
     def _take(self, generation: object, kind: Kind) -> int | None:
         """The pending command of `kind`, if `generation` is its own: the one check every outcome goes through."""
-        pending = self._pending
+        pending = self.pending
         if pending is None or pending != (generation, kind):
             return None
-        self._pending = None
+        self.pending = None
         return pending[0]
 
     # ------------------------------------------------------------------ commands
@@ -142,9 +124,9 @@ class CommandDecider:
         except UnreachablePose as exc:
             raise ControllerError(f"cannot enable at the measured pose: {exc}") from exc
         effects = self.drives_changed("a later command changed the drives")
-        self._pending, self._confirmed = (self._generation, "enable"), False
+        self.pending, self.confirmed = (self.generation, "enable"), False
         return [*effects, Hold(measured.pose, measured.drive_angles, joints), Send(Enable()),
-                Enter(Mode.ENABLED, "enabled by request"), Await(self._generation, self.timeout)]
+                Enter(Mode.ENABLED, "enabled by request"), Await(self.generation, self.timeout)]
 
     def disable(self, mode: Mode) -> list[Effect]:
         """Drives off, in any mode (a DISABLE goes out even when they are off already: the MCU may think not)."""
@@ -174,8 +156,8 @@ class CommandDecider:
         if not connected:  # the MCU was reset: the session waits for the supervisor's new handshake
             raise NotConnected(f"the link to the MCU at {self.url} is starting over; try again")
         effects = self.drives_changed("a later command changed the drives")
-        self._pending = (self._generation, "reset")
-        return [*effects, Send(Disable()), Send(ClearFault()), Await(self._generation, self.timeout)]
+        self.pending = (self.generation, "reset")
+        return [*effects, Send(Disable()), Send(ClearFault()), Await(self.generation, self.timeout)]
 
     # ------------------------------------------------------------------ the MCU's answers
 
@@ -196,12 +178,12 @@ class CommandDecider:
     def on_state(self, state: State, applied: object) -> list[Effect]:
         """A STATE while a command is pending: the confirmation it may be. `applied`: the generation the SETPOINT
         the MCU applied was sent under (its session tag)."""
-        pending = self._pending
+        pending = self.pending
         if pending is None:
             return []
         if pending[1] == "enable":
             if state.enabled and self._take(applied, "enable") is not None:
-                self._confirmed = True
+                self.confirmed = True
                 return [Settle(pending[0])]
             return []
         if not state.watchdog_tripped and state.fault is FaultCode.NONE:
@@ -221,7 +203,7 @@ class CommandDecider:
             # The hold SETPOINTs already sent will be refused too: a new generation makes that old news.
             return [*self.drives_changed("the MCU refused ENABLE"), Send(Disable()),
                     Enter(Mode.DISABLED, f"the MCU refused ENABLE: {reason.name}"), Settle(generation, error)]
-        if tag != self._drives:
+        if tag != self.drives:
             return []  # a SETPOINT that crossed a DISABLE, say: refused under drives that are gone
         what = type(message).__name__ if message is not None else "a frame"
         return [Warn(f"the MCU refused {what}: {reason.name}")]

@@ -49,10 +49,13 @@ class Outbox:
         link, session = self.link, self.session
         return link is not None and session is not None and link.is_open and session.sendable
 
+    # These run at every tick: what cannot go is told by the exception it raises (a session that cannot send, a
+    # closed link), which costs nothing when none is raised, rather than by a check of each before.
+
     def send(self, message: Message, tag: object) -> bool:
         """Encode and write `message`; whether it went."""
         link, session = self.link, self.session
-        if link is None or session is None or not link.is_open or not session.sendable:
+        if link is None or session is None:
             return False
         try:
             link.write(session.send(message, tag=tag))
@@ -63,7 +66,7 @@ class Outbox:
     def prepare(self, message: Message, tag: object) -> Prepared | None:
         """`message` encoded ahead with the next sequence number (`commit` writes it); None if it could not be."""
         session = self.session
-        if session is None or not session.sendable:
+        if session is None:
             return None
         try:
             return session.prepare(message, tag=tag)
@@ -73,7 +76,7 @@ class Outbox:
     def commit(self, prepared: Prepared) -> bool:
         """Write a frame `prepare` made (encoded again if another frame went meanwhile); whether it went."""
         link, session = self.link, self.session
-        if link is None or session is None or not link.is_open:
+        if link is None or session is None:
             return False
         try:
             link.write(session.commit(prepared))

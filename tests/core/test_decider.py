@@ -245,7 +245,7 @@ def test_every_command_is_settled_once_and_only_its_own_outcomes_act(actions: li
 
     for action in actions:
         kind = action[0]
-        pending_before = d._pending
+        pending_before = d.pending
         if kind == "enable":
             with contextlib.suppress(ControllerError):
                 apply(d.enable(mode, mode is not Mode.DISCONNECTED, MEASURED, None))
@@ -276,7 +276,7 @@ def test_every_command_is_settled_once_and_only_its_own_outcomes_act(actions: li
             if not own:
                 assert effects == [], (action, pending_before, effects)
             apply(effects)
-        assert len(waiting) <= 1 and (d._pending is None) == (not waiting), (waiting, d._pending)
+        assert len(waiting) <= 1 and (d.pending is None) == (not waiting), (waiting, d.pending)
         assert d.generation >= last
         last = d.generation
 
