@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 from pydantic import TypeAdapter
 
+from service import config_defaults as defaults
 from service.config import ConfigError, HttpSection
 
 __all__ = [
@@ -68,7 +69,7 @@ class HttpAccess:
     observe_token: str | None = dataclasses.field(default=None, repr=False)
     allowed_hosts: tuple[str, ...] = _LOOPBACK_NAMES
     cors_origins: tuple[str, ...] = ()
-    max_body_bytes: int = 65536
+    max_body_bytes: int = defaults.Http().max_body_bytes
     warnings: tuple[str, ...] = ()  # said at every start, and in GET /v1/state
     notes: tuple[str, ...] = ()  # what `check-config` could not check from outside the service
 

@@ -28,11 +28,12 @@ from typing import Any, TextIO
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
+from service import config_defaults as defaults
 from service.commands import COMMANDS, Command
 
 __all__ = ["DEFAULT_URL", "EXIT_OK", "EXIT_REFUSED", "EXIT_UNREACHABLE", "TOKEN_ENV", "add_parsers", "run"]
 
-DEFAULT_URL = "http://127.0.0.1:8000"
+DEFAULT_URL = f"http://{defaults.Http().host}:{defaults.Http().port}"  # where an unconfigured daemon serves
 TOKEN_ENV = "HEXAPOD_TOKEN"  # where the client commands look for a token when no flag gives one
 EXIT_OK = 0
 EXIT_REFUSED = 1

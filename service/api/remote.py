@@ -11,8 +11,8 @@ The parts, one module each:
 
 - `service.commands`: the commands, each declared once (name, request and result types, refusals, scope, route);
 - `service.api.contract`: the plain-data API the routes use, and its `Refusal`;
-- `service.api.wire`: framing, the message dataclasses, the calls, the version hello, exceptions across the
-  boundary;
+- `service.api.wire`: framing, the message dataclasses, the calls, the version hello;
+- `service.api.replies`: the requests awaiting their replies, and exceptions across the boundary;
 - `service.api.snapshots`: the snapshot channel, state reads answered on the control core's loop;
 - `service.api.client`: `RemoteController`, in the HTTP process: the `DaemonAPI` the routes use;
 - `service.api.serving`: the app in uvicorn, as both the HTTP process and the daemon's inline mode run it;

@@ -8,6 +8,7 @@ from collections.abc import Sequence
 
 import zenoh
 
+from service import config_defaults as defaults
 from service.bus._errors import BusConfigError, InvalidRobotName, SessionOpenError
 
 __all__ = [
@@ -20,7 +21,7 @@ __all__ = [
     "zenoh_config",
 ]
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_ENDPOINT = defaults.Zenoh().listen[0]  # an unconfigured daemon listens here
 MODES = ("peer", "client", "router")
 
 # Same rule as service.config's `robot` key: a name without '/', '*', '$' or '?' stays one key segment, so one

@@ -48,7 +48,7 @@ async def test_an_http_process_of_another_install_is_refused_and_nothing_of_it_u
 async def test_a_restart_from_a_newer_install_is_refused_with_both_versions_until_they_agree(
     remote: Remote, caplog: pytest.LogCaptureFixture
 ) -> None:
-    caplog.set_level(logging.ERROR, logger="service.api.supervisor")
+    caplog.set_level(logging.ERROR, logger="service.daemon.http_process")
     pid = remote.http.pid
     assert pid is not None
     remote.http.worker_command = _newer_worker()  # an upgrade replaced the files; then the HTTP process dies
