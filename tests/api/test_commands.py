@@ -15,7 +15,6 @@ import contextlib
 import dataclasses
 import io
 import json
-import socket
 import subprocess
 import sys
 from collections.abc import AsyncIterator
@@ -28,19 +27,19 @@ from fastapi import FastAPI
 from pydantic import BaseModel, Field
 
 from kinematics import Geometry
-from service import client, views
+from service import client
 from service.access import HttpAccess
 from service.api import create_app
 from service.api.client import RemoteController
 from service.api.routes._responses import ANSWERS
 from service.api.routes.commands import POST_ANSWERS, build_routers
-from service.api.snapshots import SnapshotReader
 from service.api.wire import CALLS, CHANNEL, WorkerConfig, _fingerprint, calls
 from service.commands import COMMANDS, Cli, Command, Refusals, ResultMismatch, by_name, check_result
 from service.daemon import HttpProcess, answers
 from service.daemon.refusals import STATUSES
 from service.model import GoalAccepted, Mode
 from service.schemas import GoalAcceptedOut
+from tests.api.remote_process import channel_pair
 from tests.served import serve, stop
 
 HOME = {"x": 0.0, "y": 0.0, "z": 153.0, "roll": 0.0, "pitch": 0.0, "yaw": 0.0}
@@ -89,26 +88,18 @@ async def _render() -> tuple[bytes, str]:
 async def _channel(controller: Controller, commands: tuple[Command, ...] = COMMANDS) -> AsyncIterator[
         RemoteController]:
     """The HTTP process's `RemoteController` and the daemon's `HttpProcess` answering it, over a socket pair."""
-    a, b = socket.socketpair()
-    snapshots, snapshots_peer = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-    reader, writer = await asyncio.open_unix_connection(sock=a)
-    peer_reader, peer_writer = await asyncio.open_unix_connection(sock=b)
-    remote = RemoteController(reader, writer, robot="r", geometry=views.geometry_dict(Geometry.default()),
-                              snapshots=SnapshotReader(snapshots))
-    remote.open()
-    config = WorkerConfig("127.0.0.1", 0, None, "r", Geometry.default(), "warning", "text")
-    http = HttpProcess(config, controller, _render, commands=commands)  # type: ignore[arg-type]
-    http._writer = peer_writer  # the daemon's end, without a worker process
-    tasks = [asyncio.create_task(http._serve(peer_reader)), asyncio.create_task(remote.run(lambda message: None))]
-    try:
-        yield remote
-    finally:
-        for task in tasks:
-            task.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
-        writer.close()
-        peer_writer.close()
-        snapshots_peer.close()
+    async with channel_pair() as (remote, peer_reader, peer_writer):
+        config = WorkerConfig("127.0.0.1", 0, None, "r", Geometry.default(), "warning", "text")
+        http = HttpProcess(config, controller, _render, commands=commands)  # type: ignore[arg-type]
+        http._writer = peer_writer  # the daemon's end, without a worker process
+        tasks = [asyncio.create_task(http._serve(peer_reader)),
+                 asyncio.create_task(remote.run(lambda message: None))]
+        try:
+            yield remote
+        finally:
+            for task in tasks:
+                task.cancel()
+            await asyncio.gather(*tasks, return_exceptions=True)
 
 
 # ------------------------------------------------------------------------------------------- the front ends
